@@ -1,0 +1,543 @@
+#include "cli/config.h"
+
+#include "cli/transfer_function_file.h"
+#include "render/raw_volume.h"
+#include "runtime/input_error.h"
+
+#include <nlohmann/json.hpp>
+#include <toml++/toml.h>
+
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <set>
+
+namespace tessera::cli {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// Tracks where each value came from and which keys were read, for messages and ReportUnused.
+class Reader {
+public:
+    Reader(std::string file, std::map<std::string, std::string> overrides)
+        : file_(std::move(file)), overrides_(std::move(overrides)) {}
+
+    // "configs/x.toml:12:9" or "--set camera.fov_deg=200".
+    std::string where(const std::string& key, const toml::node* node) const {
+        auto it = overrides_.find(key);
+        if (it != overrides_.end()) return "--set " + it->second;
+        if (node && node->source().begin) {
+            return fmt::format("{}:{}:{}", file_, node->source().begin.line,
+                               node->source().begin.column);
+        }
+        return file_;
+    }
+
+    [[noreturn]] void fail(const std::string& key, const toml::node* node, const std::string& what) const {
+        throw InputError(fmt::format("{}: {} {}", where(key, node), key, what));
+    }
+
+    void mark(const std::string& key) { used_.insert(key); }
+
+    // Every key in `table` (recursively, as dotted paths under `prefix`) must have been read.
+    void report_unused(const toml::table& table, const std::string& prefix) const {
+        for (auto&& [k, v] : table) {
+            std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+            if (used_.count(key)) continue;
+            if (v.is_table() && used_.count(key + ".")) {
+                report_unused(*v.as_table(), key);
+                continue;
+            }
+            throw InputError(fmt::format("{}: unknown key {}; see docs/config.md for the accepted keys",
+                                         where(key, &v), key));
+        }
+    }
+
+    const std::string& file() const { return file_; }
+
+private:
+    std::string file_;
+    std::map<std::string, std::string> overrides_;
+    std::set<std::string> used_;
+};
+
+const char* type_name(const toml::node& n) {
+    switch (n.type()) {
+        case toml::node_type::table: return "a table";
+        case toml::node_type::array: return "an array";
+        case toml::node_type::string: return "a string";
+        case toml::node_type::integer: return "an integer";
+        case toml::node_type::floating_point: return "a float";
+        case toml::node_type::boolean: return "a boolean";
+        default: return "a date/time";
+    }
+}
+
+std::string show(const toml::node& n) {
+    std::ostringstream out;
+    if (auto s = n.as_string()) {
+        out << '"' << s->get() << '"';
+    } else {
+        n.visit([&](auto&& v) { out << v; });
+    }
+    return out.str();
+}
+
+// Section view: reads keys of one table with location-aware errors.
+class Section {
+public:
+    Section(Reader& reader, const toml::table* table, std::string name)
+        : reader_(reader), table_(table), name_(std::move(name)) {
+        reader_.mark(name_ + ".");
+        reader_.mark(name_);
+    }
+
+    bool has(const char* key) const { return table_ && table_->contains(key); }
+    const toml::node* node(const char* key) const { return table_ ? table_->get(key) : nullptr; }
+    std::string full(const char* key) const { return name_ + "." + key; }
+
+    [[noreturn]] void fail(const char* key, const std::string& what) const {
+        reader_.fail(full(key), node(key), what);
+    }
+
+    std::optional<double> number(const char* key) {
+        const toml::node* n = take(key);
+        if (!n) return std::nullopt;
+        if (auto i = n->as_integer()) return static_cast<double>(i->get());
+        if (auto f = n->as_floating_point()) {
+            if (!std::isfinite(f->get())) fail(key, fmt::format("= {}; expected a finite number", f->get()));
+            return f->get();
+        }
+        fail(key, fmt::format("= {} is {}; expected a number", show(*n), type_name(*n)));
+    }
+
+    std::optional<std::int64_t> integer(const char* key) {
+        const toml::node* n = take(key);
+        if (!n) return std::nullopt;
+        if (auto i = n->as_integer()) return i->get();
+        fail(key, fmt::format("= {} is {}; expected an integer", show(*n), type_name(*n)));
+    }
+
+    std::optional<bool> boolean(const char* key) {
+        const toml::node* n = take(key);
+        if (!n) return std::nullopt;
+        if (auto b = n->as_boolean()) return b->get();
+        fail(key, fmt::format("= {} is {}; expected true or false", show(*n), type_name(*n)));
+    }
+
+    std::optional<std::string> string(const char* key) {
+        const toml::node* n = take(key);
+        if (!n) return std::nullopt;
+        if (auto s = n->as_string()) return s->get();
+        fail(key, fmt::format("= {} is {}; expected a string", show(*n), type_name(*n)));
+    }
+
+    // An array of exactly `count` numbers (count 0: any length).
+    std::optional<std::vector<double>> numbers(const char* key, size_t count) {
+        const toml::node* n = take(key);
+        if (!n) return std::nullopt;
+        return numbers_of(key, *n, count);
+    }
+
+    std::vector<double> numbers_of(const char* key, const toml::node& n, size_t count) const {
+        const toml::array* a = n.as_array();
+        if (!a || (count && a->size() != count)) {
+            fail(key, fmt::format("= {}; expected an array of {} numbers", show(n),
+                                  count ? std::to_string(count) : std::string("some")));
+        }
+        std::vector<double> out;
+        for (const toml::node& e : *a) {
+            if (auto i = e.as_integer()) {
+                out.push_back(static_cast<double>(i->get()));
+            } else if (auto f = e.as_floating_point()) {
+                out.push_back(f->get());
+            } else {
+                fail(key, fmt::format("= {}; element {} is {}; expected numbers", show(n),
+                                      show(e), type_name(e)));
+            }
+        }
+        return out;
+    }
+
+    const toml::node* take(const char* key) {
+        const toml::node* n = node(key);
+        if (n) reader_.mark(full(key));
+        return n;
+    }
+
+    const toml::table* subtable(const char* key) {
+        const toml::node* n = take(key);
+        if (!n) return nullptr;
+        if (!n->is_table()) fail(key, fmt::format("is {}; expected a table", type_name(*n)));
+        return n->as_table();
+    }
+
+    Reader& reader() { return reader_; }
+    const std::string& name() const { return name_; }
+
+private:
+    Reader& reader_;
+    const toml::table* table_;
+    std::string name_;
+};
+
+render::Index3 positive_ints(Section& s, const char* key, const std::vector<double>& v) {
+    render::Index3 out{0, 0, 0};
+    for (size_t i = 0; i < v.size(); ++i) {
+        if (v[i] != std::floor(v[i]) || v[i] < 1 || v[i] > 1e12) {
+            s.fail(key, fmt::format("= [{}]; expected positive integers", fmt::join(v, ", ")));
+        }
+        out[i] = static_cast<std::int64_t>(v[i]);
+    }
+    return out;
+}
+
+std::string resolve(const std::string& path, const std::string& base_dir, bool from_override) {
+    std::filesystem::path p(path);
+    if (p.is_absolute() || from_override) return p.string();
+    return (std::filesystem::path(base_dir) / p).lexically_normal().string();
+}
+
+const toml::table* section_table(Reader& reader, const toml::table& root, const char* name) {
+    const toml::node* n = root.get(name);
+    if (!n) return nullptr;
+    if (!n->is_table()) reader.fail(name, n, fmt::format("is {}; expected a table [{}]", type_name(*n), name));
+    return n->as_table();
+}
+
+void read_volume(Config& c, Reader& r, const toml::table& root, const std::string& dir,
+                 const std::map<std::string, std::string>& overrides) {
+    Section s(r, section_table(r, root, "volume"), "volume");
+    const bool has_path = s.has("path"), has_proc = s.has("procedural");
+    if (has_path == has_proc) {
+        throw InputError(fmt::format("{}: [volume] needs exactly one of path or procedural; got {}",
+                                     r.where("volume", s.node(has_path ? "path" : "procedural")),
+                                     has_path ? "both" : "neither"));
+    }
+    VolumeConfig& v = c.volume;
+    std::optional<render::Index3> dims;
+    std::optional<render::ScalarType> type;
+    if (has_proc) {
+        v.procedural = true;
+        Section p(r, s.subtable("procedural"), "volume.procedural");
+        if (auto d = p.numbers("dims", 3)) dims = positive_ints(p, "dims", *d);
+        if (auto t = p.string("type")) {
+            type = render::parse_scalar_type(*t);
+            if (!type) p.fail("type", fmt::format("= \"{}\"; expected uint8, uint16 or float32", *t));
+        }
+        if (!dims) dims = render::Index3{256, 256, 256};
+        if (!type) type = render::ScalarType::UInt8;
+    } else {
+        v.path = resolve(*s.string("path"), dir, overrides.count("volume.path") > 0);
+        if (auto name = render::parse_raw_name(v.path)) {
+            dims = name->dims;
+            type = name->type;
+        }
+    }
+    if (auto d = s.numbers("dims", 3)) dims = positive_ints(s, "dims", *d);
+    if (auto t = s.string("type")) {
+        type = render::parse_scalar_type(*t);
+        if (!type) s.fail("type", fmt::format("= \"{}\"; expected uint8, uint16 or float32", *t));
+    }
+    if (!dims || !type) {
+        throw InputError(fmt::format(
+            "{}: volume.path = \"{}\" does not name its dims and type (name_XxYxZ_type.raw); set "
+            "volume.dims and volume.type",
+            r.where("volume.path", s.node("path")), v.path));
+    }
+    v.desc.dims = *dims;
+    v.desc.type = *type;
+    if (auto sp = s.numbers("spacing", 3)) {
+        for (int a = 0; a < 3; ++a) {
+            if (!((*sp)[size_t(a)] > 0)) {
+                s.fail("spacing", fmt::format("= [{}]; expected values > 0", fmt::join(*sp, ", ")));
+            }
+            v.desc.spacing[a] = (*sp)[size_t(a)];
+        }
+    }
+    if (auto h = s.integer("header_bytes")) {
+        if (*h < 0) s.fail("header_bytes", fmt::format("= {}; expected an integer >= 0", *h));
+        v.header_bytes = *h;
+    }
+    if (auto e = s.string("endian")) {
+        if (*e != "little" && *e != "big") s.fail("endian", fmt::format("= \"{}\"; expected \"little\" or \"big\"", *e));
+        v.big_endian = *e == "big";
+    }
+    for (int a = 0; a < 3; ++a) {
+        if (v.desc.dims[a] < 2) {
+            s.fail("dims", fmt::format("= [{}, {}, {}]; expected at least 2 voxels per axis",
+                                       v.desc.dims[0], v.desc.dims[1], v.desc.dims[2]));
+        }
+    }
+}
+
+void read_transfer_function(Config& c, Reader& r, const toml::table& root, const std::string& dir,
+                            const std::map<std::string, std::string>& overrides) {
+    Section s(r, section_table(r, root, "transfer_function"), "transfer_function");
+    const int sources = int(s.has("file")) + int(s.has("points")) + int(s.has("color") || s.has("opacity"));
+    if (sources != 1) {
+        throw InputError(fmt::format(
+            "{}: [transfer_function] needs exactly one of file, points, or color + opacity; got {}",
+            r.where("transfer_function", nullptr), sources == 0 ? "none" : "several"));
+    }
+    render::TransferFunction& tf = c.transfer_function;
+    if (auto file = s.string("file")) {
+        c.transfer_function_file = resolve(*file, dir, overrides.count("transfer_function.file") > 0);
+        tf = read_transfer_function_file(c.transfer_function_file);
+    } else if (const toml::node* pts = s.take("points")) {
+        const toml::array* a = pts->as_array();
+        if (!a || a->empty()) s.fail("points", "expected an array of [x, r, g, b, alpha] arrays");
+        for (const toml::node& p : *a) {
+            std::vector<double> q = s.numbers_of("points", p, 5);
+            tf.color.push_back({q[0], q[1], q[2], q[3]});
+            tf.opacity.push_back({q[0], q[4]});
+        }
+    } else {
+        const toml::node* col = s.take("color");
+        const toml::node* op = s.take("opacity");
+        if (!col || !op) s.fail(col ? "opacity" : "color", "is missing; color and opacity go together");
+        if (!col->is_array() || !op->is_array()) s.fail("color", "and opacity must be arrays of arrays");
+        for (const toml::node& p : *col->as_array()) {
+            std::vector<double> q = s.numbers_of("color", p, 4);
+            tf.color.push_back({q[0], q[1], q[2], q[3]});
+        }
+        for (const toml::node& p : *op->as_array()) {
+            std::vector<double> q = s.numbers_of("opacity", p, 2);
+            tf.opacity.push_back({q[0], q[1]});
+        }
+    }
+    if (auto u = s.number("unit_distance")) tf.unit_distance = *u;
+    render::validate(tf, r.where("transfer_function", s.node("unit_distance")) + ": transfer_function");
+}
+
+render::Vec3 vec3(Section& s, const char* key, const std::vector<double>& v) {
+    return {v[0], v[1], v[2]};
+}
+
+void read_camera(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "camera"), "camera");
+    render::Camera& cam = c.camera;
+    if (auto f = s.number("fov_deg")) cam.fov_deg = *f;
+    if (!(cam.fov_deg > 0 && cam.fov_deg < 180)) {
+        s.fail("fov_deg", fmt::format("= {}; expected a value in (0, 180)", cam.fov_deg));
+    }
+    // Default framing (as ../shared/docs/peer-setup.md): look at the bounds centre from azimuth 0,
+    // elevation 20 deg, at the distance where the bounding sphere fills the vertical view.
+    const render::Vec3 extent = c.volume.desc.world_extent();
+    const render::Vec3 centre = extent * 0.5;
+    const double radius = render::length(extent) * 0.5;
+    const double distance = radius / std::sin(cam.fov_deg * kPi / 360.0);
+    const double e = 20 * kPi / 180;
+    cam.look_at = centre;
+    cam.position = centre + render::Vec3{std::cos(e), 0, std::sin(e)} * distance;
+    cam.up = {0, 0, 1};
+    if (auto p = s.numbers("position", 3)) cam.position = vec3(s, "position", *p);
+    if (auto p = s.numbers("look_at", 3)) cam.look_at = vec3(s, "look_at", *p);
+    if (auto p = s.numbers("up", 3)) cam.up = vec3(s, "up", *p);
+    render::validate(cam, r.where("camera", s.node("position")) + ": camera");
+    if (const toml::table* o = s.subtable("orbit")) {
+        Section os(r, o, "camera.orbit");
+        render::Orbit orbit;
+        orbit.axis = cam.up;
+        if (auto f = os.integer("frames")) {
+            if (*f < 1 || *f > 1000000) os.fail("frames", fmt::format("= {}; expected an integer in [1, 1000000]", *f));
+            orbit.frames = static_cast<int>(*f);
+        }
+        if (auto el = os.number("elevation_deg")) {
+            if (!(*el > -90 && *el < 90)) os.fail("elevation_deg", fmt::format("= {}; expected a value in (-90, 90)", *el));
+            orbit.elevation_deg = *el;
+        }
+        if (auto a = os.numbers("axis", 3)) {
+            orbit.axis = vec3(os, "axis", *a);
+            if (render::length(orbit.axis) == 0) os.fail("axis", "= [0, 0, 0]; expected a non-zero vector");
+        }
+        c.orbit = orbit;
+    }
+}
+
+void read_image(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "image"), "image");
+    for (auto [key, target] : {std::pair{"width", &c.width}, std::pair{"height", &c.height}}) {
+        if (auto v = s.integer(key)) {
+            if (*v < 1 || *v > 65536) s.fail(key, fmt::format("= {}; expected an integer in [1, 65536]", *v));
+            *target = static_cast<int>(*v);
+        }
+    }
+    if (auto bg = s.numbers("background", 3)) {
+        for (size_t i = 0; i < 3; ++i) {
+            if (!((*bg)[i] >= 0 && (*bg)[i] <= 1)) {
+                s.fail("background", fmt::format("= [{}]; expected three values in [0, 1]", fmt::join(*bg, ", ")));
+            }
+            c.background[i] = static_cast<float>((*bg)[i]);
+        }
+    }
+}
+
+void read_decomposition(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "decomposition"), "decomposition");
+    if (auto b = s.numbers("block_size", 3)) c.block_size = positive_ints(s, "block_size", *b);
+    if (auto t = s.numbers("tile_size", 2)) {
+        for (size_t i = 0; i < 2; ++i) {
+            double v = (*t)[i];
+            if (v != std::floor(v) || v < 1 || v > 65536) {
+                s.fail("tile_size", fmt::format("= [{}]; expected two integers in [1, 65536]", fmt::join(*t, ", ")));
+            }
+        }
+        c.tile_width = static_cast<int>((*t)[0]);
+        c.tile_height = static_cast<int>((*t)[1]);
+    }
+    if (auto d = s.string("distribution")) {
+        auto parsed = composite::parse_distribution(*d);
+        if (!parsed) s.fail("distribution", fmt::format("= \"{}\"; expected \"contiguous\" or \"round-robin\"", *d));
+        c.distribution = *parsed;
+    }
+}
+
+void read_render(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "render"), "render");
+    if (auto v = s.number("step")) {
+        if (!(*v > 0 && *v <= 100)) s.fail("step", fmt::format("= {}; expected a value in (0, 100] voxels", *v));
+        c.step_voxels = *v;
+    }
+    if (auto v = s.number("termination_alpha")) {
+        if (!(*v > 0 && *v <= 1)) s.fail("termination_alpha", fmt::format("= {}; expected a value in (0, 1] (1 disables)", *v));
+        c.termination_alpha = *v;
+    }
+}
+
+void read_optimize(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "optimize"), "optimize");
+    if (auto v = s.boolean("empty_blocks")) c.empty_blocks = *v;
+    if (auto v = s.boolean("empty_space")) c.empty_space = *v;
+}
+
+void read_runtime(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "runtime"), "runtime");
+    if (auto v = s.integer("threads")) {
+        if (*v < 0 || *v > 1024) s.fail("threads", fmt::format("= {}; expected an integer in [0, 1024] (0 = all cores)", *v));
+        c.threads = static_cast<int>(*v);
+    }
+}
+
+// Applies "a.b.c=value" to the root table; returns the dotted key.
+std::string apply_override(toml::table& root, const std::string& text) {
+    const size_t eq = text.find('=');
+    if (eq == std::string::npos || eq == 0) {
+        throw InputError(fmt::format("--set {}: expected section.key=value (value in TOML syntax)", text));
+    }
+    const std::string key = text.substr(0, eq);
+    const std::string value = text.substr(eq + 1);
+    toml::table parsed;
+    try {
+        parsed = toml::parse("v = " + value, "--set " + text);
+    } catch (const toml::parse_error& e) {
+        throw InputError(fmt::format("--set {}: the value {} is not valid TOML: {}", text, value,
+                                     e.description()));
+    }
+    std::vector<std::string> parts;
+    for (size_t start = 0;;) {
+        size_t dot = key.find('.', start);
+        parts.push_back(key.substr(start, dot - start));
+        if (dot == std::string::npos) break;
+        start = dot + 1;
+    }
+    if (parts.size() < 2) {
+        throw InputError(fmt::format("--set {}: key {} has no section; expected section.key=value", text, key));
+    }
+    toml::table* table = &root;
+    for (size_t i = 0; i + 1 < parts.size(); ++i) {
+        toml::node* n = table->get(parts[i]);
+        if (!n) {
+            table->insert(parts[i], toml::table{});
+            n = table->get(parts[i]);
+        }
+        if (!n->is_table()) {
+            throw InputError(fmt::format("--set {}: {} is not a table", text, parts[i]));
+        }
+        table = n->as_table();
+    }
+    table->insert_or_assign(parts.back(), std::move(*parsed.get("v")));
+    return key;
+}
+
+}  // namespace
+
+double Config::step_world() const {
+    return step_voxels * std::min({volume.desc.spacing.x, volume.desc.spacing.y, volume.desc.spacing.z});
+}
+
+Config load_config(const std::string& path, const std::vector<std::string>& overrides) {
+    if (std::filesystem::is_directory(path)) {
+        throw InputError(fmt::format("{}: is a directory; expected a TOML config file", path));
+    }
+    if (!std::filesystem::exists(path)) {
+        throw InputError(fmt::format("{}: config file not found", path));
+    }
+    toml::table root;
+    try {
+        root = toml::parse_file(path);
+    } catch (const toml::parse_error& e) {
+        throw InputError(fmt::format("{}:{}:{}: {}", path, e.source().begin.line,
+                                     e.source().begin.column, e.description()));
+    }
+    std::map<std::string, std::string> origin;
+    for (const std::string& text : overrides) origin[apply_override(root, text)] = text;
+
+    Config c;
+    c.source = path;
+    Reader r(path, origin);
+    const std::string dir = std::filesystem::path(path).parent_path().string();
+    read_volume(c, r, root, dir.empty() ? "." : dir, origin);
+    read_transfer_function(c, r, root, dir.empty() ? "." : dir, origin);
+    read_camera(c, r, root);
+    read_image(c, r, root);
+    read_decomposition(c, r, root);
+    read_render(c, r, root);
+    read_optimize(c, r, root);
+    read_runtime(c, r, root);
+    r.report_unused(root, "");
+    return c;
+}
+
+std::string to_json(const Config& c) {
+    using nlohmann::json;
+    auto v3 = [](render::Vec3 v) { return json::array({v.x, v.y, v.z}); };
+    json volume;
+    if (c.volume.procedural) {
+        volume["procedural"] = {{"dims", c.volume.desc.dims}, {"type", render::to_string(c.volume.desc.type)}};
+    } else {
+        volume["path"] = c.volume.path;
+        volume["dims"] = c.volume.desc.dims;
+        volume["type"] = render::to_string(c.volume.desc.type);
+        volume["header_bytes"] = c.volume.header_bytes;
+        volume["endian"] = c.volume.big_endian ? "big" : "little";
+    }
+    volume["spacing"] = v3(c.volume.desc.spacing);
+    json points = json::array();
+    for (const auto& p : c.transfer_function.color) points.push_back({p.x, p.r, p.g, p.b});
+    json opacity = json::array();
+    for (const auto& p : c.transfer_function.opacity) opacity.push_back({p.x, p.alpha});
+    json tf = {{"color", points}, {"opacity", opacity}, {"unit_distance", c.transfer_function.unit_distance}};
+    if (!c.transfer_function_file.empty()) tf["file"] = c.transfer_function_file;
+    json camera = {{"position", v3(c.camera.position)}, {"look_at", v3(c.camera.look_at)},
+                   {"up", v3(c.camera.up)}, {"fov_deg", c.camera.fov_deg}};
+    if (c.orbit) {
+        camera["orbit"] = {{"frames", c.orbit->frames}, {"axis", v3(c.orbit->axis)}};
+        if (c.orbit->elevation_deg) camera["orbit"]["elevation_deg"] = *c.orbit->elevation_deg;
+    }
+    json out = {
+        {"volume", volume},
+        {"transfer_function", tf},
+        {"camera", camera},
+        {"image", {{"width", c.width}, {"height", c.height}, {"background", c.background}}},
+        {"decomposition", {{"block_size", c.block_size}, {"tile_size", {c.tile_width, c.tile_height}},
+                           {"distribution", composite::to_string(c.distribution)}}},
+        {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha}}},
+        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}}},
+        {"runtime", {{"threads", c.threads}}},
+    };
+    return out.dump();
+}
+
+}  // namespace tessera::cli

@@ -1,0 +1,77 @@
+#pragma once
+// The typed configuration of a run, read from TOML (toml++) with --set overrides. Defaults live
+// here, as default member values, and nowhere else. Unknown keys, wrong types and bad values are
+// InputErrors naming file:line:column (or the --set flag), the value, and what is accepted.
+//
+// Keys (see docs/config.md):
+//   [volume]            path | procedural = { dims, type }, type, dims, spacing, header_bytes, endian
+//   [transfer_function] file | points = [[x, r, g, b, a], ...] | color + opacity, unit_distance
+//   [camera]            position, look_at, up, fov_deg; [camera.orbit] frames, elevation_deg, axis
+//   [image]             width, height, background
+//   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
+//   [render]            step (voxels), termination_alpha
+//   [optimize]          empty_blocks, empty_space
+//   [runtime]           threads (0 = all cores of the rank)
+
+#include "composite/distribution.h"
+#include "render/camera.h"
+#include "render/math.h"
+#include "render/transfer_function.h"
+#include "render/volume.h"
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace tessera::cli {
+
+struct VolumeConfig {
+    std::string path;                         // a file; empty when procedural
+    bool procedural = false;
+    render::VolumeDesc desc;                  // dims/type/spacing after reading the file name or keys
+    std::int64_t header_bytes = 0;
+    bool big_endian = false;
+};
+
+struct Config {
+    std::string source;  // the config file's path
+
+    VolumeConfig volume;
+    render::TransferFunction transfer_function;
+    std::string transfer_function_file;  // as given, for the effective config
+
+    render::Camera camera;
+    std::optional<render::Orbit> orbit;
+
+    int width = 1920;
+    int height = 1080;
+    std::array<float, 3> background{0.0f, 0.0f, 0.0f};
+
+    render::Index3 block_size{64, 64, 64};
+    int tile_width = 128;
+    int tile_height = 128;
+    composite::Distribution distribution = composite::Distribution::Contiguous;
+
+    double step_voxels = 0.5;
+    double termination_alpha = 0.99;
+
+    bool empty_blocks = true;
+    bool empty_space = true;
+
+    int threads = 0;
+
+    // Ray step in world units: step_voxels times the smallest voxel spacing.
+    double step_world() const;
+};
+
+// Reads `path` and applies `overrides` ("section.key=value", each value in TOML syntax, e.g.
+// "decomposition.block_size=[64,64,64]" or "camera.fov_deg=45"). Relative file paths in the file
+// are resolved against the file's directory, those given with --set against the working
+// directory. Throws InputError for every problem, naming where it is.
+Config load_config(const std::string& path, const std::vector<std::string>& overrides);
+
+// The effective configuration as JSON text (every key, defaults included), for --stats.
+std::string to_json(const Config& config);
+
+}  // namespace tessera::cli

@@ -1,0 +1,21 @@
+#pragma once
+// Writes frames with OpenImageIO: PNG as 8-bit RGB over the background, EXR as float RGBA
+// (premultiplied, no background: alpha says where the volume is). The file is written under a
+// temporary name in the same directory and renamed, so a crash never leaves a partial file under
+// the final name. OIIO stays in this translation unit (its headers carry their own fmt).
+
+#include <array>
+#include <string>
+#include <vector>
+
+namespace tessera::cli {
+
+// Throws InputError naming `flag` unless `path` ends in .png or .exr and its directory exists.
+void check_output_path(const std::string& path, const std::string& flag);
+
+// `rgba`: width*height premultiplied RGBA floats, top row first. Throws std::runtime_error with
+// OIIO's message on failure.
+void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
+                 std::array<float, 3> background);
+
+}  // namespace tessera::cli

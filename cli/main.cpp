@@ -1,0 +1,100 @@
+// The tessera command line. Exit codes: 0 success, 2 input error (config, flags, files), 1 any
+// other failure. With several MPI ranks, a failure on any rank logs the message (rank named) and
+// ends the whole job with MPI_Abort, so no peer is left waiting.
+
+#include "cli/logging.h"
+#include "cli/render_command.h"
+#include "composite/mpi_transport.h"
+#include "runtime/check.h"
+#include "runtime/input_error.h"
+#include "runtime/log.h"
+
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <thread>
+
+namespace {
+
+void abort_hook() {
+    if (tessera::composite::MpiSession::is_active()) tessera::composite::MpiSession::abort(1);
+}
+
+// Ends the job after an error on this rank. With one rank, returns the exit code; with several,
+// aborts every rank. `everywhere`: every rank hit the same error (e.g. the config): then rank 0
+// reports it and the others give it a moment to do so before aborting.
+int fail(tessera::composite::MpiSession& session, int code, const std::string& message,
+         bool everywhere) {
+    const bool quiet = everywhere && session.world_rank() != 0;
+    if (!quiet) {
+        tessera::logger("cli")->error("{}", message);
+        tessera::logger("cli")->flush();
+        std::fprintf(stderr, "tessera: rank %d: %s\n", session.world_rank(), message.c_str());
+        std::fflush(stderr);
+    }
+    if (session.world_size() == 1) return code;
+    if (quiet) std::this_thread::sleep_for(std::chrono::seconds(2));
+    tessera::composite::MpiSession::abort(code);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
+    app.require_subcommand(1);
+    std::string log_level = "info";
+    app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
+        ->capture_default_str();
+
+    tessera::cli::RenderOptions render;
+    CLI::App* render_cmd = app.add_subcommand("render", "Render one frame (or an orbit) of a volume");
+    render_cmd->add_option("config", render.config, "TOML config file (see configs/ and docs/config.md)")
+        ->required();
+    render_cmd->add_option("-o,--output", render.output,
+                           "Output image: .png (8-bit RGB over the background) or .exr (float RGBA); "
+                           "a name with %d (e.g. frame_%04d.png) writes every frame of an orbit");
+    render_cmd->add_option("--set", render.sets,
+                           "Override a config key: section.key=value, value in TOML syntax "
+                           "(e.g. --set decomposition.block_size=[64,64,64] --set image.width=800)");
+    render_cmd->add_option("--stats", render.stats, "Write per-frame and per-rank statistics as JSON");
+    render_cmd->add_option("--orbit", render.orbit_frames,
+                           "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
+        ->check(CLI::Range(1, 1000000));
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::CallForHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::CallForAllHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::ParseError& e) {
+        app.exit(e);
+        return 2;
+    }
+
+    tessera::set_abort_hook(abort_hook);
+    tessera::composite::MpiSession session(&argc, &argv);
+    try {
+        tessera::cli::setup_logging(session.world_rank(), log_level);
+    } catch (const tessera::InputError& e) {
+        return fail(session, 2, e.what(), true);
+    }
+    bool setup_done = false;
+    try {
+        if (*render_cmd) {
+            tessera::cli::run_render(render, session);
+        }
+        setup_done = true;
+    } catch (const tessera::InputError& e) {
+        // Config errors are the same on every rank; file errors may be on one rank only.
+        const std::string what = e.what();
+        const bool everywhere = what.find(render.config) == 0 || what.find("--set") == 0 ||
+                                what.find("-o ") == 0 || what.find("--stats") == 0;
+        return fail(session, 2, what, everywhere);
+    } catch (const std::exception& e) {
+        return fail(session, 1, e.what(), false);
+    }
+    (void)setup_done;
+    return 0;
+}

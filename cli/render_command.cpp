@@ -1,0 +1,204 @@
+#include "cli/render_command.h"
+
+#include "cli/config.h"
+#include "cli/image_output.h"
+#include "composite/frame_renderer.h"
+#include "render/procedural_volume.h"
+#include "render/raw_volume.h"
+#include "runtime/input_error.h"
+#include "runtime/log.h"
+
+#include <nlohmann/json.hpp>
+#include <sched.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+namespace tessera::cli {
+namespace {
+
+int cores_of_this_rank() {
+    cpu_set_t set;
+    if (sched_getaffinity(0, sizeof(set), &set) == 0) return std::max(1, CPU_COUNT(&set));
+    return std::max(1u, std::thread::hardware_concurrency());
+}
+
+std::unique_ptr<render::VolumeSource> open_volume(const Config& c) {
+    if (c.volume.procedural) return std::make_unique<render::ProceduralVolume>(c.volume.desc);
+    return std::make_unique<render::RawVolume>(c.volume.path, c.volume.desc, c.volume.header_bytes,
+                                               c.volume.big_endian);
+}
+
+// Frame f's output path: printf-style numbering when the name holds a '%' (frame_%04d.png).
+std::string frame_path(const std::string& pattern, int frame) {
+    if (pattern.find('%') == std::string::npos) return pattern;
+    std::vector<char> buffer(pattern.size() + 32);
+    std::snprintf(buffer.data(), buffer.size(), pattern.c_str(), frame);
+    return buffer.data();
+}
+
+// Loads this rank's blocks in parallel on the scheduler.
+std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& source,
+                                                 const render::BlockLayout& layout,
+                                                 const std::vector<std::int32_t>& owners, int rank,
+                                                 runtime::Scheduler& scheduler) {
+    std::vector<std::int32_t> mine;
+    for (std::int32_t id = 0; id < layout.num_blocks(); ++id) {
+        if (owners[static_cast<size_t>(id)] == rank) mine.push_back(id);
+    }
+    std::vector<render::BlockData> blocks(mine.size());
+    runtime::TaskGroup group;
+    for (size_t i = 0; i < mine.size(); ++i) {
+        runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, mine[i], 0, false};
+        scheduler.spawn(group, info, [&, i] { blocks[i] = source.load_block(layout.extent(mine[i])); });
+    }
+    group.wait();
+    return blocks;
+}
+
+void check_output_path_json(const std::string& path) {
+    std::filesystem::path dir = std::filesystem::path(path).parent_path();
+    if (!dir.empty() && !std::filesystem::is_directory(dir)) {
+        throw InputError("--stats " + path + ": directory " + dir.string() + " does not exist");
+    }
+}
+
+struct RankTotals {
+    double load_seconds = 0;
+    double wait_seconds = 0;
+    std::int64_t bytes_sent = 0, bytes_received = 0, messages_sent = 0, messages_received = 0;
+    std::int64_t blocks = 0;
+};
+
+}  // namespace
+
+void run_render(const RenderOptions& options, composite::MpiSession& session) {
+    auto log = logger("cli");
+    const int rank = session.world_rank();
+    const int num_ranks = session.world_size();
+    Config config = load_config(options.config, options.sets);
+    if (options.orbit_frames > 0) {
+        if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
+        config.orbit->frames = options.orbit_frames;
+    }
+    if (!options.output.empty()) check_output_path(options.output, "-o");
+    if (!options.stats.empty()) check_output_path_json(options.stats);
+
+    const int threads = config.threads > 0 ? config.threads : cores_of_this_rank();
+    auto source = open_volume(config);
+    render::BlockLayout layout(config.volume.desc, config.block_size, "decomposition.block_size");
+    std::vector<std::int32_t> owners = composite::assign_blocks(layout, num_ranks, config.distribution);
+    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank", source->name(),
+              layout.num_blocks(), config.block_size[0], config.block_size[1], config.block_size[2],
+              num_ranks, composite::to_string(config.distribution), threads);
+    log->debug("effective config: {}", to_json(config));
+
+    runtime::Scheduler scheduler({threads, true});
+    const auto load_start = std::chrono::steady_clock::now();
+    std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
+    RankTotals totals;
+    totals.blocks = static_cast<std::int64_t>(blocks.size());
+    totals.load_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
+
+    render::EmbreeDevice device;
+    composite::MpiTransport transport;
+    composite::FrameRenderer renderer(layout, owners, std::move(blocks), transport, scheduler, device);
+
+    composite::FrameSettings settings;
+    settings.width = config.width;
+    settings.height = config.height;
+    settings.tile_width = config.tile_width;
+    settings.tile_height = config.tile_height;
+    settings.transfer_function = config.transfer_function;
+    settings.step_world = config.step_world();
+    settings.termination_alpha = static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
+    settings.skip_empty_blocks = config.empty_blocks;
+    settings.skip_empty_space = config.empty_space;
+    const int frames = config.orbit ? config.orbit->frames : 1;
+    const int empty_blocks = renderer.num_empty_blocks(settings);
+
+    std::vector<composite::FrameStats> stats;
+    const auto run_start = std::chrono::steady_clock::now();
+    for (int f = 0; f < frames; ++f) {
+        settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
+        composite::FrameResult result = renderer.render_frame(f, settings);
+        stats.push_back(result.stats);
+        if (rank == 0) {
+            log->info("frame {}/{}: {:.3f} s, {} samples, {} render tasks", f + 1, frames,
+                      result.stats.seconds, result.stats.samples, result.stats.render_tasks);
+            if (!options.output.empty() && (f == 0 || options.output.find('%') != std::string::npos)) {
+                write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
+                            config.background);
+            }
+        }
+    }
+    const double run_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+    composite::TransportStats ts = transport.stats();
+    totals.bytes_sent = ts.bytes_sent;
+    totals.bytes_received = ts.bytes_received;
+    totals.messages_sent = ts.messages_sent;
+    totals.messages_received = ts.messages_received;
+    // Worker time not spent in tasks during the frames: waiting for packets or for work.
+    double busy = 0, frame_seconds = 0;
+    for (const runtime::TraceEvent& e : scheduler.take_trace()) {
+        if (e.info.frame >= 0) busy += double(e.end_ns - e.start_ns) * 1e-9;
+    }
+    for (const composite::FrameStats& s : stats) frame_seconds += s.seconds;
+    totals.wait_seconds = std::max(0.0, threads * frame_seconds - busy);
+
+    // Statistics: per-frame sums/maxima over ranks and per-rank totals, gathered after the frames.
+    std::vector<std::byte> mine(sizeof(RankTotals) + stats.size() * sizeof(composite::FrameStats));
+    std::memcpy(mine.data(), &totals, sizeof(RankTotals));
+    std::memcpy(mine.data() + sizeof(RankTotals), stats.data(), stats.size() * sizeof(composite::FrameStats));
+    std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
+    if (rank != 0 || options.stats.empty()) return;
+
+    using nlohmann::json;
+    json frames_json = json::array();
+    for (int f = 0; f < frames; ++f) {
+        json frame = {{"index", f}, {"seconds", 0.0}, {"samples", 0}, {"render_tasks", 0},
+                      {"composite_steps", 0}, {"tiles", stats[size_t(f)].tiles},
+                      {"visible_pairs", stats[size_t(f)].visible_pairs}};
+        for (const auto& bytes : all) {
+            composite::FrameStats s;
+            std::memcpy(&s, bytes.data() + sizeof(RankTotals) + size_t(f) * sizeof(s), sizeof(s));
+            frame["seconds"] = std::max(frame["seconds"].get<double>(), s.seconds);
+            frame["samples"] = frame["samples"].get<std::int64_t>() + s.samples;
+            frame["render_tasks"] = frame["render_tasks"].get<std::int64_t>() + s.render_tasks;
+            frame["composite_steps"] = frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
+        }
+        frames_json.push_back(frame);
+    }
+    json ranks_json = json::array();
+    for (size_t r = 0; r < all.size(); ++r) {
+        RankTotals t;
+        std::memcpy(&t, all[r].data(), sizeof(t));
+        ranks_json.push_back({{"rank", r}, {"blocks", t.blocks}, {"load_seconds", t.load_seconds},
+                              {"bytes_sent", t.bytes_sent}, {"bytes_received", t.bytes_received},
+                              {"packets_sent", t.messages_sent}, {"packets_received", t.messages_received},
+                              {"wait_seconds", t.wait_seconds}});
+    }
+    json doc = {
+        {"frames", frames_json},
+        {"blocks", {{"total", layout.num_blocks()}, {"empty", empty_blocks}}},
+        {"run", {{"ranks", num_ranks}, {"threads_per_rank", threads}, {"seconds", run_seconds}}},
+        {"ranks", ranks_json},
+        {"config", json::parse(to_json(config))},
+    };
+    const std::filesystem::path final_path(options.stats);
+    const std::string temp = options.stats + ".tmp" + std::to_string(::getpid());
+    {
+        std::ofstream out(temp);
+        out << doc.dump(2) << "\n";
+        if (!out) throw std::runtime_error("writing " + temp + " failed");
+    }
+    std::filesystem::rename(temp, final_path);
+}
+
+}  // namespace tessera::cli

@@ -1,0 +1,14 @@
+add_library(tessera_composite STATIC
+  blend.cpp
+  distribution.cpp
+  frame_renderer.cpp
+  in_process_transport.cpp
+  message.cpp
+  plan.cpp
+  visibility.cpp
+)
+target_link_libraries(tessera_composite PUBLIC tessera_render tessera_runtime PRIVATE tessera_warnings)
+
+# The MPI transport is its own library so that unit tests (in-process transport) need no MPI.
+add_library(tessera_mpi STATIC mpi_transport.cpp)
+target_link_libraries(tessera_mpi PUBLIC tessera_composite MPI::MPI_CXX PRIVATE tessera_warnings)

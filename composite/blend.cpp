@@ -1,0 +1,55 @@
+#include "composite/blend.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+namespace tessera::composite {
+
+using render::PartialImage;
+using render::Rect;
+
+void blend_under_span(float* front, const float* back, std::int64_t count) {
+    for (std::int64_t i = 0; i < count; ++i) {
+        const float t = 1.0f - front[4 * i + 3];
+        front[4 * i + 0] += t * back[4 * i + 0];
+        front[4 * i + 1] += t * back[4 * i + 1];
+        front[4 * i + 2] += t * back[4 * i + 2];
+        front[4 * i + 3] += t * back[4 * i + 3];
+    }
+}
+
+std::int64_t blend_under(PartialImage& front, const PartialImage& back) {
+    if (back.rect.empty()) return 0;
+    const Rect u = render::unite(front.rect, back.rect);
+    if (!(u == front.rect)) {
+        PartialImage grown(u);
+        if (!front.rect.empty()) {
+            const size_t row_floats = static_cast<size_t>(front.rect.width()) * 4;
+            for (int y = front.rect.y0; y < front.rect.y1; ++y) {
+                std::memcpy(grown.row(y) + (front.rect.x0 - u.x0) * 4, front.row(y),
+                            row_floats * sizeof(float));
+            }
+        }
+        front = std::move(grown);
+    }
+    const Rect b = back.rect;
+    for (int y = b.y0; y < b.y1; ++y) {
+        blend_under_span(front.row(y) + (b.x0 - front.rect.x0) * 4, back.row(y), b.width());
+    }
+    return b.area();
+}
+
+void over_background_rgb8(const float* rgba, std::int64_t count, std::array<float, 3> background,
+                          std::uint8_t* rgb) {
+    for (std::int64_t i = 0; i < count; ++i) {
+        const float t = 1.0f - rgba[4 * i + 3];
+        for (int c = 0; c < 3; ++c) {
+            float v = rgba[4 * i + c] + t * background[static_cast<size_t>(c)];
+            v = std::clamp(v, 0.0f, 1.0f);
+            rgb[3 * i + c] = static_cast<std::uint8_t>(std::lround(v * 255.0f));
+        }
+    }
+}
+
+}  // namespace tessera::composite

@@ -1,0 +1,26 @@
+#pragma once
+// Blend kernels for premultiplied RGBA partial images. "Under": the accumulated (front) image
+// keeps its colour and the back image shows through its remaining transparency,
+//   front = front + (1 - front.alpha) * back,
+// which is the over operator with the arguments in depth order. Pure functions.
+
+#include "render/partial_image.h"
+
+#include <array>
+#include <cstdint>
+
+namespace tessera::composite {
+
+// Blends `back` under `front`. front's rect grows to the union of both rects (pixels covered by
+// neither are transparent). Returns the number of pixels blended.
+std::int64_t blend_under(render::PartialImage& front, const render::PartialImage& back);
+
+// The scalar kernel over `count` RGBA pixels: front[i] = front[i] + (1 - front[i].a) * back[i].
+void blend_under_span(float* front, const float* back, std::int64_t count);
+
+// Composites the premultiplied frame over an opaque background colour and quantizes to 8-bit
+// RGB (round to nearest): out = round(255 * clamp(c + (1 - a) * background)).
+void over_background_rgb8(const float* rgba, std::int64_t count, std::array<float, 3> background,
+                          std::uint8_t* rgb);
+
+}  // namespace tessera::composite

@@ -1,0 +1,52 @@
+#include "composite/distribution.h"
+
+#include "runtime/check.h"
+
+#include <algorithm>
+
+namespace tessera::composite {
+namespace {
+
+std::uint64_t morton(render::Index3 c) {
+    std::uint64_t code = 0;
+    for (int bit = 0; bit < 21; ++bit) {
+        for (int a = 0; a < 3; ++a) {
+            code |= ((static_cast<std::uint64_t>(c[a]) >> bit) & 1u) << (3 * bit + a);
+        }
+    }
+    return code;
+}
+
+}  // namespace
+
+std::string_view to_string(Distribution d) {
+    return d == Distribution::Contiguous ? "contiguous" : "round-robin";
+}
+
+std::optional<Distribution> parse_distribution(std::string_view name) {
+    if (name == "contiguous") return Distribution::Contiguous;
+    if (name == "round-robin") return Distribution::RoundRobin;
+    return std::nullopt;
+}
+
+std::vector<std::int32_t> assign_blocks(const render::BlockLayout& layout, int num_ranks,
+                                        Distribution distribution) {
+    TESSERA_CHECK(num_ranks >= 1, "num_ranks = {}", num_ranks);
+    const std::int32_t n = layout.num_blocks();
+    std::vector<std::int32_t> owner(static_cast<size_t>(n));
+    if (distribution == Distribution::RoundRobin) {
+        for (std::int32_t id = 0; id < n; ++id) owner[static_cast<size_t>(id)] = id % num_ranks;
+        return owner;
+    }
+    std::vector<std::pair<std::uint64_t, std::int32_t>> curve;
+    curve.reserve(static_cast<size_t>(n));
+    for (std::int32_t id = 0; id < n; ++id) curve.emplace_back(morton(layout.extent(id).coord), id);
+    std::sort(curve.begin(), curve.end());
+    for (std::int64_t i = 0; i < n; ++i) {
+        owner[static_cast<size_t>(curve[static_cast<size_t>(i)].second)] =
+            static_cast<std::int32_t>(i * num_ranks / n);
+    }
+    return owner;
+}
+
+}  // namespace tessera::composite

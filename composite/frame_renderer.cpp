@@ -1,0 +1,434 @@
+#include "composite/frame_renderer.h"
+
+#include "composite/blend.h"
+#include "composite/plan.h"
+#include "composite/visibility.h"
+#include "render/block_renderer.h"
+#include "runtime/check.h"
+#include "runtime/log.h"
+
+#include <chrono>
+#include <condition_variable>
+#include <cstring>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace tessera::composite {
+
+using render::PartialImage;
+using render::Rect;
+using runtime::TaskInfo;
+using runtime::TaskKind;
+
+namespace {
+std::int64_t node_key(int tile, int position) {
+    return (static_cast<std::int64_t>(tile) << 32) | static_cast<std::uint32_t>(position);
+}
+}  // namespace
+
+struct FrameRenderer::LocalBlock {
+    render::BlockData data;
+    std::mutex accel_mutex;
+    std::unique_ptr<render::BlockAccel> accel;  // guarded by accel_mutex; null until first use
+};
+
+struct FrameRenderer::Node {
+    bool planned = false;
+    bool have_own = false;
+    bool busy = false;  // a composite task owns `acc`
+    bool done = false;
+    int num_receives = 0;
+    int next_step = 1;
+    int parent = -1;
+    int parent_step = 0;
+    PartialImage acc;
+    std::map<int, PartialImage> held;  // steps that arrived before they could be applied
+};
+
+struct FrameRenderer::FrameState {
+    int frame = 0;
+    std::mutex mutex;
+    std::condition_variable cv;
+    runtime::TaskGroup group;
+    // Everything below is guarded by `mutex`, except the read-only plan after `planned` is set
+    // and the pixels of `rgba`, which assemble tasks write in disjoint tiles.
+    bool planned = false;
+    FrameSettings settings;
+    std::unique_ptr<render::CameraView> view;
+    std::vector<Rect> tiles;
+    std::vector<std::vector<std::int32_t>> orders;
+    std::vector<Rect> footprints;
+    std::unordered_map<std::int64_t, Node> nodes;
+    std::vector<Message> early_tiles;
+    std::int64_t nodes_left = 0;
+    std::int64_t tiles_left = 0;
+    std::vector<float> rgba;
+    std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
+};
+
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             std::vector<render::BlockData> local_blocks, Transport& transport,
+                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                             int output_rank)
+    : layout_(std::move(layout)),
+      owners_(std::move(owners)),
+      transport_(transport),
+      scheduler_(scheduler),
+      device_(device),
+      output_rank_(output_rank) {
+    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
+                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    // Exchange value ranges: (id, min, max) triples of the local blocks.
+    std::vector<std::byte> mine;
+    for (render::BlockData& block : local_blocks) {
+        TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
+                      "block {} handed to rank {} but owned by {}", block.extent.id,
+                      transport_.rank(), owners_[static_cast<size_t>(block.extent.id)]);
+        struct {
+            std::int32_t id;
+            float min, max;
+        } entry{block.extent.id, block.range.min, block.range.max};
+        const auto* p = reinterpret_cast<const std::byte*>(&entry);
+        mine.insert(mine.end(), p, p + sizeof(entry));
+        auto local = std::make_unique<LocalBlock>();
+        local->data = std::move(block);
+        local_.emplace(local->data.extent.id, std::move(local));
+    }
+    ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
+    std::vector<int> seen(static_cast<size_t>(layout_.num_blocks()), 0);
+    for (const std::vector<std::byte>& bytes : transport_.all_gather(mine)) {
+        for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
+            std::int32_t id;
+            float range[2];
+            std::memcpy(&id, bytes.data() + off, 4);
+            std::memcpy(range, bytes.data() + off + 4, 8);
+            TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "bad block id {}", id);
+            ranges_[static_cast<size_t>(id)] = {range[0], range[1]};
+            ++seen[static_cast<size_t>(id)];
+        }
+    }
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id,
+                      seen[static_cast<size_t>(id)]);
+    }
+    transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
+}
+
+FrameRenderer::~FrameRenderer() = default;
+
+int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
+    render::TransferLut lut(settings.transfer_function, settings.step_world);
+    int empty = 0;
+    for (const render::ValueRange& r : ranges_) empty += lut.is_transparent(r.min, r.max);
+    return empty;
+}
+
+std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame) {
+    std::lock_guard lock(frames_mutex_);
+    if (frame < finished_below_) return nullptr;
+    auto& slot = frames_[frame];
+    if (!slot) {
+        slot = std::make_shared<FrameState>();
+        slot->frame = frame;
+    }
+    return slot;
+}
+
+void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
+    const render::TransferFunction& tf = settings.transfer_function;
+    auto same_tf = [&] {
+        if (lut_step_ != settings.step_world || lut_tf_.unit_distance != tf.unit_distance ||
+            lut_tf_.color.size() != tf.color.size() || lut_tf_.opacity.size() != tf.opacity.size())
+            return false;
+        for (size_t i = 0; i < tf.color.size(); ++i) {
+            const auto &a = lut_tf_.color[i], &b = tf.color[i];
+            if (a.x != b.x || a.r != b.r || a.g != b.g || a.b != b.b) return false;
+        }
+        for (size_t i = 0; i < tf.opacity.size(); ++i) {
+            if (lut_tf_.opacity[i].x != tf.opacity[i].x ||
+                lut_tf_.opacity[i].alpha != tf.opacity[i].alpha)
+                return false;
+        }
+        return true;
+    };
+    if (same_tf()) return;
+    lut_ = render::TransferLut(tf, settings.step_world);
+    lut_tf_ = tf;
+    lut_step_ = settings.step_world;
+    for (auto& [id, block] : local_) {
+        std::lock_guard lock(block->accel_mutex);
+        block->accel.reset();  // rebuilt on first use with the new classification
+    }
+}
+
+void FrameRenderer::plan_frame(FrameState& s) {
+    const FrameSettings& fs = s.settings;
+    s.view = std::make_unique<render::CameraView>(fs.camera, fs.width, fs.height);
+    s.tiles = make_tiles(fs.width, fs.height, fs.tile_width, fs.tile_height);
+    std::vector<std::int32_t> candidates;
+    s.footprints.assign(static_cast<size_t>(layout_.num_blocks()), Rect{});
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+        if (fs.skip_empty_blocks && lut_.is_transparent(r.min, r.max)) continue;
+        s.footprints[static_cast<size_t>(id)] = s.view->footprint(layout_.extent(id).world);
+        candidates.push_back(id);
+    }
+    s.orders = visibility_orders(layout_, s.footprints, candidates, s.tiles, fs.tile_width,
+                                 fs.tile_height, fs.camera.position);
+    const int rank = transport_.rank();
+    for (size_t t = 0; t < s.tiles.size(); ++t) {
+        const auto& order = s.orders[t];
+        const int n = static_cast<int>(order.size());
+        if (n == 0) continue;
+        if (rank == output_rank_) ++s.tiles_left;
+        for (int p = 0; p < n; ++p) {
+            if (owners_[static_cast<size_t>(order[static_cast<size_t>(p)])] != rank) continue;
+            const PlanNode plan = plan_node(n, p);
+            Node& node = s.nodes[node_key(static_cast<int>(t), p)];
+            node.planned = true;
+            node.num_receives = plan.num_receives;
+            node.parent = plan.parent;
+            node.parent_step = plan.parent_step;
+            ++s.nodes_left;
+        }
+    }
+    if (rank == output_rank_) {
+        s.rgba.assign(static_cast<size_t>(fs.width) * static_cast<size_t>(fs.height) * 4, 0.0f);
+    }
+    s.planned = true;
+}
+
+FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings) {
+    const auto start = std::chrono::steady_clock::now();
+    prepare_blocks(settings);
+    std::shared_ptr<FrameState> state = frame_state(frame);
+    TESSERA_CHECK(state != nullptr, "frame {} rendered twice", frame);
+    std::vector<std::pair<std::int64_t, std::int32_t>> renders;  // (node key, block)
+    std::vector<Message> early_tiles;
+    {
+        std::lock_guard lock(state->mutex);
+        state->settings = settings;
+        plan_frame(*state);
+        for (size_t t = 0; t < state->tiles.size(); ++t) {
+            const auto& order = state->orders[t];
+            for (size_t p = 0; p < order.size(); ++p) {
+                if (owners_[static_cast<size_t>(order[p])] == transport_.rank()) {
+                    renders.emplace_back(node_key(static_cast<int>(t), static_cast<int>(p)), order[p]);
+                }
+            }
+        }
+        early_tiles.swap(state->early_tiles);
+    }
+    for (const auto& [key, block] : renders) {
+        spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block);
+    }
+    for (Message& m : early_tiles) add_tile(*state, std::move(m));
+
+    {
+        std::unique_lock lock(state->mutex);
+        while (!(state->nodes_left == 0 && state->tiles_left == 0)) {
+            if (state->group.has_failed()) break;
+            if (transport_.job_failed()) {
+                state->group.fail(std::make_exception_ptr(
+                    std::runtime_error("the job failed on another rank")));
+                break;
+            }
+            state->cv.wait_for(lock, std::chrono::milliseconds(50));
+        }
+    }
+    auto erase = [&] {
+        std::lock_guard lock(frames_mutex_);
+        frames_.erase(frame);
+        finished_below_ = frame + 1;
+    };
+    try {
+        state->group.wait();
+    } catch (...) {
+        erase();
+        throw;
+    }
+    erase();
+
+    FrameResult result;
+    result.rgba = std::move(state->rgba);
+    FrameStats& st = result.stats;
+    st.samples = state->samples.load();
+    st.render_tasks = state->render_tasks.load();
+    st.composite_steps = state->composite_steps.load();
+    for (const auto& order : state->orders) {
+        st.tiles += !order.empty();
+        st.visible_pairs += static_cast<std::int64_t>(order.size());
+    }
+    st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+}
+
+void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std::int32_t block) {
+    FrameState* s = &state;
+    LocalBlock* local = local_.at(block).get();
+    const render::Index3 camera = camera_block(layout_, s->settings.camera.position);
+    TaskInfo info{TaskKind::Render, s->frame, tile, block,
+                  manhattan_distance(layout_, camera, block), true};
+    scheduler_.spawn(s->group, info, [this, s, local, tile, position] {
+        const FrameSettings& fs = s->settings;
+        const render::BlockAccel* accel = nullptr;
+        if (fs.skip_empty_space) {
+            std::lock_guard lock(local->accel_mutex);
+            if (!local->accel) {
+                local->accel = std::make_unique<render::BlockAccel>(device_, local->data, lut_);
+            }
+            accel = local->accel.get();
+        }
+        const Rect rect = render::intersect(s->footprints[static_cast<size_t>(local->data.extent.id)],
+                                            s->tiles[static_cast<size_t>(tile)]);
+        render::MarchStats stats;
+        render::MarchParams params{fs.step_world, fs.termination_alpha};
+        PartialImage image = render::march_block(local->data, accel, *s->view, rect, lut_, params, stats);
+        s->samples += stats.samples;
+        ++s->render_tasks;
+        add_own_image(*s, tile, position, std::move(image));
+    });
+}
+
+void FrameRenderer::add_own_image(FrameState& s, int tile, int position, PartialImage&& image) {
+    std::lock_guard lock(s.mutex);
+    const std::int64_t key = node_key(tile, position);
+    Node& node = s.nodes.at(key);
+    TESSERA_CHECK(!node.have_own, "tile {} position {} rendered twice", tile, position);
+    node.acc = std::move(image);
+    node.have_own = true;
+    maybe_schedule(s, key, node);
+}
+
+void FrameRenderer::add_step(FrameState& s, Message&& m) {
+    std::lock_guard lock(s.mutex);
+    const std::int64_t key = node_key(m.tile, m.position);
+    Node& node = s.nodes[key];  // may precede planning: then only `held` is filled
+    if (node.planned) {
+        TESSERA_CHECK(m.step >= node.next_step && m.step <= node.num_receives,
+                      "frame {} tile {} position {}: step {} from rank {} outside [{}, {}]",
+                      m.frame, m.tile, m.position, m.step, m.source_rank, node.next_step,
+                      node.num_receives);
+    }
+    TESSERA_CHECK(node.held.count(m.step) == 0, "frame {} tile {} position {}: step {} twice",
+                  m.frame, m.tile, m.position, m.step);
+    node.held.emplace(m.step, std::move(m.image));
+    maybe_schedule(s, key, node);
+}
+
+void FrameRenderer::maybe_schedule(FrameState& s, std::int64_t key, Node& node) {
+    if (!node.planned || !node.have_own || node.busy || node.done) return;
+    if (node.next_step <= node.num_receives && node.held.count(node.next_step) == 0) return;
+    node.busy = true;
+    const int tile = static_cast<int>(key >> 32);
+    TaskInfo info{TaskKind::Composite, s.frame, tile, -1, 0, false};
+    scheduler_.spawn(s.group, info, [this, &s, key] { run_composite(s, key); });
+}
+
+void FrameRenderer::run_composite(FrameState& s, std::int64_t key) {
+    const int tile = static_cast<int>(key >> 32);
+    const int position = static_cast<int>(key & 0xffffffff);
+    std::unique_lock lock(s.mutex);
+    Node& node = s.nodes.at(key);  // unordered_map references stay valid across inserts
+    // Apply every step that is ready, in step order; `acc` is ours while `busy` is set.
+    while (node.next_step <= node.num_receives) {
+        auto it = node.held.find(node.next_step);
+        if (it == node.held.end()) {
+            node.busy = false;
+            return;
+        }
+        PartialImage back = std::move(it->second);
+        node.held.erase(it);
+        lock.unlock();
+        blend_under(node.acc, back);
+        ++s.composite_steps;
+        lock.lock();
+        ++node.next_step;
+    }
+    node.done = true;
+    node.busy = false;
+    PartialImage result = std::move(node.acc);
+    lock.unlock();
+    finish_node(s, tile, position, std::move(result));
+}
+
+void FrameRenderer::finish_node(FrameState& s, int tile, int position, PartialImage&& image) {
+    int parent = -1, parent_step = 0;
+    {
+        std::lock_guard lock(s.mutex);
+        const Node& node = s.nodes.at(node_key(tile, position));
+        parent = node.parent;
+        parent_step = node.parent_step;
+    }
+    Message m;
+    m.frame = s.frame;
+    m.tile = tile;
+    m.source_rank = transport_.rank();
+    m.image = std::move(image);
+    int dest;
+    if (parent < 0) {
+        m.kind = MessageKind::Tile;
+        dest = output_rank_;
+    } else {
+        m.kind = MessageKind::Composite;
+        m.position = parent;
+        m.step = parent_step;
+        dest = owners_[static_cast<size_t>(s.orders[static_cast<size_t>(tile)][static_cast<size_t>(parent)])];
+    }
+    if (dest == transport_.rank()) {
+        if (m.kind == MessageKind::Tile) {
+            add_tile(s, std::move(m));
+        } else {
+            add_step(s, std::move(m));
+        }
+    } else {
+        transport_.send(dest, std::move(m));
+    }
+    std::lock_guard lock(s.mutex);
+    --s.nodes_left;
+    s.cv.notify_all();
+}
+
+void FrameRenderer::add_tile(FrameState& s, Message&& m) {
+    {
+        std::lock_guard lock(s.mutex);
+        TESSERA_CHECK(transport_.rank() == output_rank_, "tile {} sent to rank {}", m.tile,
+                      transport_.rank());
+        if (!s.planned) {
+            s.early_tiles.push_back(std::move(m));
+            return;
+        }
+    }
+    TaskInfo info{TaskKind::Assemble, s.frame, m.tile, -1, 0, false};
+    auto message = std::make_shared<Message>(std::move(m));
+    scheduler_.spawn(s.group, info, [&s, message] {
+        const Rect tile = s.tiles.at(static_cast<size_t>(message->tile));
+        const PartialImage& image = message->image;
+        TESSERA_CHECK(render::contains(tile, image.rect), "tile {} image {} outside {}",
+                      message->tile, image.rect, tile);
+        const int width = s.settings.width;
+        for (int y = image.rect.y0; y < image.rect.y1; ++y) {
+            std::memcpy(s.rgba.data() + (static_cast<size_t>(y) * width + image.rect.x0) * 4,
+                        image.row(y), static_cast<size_t>(image.rect.width()) * 4 * sizeof(float));
+        }
+        std::lock_guard lock(s.mutex);
+        --s.tiles_left;
+        s.cv.notify_all();
+    });
+}
+
+void FrameRenderer::on_message(Message&& m) {
+    std::shared_ptr<FrameState> state = frame_state(m.frame);
+    if (!state) {
+        logger("composite")->warn("rank {}: dropped a message for finished frame {} from rank {}",
+                                  transport_.rank(), m.frame, m.source_rank);
+        return;
+    }
+    if (m.kind == MessageKind::Tile) {
+        add_tile(*state, std::move(m));
+    } else {
+        add_step(*state, std::move(m));
+    }
+}
+
+}  // namespace tessera::composite

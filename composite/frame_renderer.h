@@ -1,0 +1,125 @@
+#pragma once
+// One rank's part of a frame: the task graph of render and composite tasks over all tiles, with
+// no barrier anywhere. For each tile every rank derives, on its own, the visible non-empty blocks,
+// their front-to-back order and the binary compositing plan (visibility.h, plan.h). For each of
+// its blocks in each tile it runs a render task (priority: Manhattan distance to the camera), and
+// a composite node that blends the steps it receives, in step order, under its own image, then
+// sends the result on (sender-initiated): to the parent position's rank, or, at position 0, as a
+// finished tile to the output rank, which assembles the frame.
+//
+// Messages may arrive before this rank has started the frame: they are kept by (frame, tile,
+// position, step) and applied in step order, so results are bit-identical run to run whatever the
+// arrival order (see docs/compositing.md for why steps are held, not folded out of order).
+//
+// Threading: render_frame() is called by one application thread per rank (not a worker of the
+// scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
+// thread.
+
+#include "composite/transport.h"
+#include "render/block.h"
+#include "render/block_layout.h"
+#include "render/camera.h"
+#include "render/embree_block_accel.h"
+#include "render/transfer_function.h"
+#include "runtime/scheduler.h"
+
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+namespace tessera::composite {
+
+struct FrameSettings {
+    render::Camera camera;
+    int width = 1920;
+    int height = 1080;
+    int tile_width = 128;
+    int tile_height = 128;
+    render::TransferFunction transfer_function;
+    double step_world = 1.0;
+    float termination_alpha = 1.0f;
+    bool skip_empty_blocks = true;   // TF-aware empty-block skipping
+    bool skip_empty_space = true;    // Embree hull skipping inside blocks
+};
+
+struct FrameStats {
+    double seconds = 0;               // wall time of render_frame on this rank
+    std::int64_t samples = 0;         // trilinear samples taken on this rank
+    std::int64_t render_tasks = 0;    // render tasks run on this rank
+    std::int64_t composite_steps = 0; // blends of a received image performed on this rank
+    std::int64_t tiles = 0;           // tiles with at least one visible block (whole frame)
+    std::int64_t visible_pairs = 0;   // (tile, block) pairs in all visibility orders
+};
+
+struct FrameResult {
+    // On the output rank: the premultiplied RGBA frame (width*height*4, row-major, top row first),
+    // without background. Empty on other ranks.
+    std::vector<float> rgba;
+    FrameStats stats;
+};
+
+class FrameRenderer {
+public:
+    // `owners[id]` is the rank of block `id`; `local_blocks` are this rank's blocks (ghosts
+    // included). Collective over the transport: exchanges every block's value range so each rank
+    // knows which blocks are empty under any transfer function. The transport, scheduler and
+    // device must outlive the renderer.
+    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                  std::vector<render::BlockData> local_blocks, Transport& transport,
+                  runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                  int output_rank = 0);
+    ~FrameRenderer();
+    FrameRenderer(const FrameRenderer&) = delete;
+    FrameRenderer& operator=(const FrameRenderer&) = delete;
+
+    // Renders frame number `frame` (strictly increasing from call to call; the same on all ranks)
+    // and returns when this rank's part is done. Throws the first exception of this rank's tasks,
+    // or std::runtime_error when another rank failed the job. Not reentrant.
+    FrameResult render_frame(int frame, const FrameSettings& settings);
+
+    const render::BlockLayout& layout() const { return layout_; }
+    const std::vector<std::int32_t>& owners() const { return owners_; }
+    int num_empty_blocks(const FrameSettings& settings) const;
+
+private:
+    struct FrameState;
+    struct Node;
+    struct LocalBlock;
+
+    std::shared_ptr<FrameState> frame_state(int frame);
+    void on_message(Message&& message);
+    void plan_frame(FrameState& state);
+    // These take the state by reference: it lives until its task group is drained, which
+    // render_frame() waits for, and message handlers hold a shared_ptr while they run.
+    void spawn_render(FrameState& state, int tile, int position, std::int32_t block);
+    void add_own_image(FrameState& state, int tile, int position, render::PartialImage&& image);
+    void add_step(FrameState& state, Message&& message);
+    void add_tile(FrameState& state, Message&& message);
+    // Spawns the node's composite task if it can make progress. Caller holds state.mutex.
+    void maybe_schedule(FrameState& state, std::int64_t key, Node& node);
+    void run_composite(FrameState& state, std::int64_t key);
+    void finish_node(FrameState& state, int tile, int position, render::PartialImage&& image);
+    void prepare_blocks(const FrameSettings& settings);
+
+    render::BlockLayout layout_;
+    std::vector<std::int32_t> owners_;
+    std::vector<render::ValueRange> ranges_;  // every block's, from all ranks
+    std::map<std::int32_t, std::unique_ptr<LocalBlock>> local_;
+    Transport& transport_;
+    runtime::Scheduler& scheduler_;
+    const render::EmbreeDevice& device_;
+    int output_rank_;
+
+    render::TransferLut lut_;
+    render::TransferFunction lut_tf_;
+    double lut_step_ = -1;
+
+    std::mutex frames_mutex_;
+    std::map<int, std::shared_ptr<FrameState>> frames_;  // guarded by frames_mutex_
+    int finished_below_ = 0;  // frames < this are done; guarded by frames_mutex_
+};
+
+}  // namespace tessera::composite

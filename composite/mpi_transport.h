@@ -1,0 +1,71 @@
+#pragma once
+// The MPI transport: the only place that includes <mpi.h> (in mpi_transport.cpp).
+//
+// MpiSession initializes MPI (MPI_THREAD_MULTIPLE, checked) or adopts an application's
+// initialization (in-situ). MpiTransport moves Messages between the ranks of a communicator with
+// non-blocking point-to-point messages on a private duplicate of it. One progress agent thread
+// per rank posts sends (MPI_Isend), probes for incoming messages (MPI_Improbe + MPI_Mrecv),
+// checks each one's size and header before use, and completes sends (MPI_Testsome). When there is
+// nothing to do it sleeps with exponential back-off (20 us .. 250 us) and is woken at once when a
+// send is queued, so a waiting rank uses next to no CPU.
+
+#include "composite/transport.h"
+
+#include <memory>
+#include <string>
+
+namespace tessera::composite {
+
+class MpiSession {
+public:
+    // Calls MPI_Init_thread unless MPI is already initialized (then it only checks the thread
+    // level). Throws std::runtime_error if MPI_THREAD_MULTIPLE is not provided.
+    MpiSession(int* argc, char*** argv);
+    // Finalizes MPI if this session initialized it.
+    ~MpiSession();
+    MpiSession(const MpiSession&) = delete;
+    MpiSession& operator=(const MpiSession&) = delete;
+
+    int world_rank() const { return rank_; }
+    int world_size() const { return size_; }
+    // Ends the whole job: MPI_Abort(MPI_COMM_WORLD, exit_code). Never returns.
+    [[noreturn]] static void abort(int exit_code);
+    // True between a session's construction and MPI_Finalize.
+    static bool is_active();
+    // Barrier on MPI_COMM_WORLD (setup and teardown only, never in a frame).
+    void barrier();
+    // Sum / max of a value over all ranks, result on every rank (after frames, for stats).
+    double all_sum(double value);
+    double all_max(double value);
+
+private:
+    bool owns_ = false;
+    int rank_ = 0, size_ = 1;
+};
+
+class MpiTransport : public Transport {
+public:
+    // `comm_handle` is an MPI_Comm cast to a 64-bit integer (MPI_Comm_c2f for Fortran-free
+    // portability); 0 means MPI_COMM_WORLD. Duplicates it; collective over it.
+    explicit MpiTransport(long long comm_handle = 0);
+    // Completes outstanding sends and stops the progress agent. Collective (ends with a barrier on
+    // the private communicator so no rank leaves while a peer still sends to it).
+    ~MpiTransport() override;
+
+    int rank() const override;
+    int num_ranks() const override;
+    void set_handler(Handler handler) override;
+    void send(int dest, Message&& message) override;
+    std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine) override;
+    void abort_job(const std::string& message, int exit_code) override;
+    bool job_failed() const override { return false; }  // MPI_Abort ends every rank
+    TransportStats stats() const override;
+    // Seconds the progress agent slept waiting for work since construction.
+    double idle_seconds() const;
+
+private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace tessera::composite

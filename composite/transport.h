@@ -1,0 +1,57 @@
+#pragma once
+// How ranks exchange messages. The frame pipeline only sees this interface (IceT's communicator
+// rule): an in-process implementation runs N simulated ranks in one process for tests, and the
+// MPI implementation (composite/mpi_transport.cpp, the only file that includes <mpi.h>) runs
+// real jobs.
+//
+// Threading: send() may be called from any thread. The handler is called from a transport thread
+// (MPI progress agent) or from the sending thread (in-process); it must be quick and must not call
+// back into the transport while holding locks the sender might hold.
+
+#include "composite/message.h"
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace tessera::composite {
+
+struct TransportStats {
+    std::int64_t bytes_sent = 0;
+    std::int64_t bytes_received = 0;
+    std::int64_t messages_sent = 0;
+    std::int64_t messages_received = 0;
+};
+
+class Transport {
+public:
+    using Handler = std::function<void(Message&&)>;
+
+    virtual ~Transport() = default;
+    virtual int rank() const = 0;
+    virtual int num_ranks() const = 0;
+
+    // Installs the receiver of incoming messages. Call before the first message can arrive (before
+    // any peer starts a frame); messages that arrive earlier are kept and delivered then.
+    virtual void set_handler(Handler handler) = 0;
+
+    // Sends `message` to rank `dest` (!= rank()). Non-blocking: returns once the transport owns it.
+    virtual void send(int dest, Message&& message) = 0;
+
+    // Collective over all ranks, outside the frame path (setup only): every rank passes its bytes
+    // and receives everyone's, indexed by rank.
+    virtual std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine) = 0;
+
+    // Ends the job because of an error on this rank: `message` is logged by the caller already.
+    // MPI: MPI_Abort. In-process: marks every simulated rank failed so their waits return.
+    virtual void abort_job(const std::string& message, int exit_code) = 0;
+
+    // True once any rank called abort_job (in-process), so waiting ranks stop waiting.
+    virtual bool job_failed() const = 0;
+
+    virtual TransportStats stats() const = 0;
+};
+
+}  // namespace tessera::composite

@@ -1,0 +1,81 @@
+#include "render/block.h"
+
+#include <algorithm>
+#include <cstring>
+#include <limits>
+
+namespace tessera::render {
+
+BlockData allocate_block(const BlockExtent& extent, ScalarType type) {
+    BlockData block;
+    block.extent = extent;
+    block.type = type;
+    Index3 d = extent.voxel_dims();
+    auto bytes = static_cast<size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
+    block.storage = std::make_shared<std::vector<std::byte>>(bytes);
+    block.data = block.storage->data();
+    return block;
+}
+
+namespace {
+
+template <typename T>
+void compute_ranges(BlockData& block) {
+    const BlockExtent& e = block.extent;
+    Index3 d = e.voxel_dims();
+    const T* voxels = reinterpret_cast<const T*>(block.data);
+    auto at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
+        return static_cast<float>(voxels[(i - e.voxel_lo[0]) +
+                                         d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]))]);
+    };
+    Index3 cells{e.cell_hi[0] - e.cell_lo[0], e.cell_hi[1] - e.cell_lo[1],
+                 e.cell_hi[2] - e.cell_lo[2]};
+    for (int a = 0; a < 3; ++a) block.macro_grid[a] = (cells[a] + kMacroCellSize - 1) / kMacroCellSize;
+    const float inf = std::numeric_limits<float>::infinity();
+    block.macro_ranges.assign(
+        static_cast<size_t>(block.macro_grid[0] * block.macro_grid[1] * block.macro_grid[2]),
+        ValueRange{inf, -inf});
+    // A voxel on a macro-cell face belongs to both neighbours' ranges (both interpolate from it).
+    for (std::int64_t k = e.cell_lo[2]; k <= e.cell_hi[2]; ++k) {
+        std::int64_t mk0 = std::max<std::int64_t>((k - e.cell_lo[2] - 1) / kMacroCellSize, 0);
+        std::int64_t mk1 = std::min((k - e.cell_lo[2]) / kMacroCellSize, block.macro_grid[2] - 1);
+        for (std::int64_t j = e.cell_lo[1]; j <= e.cell_hi[1]; ++j) {
+            std::int64_t mj0 = std::max<std::int64_t>((j - e.cell_lo[1] - 1) / kMacroCellSize, 0);
+            std::int64_t mj1 = std::min((j - e.cell_lo[1]) / kMacroCellSize, block.macro_grid[1] - 1);
+            for (std::int64_t i = e.cell_lo[0]; i <= e.cell_hi[0]; ++i) {
+                std::int64_t mi0 = std::max<std::int64_t>((i - e.cell_lo[0] - 1) / kMacroCellSize, 0);
+                std::int64_t mi1 =
+                    std::min((i - e.cell_lo[0]) / kMacroCellSize, block.macro_grid[0] - 1);
+                float v = at(i, j, k);
+                for (std::int64_t mk = mk0; mk <= mk1; ++mk) {
+                    for (std::int64_t mj = mj0; mj <= mj1; ++mj) {
+                        for (std::int64_t mi = mi0; mi <= mi1; ++mi) {
+                            ValueRange& r = block.macro_ranges[static_cast<size_t>(
+                                mi + block.macro_grid[0] * (mj + block.macro_grid[1] * mk))];
+                            r.min = std::min(r.min, v);
+                            r.max = std::max(r.max, v);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    ValueRange all{inf, -inf};
+    for (const ValueRange& r : block.macro_ranges) {
+        all.min = std::min(all.min, r.min);
+        all.max = std::max(all.max, r.max);
+    }
+    block.range = all;
+}
+
+}  // namespace
+
+void compute_value_ranges(BlockData& block) {
+    switch (block.type) {
+        case ScalarType::UInt8: compute_ranges<std::uint8_t>(block); break;
+        case ScalarType::UInt16: compute_ranges<std::uint16_t>(block); break;
+        case ScalarType::Float32: compute_ranges<float>(block); break;
+    }
+}
+
+}  // namespace tessera::render

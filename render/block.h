@@ -1,0 +1,45 @@
+#pragma once
+// The voxels of one block, ghosts included, plus what skipping needs: the value range of the
+// voxels its cells interpolate from, and per macro-cell value ranges.
+
+#include "render/block_layout.h"
+#include "render/volume.h"
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+namespace tessera::render {
+
+// Cells per macro-cell edge for empty-space skipping inside a block.
+inline constexpr std::int64_t kMacroCellSize = 8;
+
+struct ValueRange {
+    float min = 0;
+    float max = 0;
+};
+
+// Voxel storage of a block: x fastest, then y, then z, over extent.voxel_lo..voxel_hi.
+// The bytes are either owned (`storage`) or a view of memory the application keeps alive
+// (in-situ zero-copy): `data` always points at the first voxel.
+struct BlockData {
+    BlockExtent extent;
+    ScalarType type = ScalarType::UInt8;
+    const std::byte* data = nullptr;
+    std::shared_ptr<std::vector<std::byte>> storage;
+    // Range of the voxels [cell_lo, cell_hi] (everything trilinear interpolation inside the
+    // block's box can touch).
+    ValueRange range;
+    // Per macro-cell ranges, macro grid x fastest; macro-cell m covers cells
+    // [cell_lo + m*kMacroCellSize, ...) clipped to the block and reads voxels up to its +1 face.
+    Index3 macro_grid{0, 0, 0};
+    std::vector<ValueRange> macro_ranges;
+};
+
+// Allocates owned storage for `extent`'s voxels (zero-filled).
+BlockData allocate_block(const BlockExtent& extent, ScalarType type);
+
+// Computes `range` and `macro_ranges` from the voxels. Call after the voxels are filled.
+void compute_value_ranges(BlockData& block);
+
+}  // namespace tessera::render

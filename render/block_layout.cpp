@@ -1,0 +1,51 @@
+#include "render/block_layout.h"
+
+#include "runtime/input_error.h"
+
+#include <algorithm>
+
+namespace tessera::render {
+
+BlockLayout::BlockLayout(const VolumeDesc& desc, Index3 block_size, const std::string& source)
+    : desc_(desc), block_size_(block_size) {
+    for (int a = 0; a < 3; ++a) {
+        if (block_size[a] < 1) {
+            throw InputError(fmt::format("{} = [{}, {}, {}]; expected positive integers", source,
+                                         block_size[0], block_size[1], block_size[2]));
+        }
+    }
+    Index3 cells{desc.dims[0] - 1, desc.dims[1] - 1, desc.dims[2] - 1};
+    for (int a = 0; a < 3; ++a) grid_[a] = (cells[a] + block_size[a] - 1) / block_size[a];
+    std::int64_t count = grid_[0] * grid_[1] * grid_[2];
+    if (count > (std::int64_t(1) << 30)) {
+        throw InputError(fmt::format("{} = [{}, {}, {}] gives {} blocks; expected at most 2^30",
+                                     source, block_size[0], block_size[1], block_size[2], count));
+    }
+    extents_.reserve(static_cast<size_t>(count));
+    for (std::int64_t k = 0; k < grid_[2]; ++k) {
+        for (std::int64_t j = 0; j < grid_[1]; ++j) {
+            for (std::int64_t i = 0; i < grid_[0]; ++i) {
+                BlockExtent e;
+                e.id = static_cast<std::int32_t>(extents_.size());
+                e.coord = {i, j, k};
+                for (int a = 0; a < 3; ++a) {
+                    e.cell_lo[a] = e.coord[a] * block_size[a];
+                    e.cell_hi[a] = std::min(e.cell_lo[a] + block_size[a], cells[a]);
+                    e.voxel_lo[a] = std::max<std::int64_t>(e.cell_lo[a] - kGhostVoxels, 0);
+                    e.voxel_hi[a] =
+                        std::min<std::int64_t>(e.cell_hi[a] + 1 + kGhostVoxels, desc.dims[a]);
+                    e.world.lo[a] = static_cast<double>(e.cell_lo[a]) * desc.spacing[a];
+                    e.world.hi[a] = static_cast<double>(e.cell_hi[a]) * desc.spacing[a];
+                }
+                extents_.push_back(e);
+            }
+        }
+    }
+}
+
+Vec3 BlockLayout::block_world_size() const {
+    return {block_size_[0] * desc_.spacing.x, block_size_[1] * desc_.spacing.y,
+            block_size_[2] * desc_.spacing.z};
+}
+
+}  // namespace tessera::render

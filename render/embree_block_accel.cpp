@@ -1,0 +1,193 @@
+#include "render/embree_block_accel.h"
+
+#include <embree3/rtcore.h>
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace tessera::render {
+namespace {
+
+thread_local std::string g_embree_error;
+
+void on_embree_error(void*, RTCError code, const char* message) {
+    // Embree calls this from inside its API; record and throw after the call returns (throwing
+    // through Embree's C frames is not allowed).
+    g_embree_error = fmt::format("Embree error {}: {}", static_cast<int>(code),
+                                 message ? message : "(no message)");
+}
+
+void check_device(RTCDevice device, const char* what) {
+    RTCError code = rtcGetDeviceError(device);
+    if (code != RTC_ERROR_NONE) {
+        std::string message = g_embree_error.empty() ? fmt::format("error {}", static_cast<int>(code))
+                                                      : g_embree_error;
+        g_embree_error.clear();
+        throw std::runtime_error(fmt::format("{} failed: {}", what, message));
+    }
+}
+
+}  // namespace
+
+EmbreeDevice::EmbreeDevice() {
+    // One builder thread: Embree's own pool must not compete with Tessera's workers.
+    RTCDevice device = rtcNewDevice("threads=1,set_affinity=0");
+    if (!device) {
+        throw std::runtime_error(fmt::format("rtcNewDevice failed: error {}",
+                                             static_cast<int>(rtcGetDeviceError(nullptr))));
+    }
+    rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
+    device_ = device;
+}
+
+EmbreeDevice::~EmbreeDevice() { rtcReleaseDevice(static_cast<RTCDevice>(device_)); }
+
+BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const TransferLut& lut)
+    : block_(block) {
+    const Index3 g = block.macro_grid;
+    opaque_.resize(block.macro_ranges.size());
+    for (size_t m = 0; m < opaque_.size(); ++m) {
+        const ValueRange& r = block.macro_ranges[m];
+        opaque_[m] = lut.is_transparent(r.min, r.max) ? 0 : 1;
+        num_opaque_ += opaque_[m];
+    }
+    if (num_opaque_ == 0 || num_opaque_ == static_cast<std::int64_t>(opaque_.size())) return;
+
+    auto opaque_at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
+        if (i < 0 || j < 0 || k < 0 || i >= g[0] || j >= g[1] || k >= g[2]) return true;
+        return opaque_[static_cast<size_t>(i + g[0] * (j + g[1] * k))] != 0;
+    };
+    const BlockExtent& e = block.extent;
+    const Vec3 s{(e.world.hi.x - e.world.lo.x) / double(e.cell_hi[0] - e.cell_lo[0]),
+                 (e.world.hi.y - e.world.lo.y) / double(e.cell_hi[1] - e.cell_lo[1]),
+                 (e.world.hi.z - e.world.lo.z) / double(e.cell_hi[2] - e.cell_lo[2])};
+    auto plane = [&](int axis, std::int64_t m) {
+        std::int64_t cell = std::min(e.cell_lo[axis] + m * kMacroCellSize, e.cell_hi[axis]);
+        return static_cast<float>(cell * s[axis]);
+    };
+    std::vector<float> vertices;
+    std::vector<unsigned> indices;
+    // Quads are widened by a small fraction in-plane so that neighbouring faces overlap and no
+    // ray slips through a crack between two of them.
+    for (std::int64_t k = 0; k < g[2]; ++k) {
+        for (std::int64_t j = 0; j < g[1]; ++j) {
+            for (std::int64_t i = 0; i < g[0]; ++i) {
+                if (!opaque_at(i, j, k)) continue;
+                const std::int64_t m[3] = {i, j, k};
+                for (int axis = 0; axis < 3; ++axis) {
+                    for (int side = 0; side < 2; ++side) {
+                        std::int64_t n[3] = {i, j, k};
+                        n[axis] += side ? 1 : -1;
+                        if (n[axis] < 0 || n[axis] >= g[axis] || opaque_at(n[0], n[1], n[2])) continue;
+                        int u = (axis + 1) % 3, v = (axis + 2) % 3;
+                        float w = plane(axis, m[axis] + side);
+                        float u0 = plane(u, m[u]), u1 = plane(u, m[u] + 1);
+                        float v0 = plane(v, m[v]), v1 = plane(v, m[v] + 1);
+                        float eu = 1e-3f * (u1 - u0), ev = 1e-3f * (v1 - v0);
+                        u0 -= eu, u1 += eu, v0 -= ev, v1 += ev;
+                        const float corners[4][2] = {{u0, v0}, {u1, v0}, {u1, v1}, {u0, v1}};
+                        auto base = static_cast<unsigned>(vertices.size() / 3);
+                        for (const auto& c : corners) {
+                            float p[3];
+                            p[axis] = w, p[u] = c[0], p[v] = c[1];
+                            vertices.insert(vertices.end(), p, p + 3);
+                        }
+                        for (unsigned q = 0; q < 4; ++q) indices.push_back(base + q);
+                    }
+                }
+            }
+        }
+    }
+    auto rtc_device = static_cast<RTCDevice>(device.handle());
+    RTCScene scene = rtcNewScene(rtc_device);
+    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geometry = rtcNewGeometry(rtc_device, RTC_GEOMETRY_TYPE_QUAD);
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), vertices.size() / 3));
+    auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(unsigned), indices.size() / 4));
+    check_device(rtc_device, "rtcSetNewGeometryBuffer");
+    std::copy(vertices.begin(), vertices.end(), vb);
+    std::copy(indices.begin(), indices.end(), ib);
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(scene);
+    check_device(rtc_device, "rtcCommitScene");
+    scene_ = scene;
+}
+
+BlockAccel::~BlockAccel() {
+    if (scene_) rtcReleaseScene(static_cast<RTCScene>(scene_));
+}
+
+bool BlockAccel::macro_is_opaque_at(Vec3 p) const {
+    const BlockExtent& e = block_.extent;
+    std::int64_t m[3];
+    for (int a = 0; a < 3; ++a) {
+        double cells = double(e.cell_hi[a] - e.cell_lo[a]);
+        double c = (p[a] - e.world.lo[a]) / (e.world.hi[a] - e.world.lo[a]) * cells;
+        auto mi = static_cast<std::int64_t>(std::floor(c / double(kMacroCellSize)));
+        m[a] = std::clamp<std::int64_t>(mi, 0, block_.macro_grid[a] - 1);
+    }
+    const Index3 g = block_.macro_grid;
+    return opaque_[static_cast<size_t>(m[0] + g[0] * (m[1] + g[1] * m[2]))] != 0;
+}
+
+namespace {
+
+// Distance along the ray to the first hull face in [tnear, tfar], or a negative value.
+float first_hit(RTCScene scene, Vec3 org, Vec3 dir, double tnear, double tfar) {
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    RTCRayHit hit{};
+    hit.ray.org_x = float(org.x), hit.ray.org_y = float(org.y), hit.ray.org_z = float(org.z);
+    hit.ray.dir_x = float(dir.x), hit.ray.dir_y = float(dir.y), hit.ray.dir_z = float(dir.z);
+    hit.ray.tnear = float(tnear);
+    hit.ray.tfar = float(tfar);
+    hit.ray.mask = ~0u;
+    hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    rtcIntersect1(scene, &context, &hit);
+    return hit.hit.geomID == RTC_INVALID_GEOMETRY_ID ? -1.0f : hit.ray.tfar;
+}
+
+}  // namespace
+
+void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const {
+    if (scene_ == nullptr) {
+        if (num_opaque_ == 0) range = SampleRange{};
+        return;
+    }
+    // Short segments are cheaper to march than to query.
+    if (range.end - range.begin < 24) return;
+    auto scene = static_cast<RTCScene>(scene_);
+    const double t_first = double(range.begin) * dt;
+    const double t_last = double(range.end - 1) * dt;
+    const bool first_opaque = macro_is_opaque_at(eye + dir * t_first);
+    const bool last_opaque = macro_is_opaque_at(eye + dir * t_last);
+    // Hull faces can be missed by float rounding at grazing angles; every case that would skip
+    // more than the hit says keeps two samples of margin and never trusts a contradicting miss.
+    const double margin = 2 * dt;
+    if (!first_opaque) {
+        float h = first_hit(scene, eye, dir, t_first, t_last + dt);
+        if (h < 0) {
+            if (!last_opaque) range = SampleRange{};
+            return;
+        }
+        auto k = static_cast<std::int64_t>(std::floor((double(h) - margin) / dt));
+        range.begin = std::max(range.begin, k);
+    }
+    if (!last_opaque) {
+        const double t_begin = double(range.begin) * dt;
+        Vec3 back{-dir.x, -dir.y, -dir.z};
+        float h = first_hit(scene, eye + dir * t_last, back, 0.0, t_last - t_begin + dt);
+        if (h < 0) return;
+        auto k = static_cast<std::int64_t>(std::ceil((t_last - double(h) + margin) / dt)) + 1;
+        range.end = std::min(range.end, k);
+    }
+}
+
+}  // namespace tessera::render

@@ -1,0 +1,61 @@
+#pragma once
+// Empty-space skipping inside a block with Embree. For a given transfer function the block's
+// macro-cells (kMacroCellSize^3 cells) are classified transparent or not; the faces between a
+// non-transparent macro-cell and a transparent neighbour form a closed-enough hull that Embree's
+// BVH intersects. A ray segment through the block is then narrowed to the part between the first
+// and the last hull crossing, so leading and trailing empty space costs one BVH query each
+// instead of hundreds of samples. Skipped samples all lie in transparent macro-cells, whose
+// contribution is exactly zero, so images are bit-identical with and without skipping.
+//
+// Embree calls live in render/embree_*.cpp only.
+
+#include "render/block.h"
+#include "render/sample_range.h"
+#include "render/transfer_function.h"
+
+#include <memory>
+#include <vector>
+
+namespace tessera::render {
+
+// One Embree device per process. Thread-safe after construction. Throws std::runtime_error with
+// Embree's message if the device cannot be created.
+class EmbreeDevice {
+public:
+    EmbreeDevice();
+    ~EmbreeDevice();
+    EmbreeDevice(const EmbreeDevice&) = delete;
+    EmbreeDevice& operator=(const EmbreeDevice&) = delete;
+    void* handle() const { return device_; }
+
+private:
+    void* device_ = nullptr;
+};
+
+class BlockAccel {
+public:
+    // Classifies the macro-cells of `block` with `lut` and builds the hull's BVH. The block and
+    // the device must outlive the accel. Any thread may build; queries are thread-safe.
+    BlockAccel(const EmbreeDevice& device, const BlockData& block, const TransferLut& lut);
+    ~BlockAccel();
+    BlockAccel(const BlockAccel&) = delete;
+    BlockAccel& operator=(const BlockAccel&) = delete;
+
+    // True if every macro-cell is transparent (the block contributes nothing).
+    bool is_transparent() const { return num_opaque_ == 0; }
+    std::int64_t num_opaque_macro_cells() const { return num_opaque_; }
+
+    // Narrows `range` (samples of the ray eye + t*dir, t = k*dt, inside this block) so that every
+    // sample removed lies in a transparent macro-cell.
+    void clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const;
+
+private:
+    bool macro_is_opaque_at(Vec3 p) const;
+
+    const BlockData& block_;
+    std::vector<std::uint8_t> opaque_;  // per macro-cell
+    std::int64_t num_opaque_ = 0;
+    void* scene_ = nullptr;  // RTCScene; null when all macro-cells are opaque (nothing to skip)
+};
+
+}  // namespace tessera::render

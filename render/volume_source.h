@@ -1,0 +1,25 @@
+#pragma once
+// Where blocks come from: a procedural field, a file on disk, or (in-situ) the application.
+// A source can produce any block of its volume; each rank asks only for its own blocks.
+
+#include "render/block.h"
+#include "render/volume.h"
+
+#include <memory>
+#include <string>
+
+namespace tessera::render {
+
+class VolumeSource {
+public:
+    virtual ~VolumeSource() = default;
+    virtual const VolumeDesc& desc() const = 0;
+    // Reads (or generates) the voxels of `extent` (ghosts included) with value ranges computed.
+    // Thread-safe: render workers and I/O tasks may load different blocks concurrently.
+    // Throws InputError naming the file for unreadable or short data.
+    virtual BlockData load_block(const BlockExtent& extent) const = 0;
+    // A short human-readable name for logs ("procedural jet 256x256x256", a file path).
+    virtual std::string name() const = 0;
+};
+
+}  // namespace tessera::render

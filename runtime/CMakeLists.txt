@@ -1,0 +1,13 @@
+# tessera_runtime: tasks, dependencies, priorities, cancellation, work-stealing deques, the
+# scheduler and its trace. Depends on nothing of ours (see STYLE.md, section 1).
+add_library(tessera_runtime STATIC
+  check.cpp
+  log.cpp
+  scheduler.cpp
+  task.cpp
+)
+target_include_directories(tessera_runtime PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(tessera_runtime
+  PUBLIC spdlog::spdlog Threads::Threads
+  PRIVATE tessera_warnings
+)

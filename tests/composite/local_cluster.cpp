@@ -1,0 +1,67 @@
+#include "local_cluster.h"
+
+#include "composite/blend.h"
+#include "render/embree_block_accel.h"
+#include "runtime/scheduler.h"
+
+#include <cstdlib>
+#include <exception>
+#include <memory>
+#include <thread>
+
+namespace tessera::test {
+
+ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
+                       const composite::FrameSettings& settings, int frames) {
+    static render::EmbreeDevice device;
+    render::BlockLayout layout(source.desc(), cluster.block_size);
+    std::vector<std::int32_t> owners =
+        composite::assign_blocks(layout, cluster.num_ranks, cluster.distribution);
+    composite::InProcessHub hub(cluster.num_ranks);
+    ClusterRun run;
+    run.stats.resize(static_cast<size_t>(cluster.num_ranks));
+    std::vector<std::exception_ptr> errors(static_cast<size_t>(cluster.num_ranks));
+    std::vector<std::thread> ranks;
+    for (int r = 0; r < cluster.num_ranks; ++r) {
+        ranks.emplace_back([&, r] {
+            try {
+                runtime::Scheduler scheduler({cluster.threads, true});
+                std::vector<render::BlockData> blocks;
+                for (const render::BlockExtent& e : layout.extents()) {
+                    if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                }
+                composite::FrameRenderer renderer(layout, owners, std::move(blocks),
+                                                  hub.endpoint(r), scheduler, device, 0);
+                for (int f = 0; f < frames; ++f) {
+                    composite::FrameResult result = renderer.render_frame(f, settings);
+                    if (r == 0) run.rgba = std::move(result.rgba);
+                    run.stats[static_cast<size_t>(r)] = result.stats;
+                }
+            } catch (...) {
+                errors[static_cast<size_t>(r)] = std::current_exception();
+                hub.endpoint(r).abort_job("test rank failed", 1);
+            }
+        });
+    }
+    for (std::thread& t : ranks) t.join();
+    for (const std::exception_ptr& e : errors) {
+        if (e) std::rethrow_exception(e);
+    }
+    return run;
+}
+
+std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba) {
+    std::vector<std::uint8_t> rgb(rgba.size() / 4 * 3);
+    composite::over_background_rgb8(rgba.data(), static_cast<std::int64_t>(rgba.size() / 4),
+                                    {0, 0, 0}, rgb.data());
+    return rgb;
+}
+
+int max_abs_diff(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b) {
+    if (a.size() != b.size()) return 256;
+    int worst = 0;
+    for (size_t i = 0; i < a.size(); ++i) worst = std::max(worst, std::abs(int(a[i]) - int(b[i])));
+    return worst;
+}
+
+}  // namespace tessera::test
