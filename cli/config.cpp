@@ -49,8 +49,12 @@ public:
                 report_unused(*v.as_table(), key);
                 continue;
             }
+            std::string location = where(key, &v);
+            if (!overrides_.count(key) && k.source().begin) {
+                location = fmt::format("{}:{}:{}", file_, k.source().begin.line, k.source().begin.column);
+            }
             throw InputError(fmt::format("{}: unknown key {}; see docs/config.md for the accepted keys",
-                                         where(key, &v), key));
+                                         location, key));
         }
     }
 
@@ -90,7 +94,6 @@ public:
     Section(Reader& reader, const toml::table* table, std::string name)
         : reader_(reader), table_(table), name_(std::move(name)) {
         reader_.mark(name_ + ".");
-        reader_.mark(name_);
     }
 
     bool has(const char* key) const { return table_ && table_->contains(key); }
@@ -166,8 +169,9 @@ public:
         return n;
     }
 
+    // A nested table; its keys are checked by the Section made over it.
     const toml::table* subtable(const char* key) {
-        const toml::node* n = take(key);
+        const toml::node* n = node(key);
         if (!n) return nullptr;
         if (!n->is_table()) fail(key, fmt::format("is {}; expected a table", type_name(*n)));
         return n->as_table();

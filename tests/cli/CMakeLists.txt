@@ -1,1 +1,46 @@
-# filled in below
+add_executable(test_cli config_test.cpp transfer_function_file_test.cpp)
+target_link_libraries(test_cli PRIVATE tessera_cli_config Catch2::Catch2WithMain tessera_warnings)
+target_compile_definitions(test_cli PRIVATE TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+catch_discover_tests(test_cli PROPERTIES TIMEOUT 60)
+
+# End-to-end: the real binary, real files, exit codes and messages.
+set(_expect ${CMAKE_CURRENT_SOURCE_DIR}/expect.sh)
+set(_bin $<TARGET_FILE:tessera>)
+set(_cfg ${CMAKE_CURRENT_SOURCE_DIR}/configs)
+set(_work ${CMAKE_CURRENT_BINARY_DIR}/work)
+file(MAKE_DIRECTORY ${_work})
+function(tessera_cli_test name code pattern)
+  add_test(NAME cli.${name} COMMAND bash ${_expect} ${code} "${pattern}" ${_bin} ${ARGN})
+  set_tests_properties(cli.${name} PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+endfunction()
+
+tessera_cli_test(missing_config 2 "nope.toml: config file not found" render nope.toml)
+tessera_cli_test(missing_volume_file 2 "missing_9x9x9_uint8.raw: cannot open" render ${_cfg}/missing_file.toml)
+tessera_cli_test(volume_size_mismatch 2 "file size is 100 bytes; expected 729" render ${_cfg}/size_mismatch.toml)
+tessera_cli_test(unknown_key 2 "unknown_key.toml:7:1: unknown key camera.fovv_deg" render ${_cfg}/unknown_key.toml)
+tessera_cli_test(wrong_type 2 "wrong_type.toml:5:9: image.width = \"wide\" is a string; expected an integer" render ${_cfg}/wrong_type.toml)
+tessera_cli_test(block_size_zero 2 "--set decomposition.block_size=\\[0,64,64\\]: decomposition.block_size = \\[0, 64, 64\\]; expected positive integers"
+  render ${_cfg}/tiny.toml --set decomposition.block_size=[0,64,64])
+tessera_cli_test(block_size_negative 2 "decomposition.block_size = \\[-8, 64, 64\\]; expected positive integers"
+  render ${_cfg}/tiny.toml --set decomposition.block_size=[-8,64,64])
+tessera_cli_test(tile_size_zero 2 "decomposition.tile_size = \\[0, 16\\]; expected two integers"
+  render ${_cfg}/tiny.toml --set decomposition.tile_size=[0,16])
+tessera_cli_test(image_zero 2 "image.width = 0; expected an integer in \\[1, 65536\\]"
+  render ${_cfg}/tiny.toml --set image.width=0 --set image.height=0)
+tessera_cli_test(fov_zero 2 "camera.fov_deg = 0; expected a value in \\(0, 180\\)" render ${_cfg}/tiny.toml --set camera.fov_deg=0)
+tessera_cli_test(fov_180 2 "camera.fov_deg = 180; expected a value in \\(0, 180\\)" render ${_cfg}/tiny.toml --set camera.fov_deg=180)
+tessera_cli_test(bad_output_format 2 "-o x.jpg: unsupported image format" render ${_cfg}/tiny.toml -o x.jpg)
+tessera_cli_test(bad_flag 2 "--frobnicate" render ${_cfg}/tiny.toml --frobnicate)
+tessera_cli_test(renders_png 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.png --stats tiny.json)
+
+# MPI: the same frame at every rank count (mpirun -np 1, 2, 3, 4, 7 and 2 ranks x 2 threads).
+set(_mpi ${CMAKE_CURRENT_SOURCE_DIR}/mpi_ranks.sh)
+add_test(NAME mpi.jet_same_image_at_every_rank_count
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_jet 1 1x1 2x1 3x1 4x1 7x1 2x2)
+add_test(NAME mpi.brain_same_image_at_every_rank_count
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_brain.toml ${_work}/mpi_brain 1 1x1 2x1 3x1 4x1 2x2)
+add_test(NAME mpi.round_robin_distribution_same_image
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_rr 1 1x1 3x1 4x1
+  -- --set decomposition.distribution="round-robin")
+set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image_at_every_rank_count
+  mpi.round_robin_distribution_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)

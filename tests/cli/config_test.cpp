@@ -1,0 +1,130 @@
+#include "cli/config.h"
+#include "runtime/input_error.h"
+
+#include <catch2/catch.hpp>
+
+#include <filesystem>
+#include <fstream>
+
+using namespace tessera;
+using namespace tessera::cli;
+
+namespace {
+// Writes `text` to a temporary config file and returns its path.
+std::string write_config(const std::string& name, const std::string& text) {
+    auto path = std::filesystem::temp_directory_path() / ("tessera_cfg_" + name + ".toml");
+    std::ofstream(path) << text;
+    return path.string();
+}
+
+const char* kMinimal = R"([volume]
+procedural = { dims = [32, 32, 32] }
+[transfer_function]
+points = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]
+)";
+
+std::string error_of(const std::string& path, const std::vector<std::string>& sets = {}) {
+    try {
+        load_config(path, sets);
+    } catch (const InputError& e) {
+        return e.what();
+    }
+    return "(no error)";
+}
+}  // namespace
+
+TEST_CASE("a minimal config takes the documented defaults", "[cli][config]") {
+    Config c = load_config(write_config("minimal", kMinimal), {});
+    CHECK(c.width == 1920);
+    CHECK(c.height == 1080);
+    CHECK(c.block_size == render::Index3{64, 64, 64});
+    CHECK(c.tile_width == 128);
+    CHECK(c.step_voxels == 0.5);
+    CHECK(c.threads == 0);
+    CHECK(c.volume.procedural);
+    CHECK(c.volume.desc.dims == render::Index3{32, 32, 32});
+    CHECK(c.camera.fov_deg == 30);
+    CHECK(c.camera.look_at.x == Approx(15.5));
+}
+
+TEST_CASE("a --set override replaces any key and gets the same validation", "[cli][config]") {
+    std::string path = write_config("set", kMinimal);
+    Config c = load_config(path, {"decomposition.block_size=[16,32,8]", "image.width=800",
+                                  "camera.orbit.frames=12", "render.step=0.25"});
+    CHECK(c.block_size == render::Index3{16, 32, 8});
+    CHECK(c.width == 800);
+    REQUIRE(c.orbit);
+    CHECK(c.orbit->frames == 12);
+    CHECK(c.step_voxels == 0.25);
+    CHECK_THAT(error_of(path, {"camera.fov_deg=200"}),
+               Catch::Contains("--set camera.fov_deg=200") && Catch::Contains("= 200") &&
+                   Catch::Contains("(0, 180)"));
+    CHECK_THAT(error_of(path, {"image.widht=3"}), Catch::Contains("unknown key image.widht"));
+    CHECK_THAT(error_of(path, {"nodot"}), Catch::Contains("section.key=value"));
+    CHECK_THAT(error_of(path, {"image.width=[1,"}), Catch::Contains("not valid TOML"));
+}
+
+TEST_CASE("an unknown key in [camera] is rejected with its line number", "[cli][config]") {
+    std::string path = write_config("unknown", std::string(kMinimal) + "[camera]\nfov_deg = 30\nzoom = 2\n");
+    CHECK_THAT(error_of(path), Catch::Contains(path + ":7:1") && Catch::Contains("unknown key camera.zoom"));
+}
+
+TEST_CASE("a value of the wrong type is rejected naming the key, value and expected type", "[cli][config]") {
+    std::string path = write_config("type", std::string(kMinimal) + "[image]\nwidth = 1.5\n");
+    CHECK_THAT(error_of(path), Catch::Contains(":6:9") && Catch::Contains("image.width = 1.5") &&
+                                   Catch::Contains("expected an integer"));
+    path = write_config("type2", std::string(kMinimal) + "[decomposition]\nblock_size = 64\n");
+    CHECK_THAT(error_of(path), Catch::Contains("decomposition.block_size = 64") &&
+                                   Catch::Contains("array of 3 numbers"));
+}
+
+TEST_CASE("bad sizes and ranges are rejected, never clamped", "[cli][config]") {
+    std::string path = write_config("ranges", kMinimal);
+    CHECK_THAT(error_of(path, {"decomposition.block_size=[0,8,8]"}),
+               Catch::Contains("block_size = [0, 8, 8]") && Catch::Contains("positive integers"));
+    CHECK_THAT(error_of(path, {"decomposition.tile_size=[-4,8]"}), Catch::Contains("tile_size = [-4, 8]"));
+    CHECK_THAT(error_of(path, {"image.height=0"}), Catch::Contains("image.height = 0"));
+    CHECK_THAT(error_of(path, {"camera.fov_deg=0"}), Catch::Contains("camera.fov_deg = 0"));
+    CHECK_THAT(error_of(path, {"render.step=0"}), Catch::Contains("render.step = 0"));
+    CHECK_THAT(error_of(path, {"runtime.threads=-1"}), Catch::Contains("runtime.threads = -1"));
+    CHECK_THAT(error_of(path, {"render.termination_alpha=1.5"}), Catch::Contains("termination_alpha = 1.5"));
+    CHECK_THAT(error_of(path, {"decomposition.distribution=\"random\""}),
+               Catch::Contains("\"random\"") && Catch::Contains("round-robin"));
+    CHECK_THAT(error_of(path, {"transfer_function.points=[[0, 0, 0, 0, 1.4]]"}),
+               Catch::Contains("opacity[0].alpha = 1.4"));
+}
+
+TEST_CASE("a volume needs exactly one of path or procedural, and a raw name gives dims", "[cli][config]") {
+    std::string both = write_config("both", R"([volume]
+path = "x_4x4x4_uint8.raw"
+procedural = { dims = [4, 4, 4] }
+[transfer_function]
+points = [[0, 0, 0, 0, 0]]
+)");
+    CHECK_THAT(error_of(both), Catch::Contains("exactly one of path or procedural"));
+    std::string raw = write_config("raw", R"([volume]
+path = "brain_301x370x316_uint8.raw"
+spacing = [0.5, 0.5, 0.5]
+[transfer_function]
+points = [[0, 0, 0, 0, 0]]
+)");
+    Config c = load_config(raw, {});
+    CHECK(c.volume.desc.dims == render::Index3{301, 370, 316});
+    CHECK(c.volume.desc.spacing.x == 0.5);
+    CHECK(std::filesystem::path(c.volume.path).parent_path() == std::filesystem::temp_directory_path());
+    std::string noname = write_config("noname", R"([volume]
+path = "brain.raw"
+[transfer_function]
+points = [[0, 0, 0, 0, 0]]
+)");
+    CHECK_THAT(error_of(noname), Catch::Contains("volume.dims and volume.type"));
+}
+
+TEST_CASE("the shipped configs parse", "[cli][config]") {
+    for (const char* name : {"default.toml", "brain.toml"}) {
+        CAPTURE(name);
+        Config c = load_config(std::string(TESSERA_SOURCE_DIR) + "/configs/" + name, {});
+        CHECK(c.width == 1920);
+        CHECK_FALSE(c.transfer_function.opacity.empty());
+    }
+}
