@@ -414,6 +414,7 @@ void read_optimize(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "optimize"), "optimize");
     if (auto v = s.boolean("empty_blocks")) c.empty_blocks = *v;
     if (auto v = s.boolean("empty_space")) c.empty_space = *v;
+    if (auto v = s.boolean("simd")) c.simd = *v;
 }
 
 void read_runtime(Config& c, Reader& r, const toml::table& root) {
@@ -538,7 +539,7 @@ std::string to_json(const Config& c) {
         {"decomposition", {{"block_size", c.block_size}, {"tile_size", {c.tile_width, c.tile_height}},
                            {"distribution", composite::to_string(c.distribution)}}},
         {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha}}},
-        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}}},
+        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd}}},
         {"runtime", {{"threads", c.threads}}},
     };
     return out.dump();

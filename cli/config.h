@@ -10,7 +10,7 @@
 //   [image]             width, height, background
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
 //   [render]            step (voxels), termination_alpha
-//   [optimize]          empty_blocks, empty_space
+//   [optimize]          empty_blocks, empty_space, simd
 //   [runtime]           threads (0 = all cores of the rank)
 
 #include "composite/distribution.h"
@@ -58,6 +58,7 @@ struct Config {
 
     bool empty_blocks = true;
     bool empty_space = true;
+    bool simd = true;
 
     int threads = 0;
 

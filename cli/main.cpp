@@ -10,6 +10,7 @@
 #include "runtime/log.h"
 
 #include <CLI/CLI.hpp>
+#include <malloc.h>
 
 #include <chrono>
 #include <cstdio>
@@ -41,6 +42,11 @@ int fail(tessera::composite::MpiSession& session, int code, const std::string& m
 }  // namespace
 
 int main(int argc, char** argv) {
+    // Partial images (hundreds of KiB) and frame buffers are allocated and freed every frame:
+    // keep them on the heap instead of fresh mmap()s, whose page faults cost more than the
+    // compositing itself.
+    mallopt(M_MMAP_THRESHOLD, 256 << 20);
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
     CLI::App app{"Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
     app.require_subcommand(1);
     std::string log_level = "info";

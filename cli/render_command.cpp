@@ -14,6 +14,8 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -65,6 +67,16 @@ void check_output_path_json(const std::string& path) {
     if (!dir.empty() && !std::filesystem::is_directory(dir)) {
         throw InputError("--stats " + path + ": directory " + dir.string() + " does not exist");
     }
+}
+
+// Failure injection for the tests of job teardown (docs/running.md): TESSERA_FAULT_RANK=R and
+// TESSERA_FAULT_FRAME=F make rank R throw just before frame F, while its peers are already
+// waiting for its packets. Returns -1 when not set.
+int fault_frame_for(int rank) {
+    const char* r = std::getenv("TESSERA_FAULT_RANK");
+    const char* f = std::getenv("TESSERA_FAULT_FRAME");
+    if (!r || !f || std::atoi(r) != rank) return -1;
+    return std::atoi(f);
 }
 
 struct RankTotals {
@@ -119,12 +131,17 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.termination_alpha = static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
     settings.skip_empty_blocks = config.empty_blocks;
     settings.skip_empty_space = config.empty_space;
+    settings.simd = config.simd;
     const int frames = config.orbit ? config.orbit->frames : 1;
     const int empty_blocks = renderer.num_empty_blocks(settings);
 
     std::vector<composite::FrameStats> stats;
+    const int fault_frame = fault_frame_for(rank);
     const auto run_start = std::chrono::steady_clock::now();
     for (int f = 0; f < frames; ++f) {
+        if (f == fault_frame) {
+            throw std::runtime_error(fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
+        }
         settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
         composite::FrameResult result = renderer.render_frame(f, settings);
         stats.push_back(result.stats);

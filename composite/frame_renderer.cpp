@@ -282,7 +282,7 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
         const Rect rect = render::intersect(s->footprints[static_cast<size_t>(local->data.extent.id)],
                                             s->tiles[static_cast<size_t>(tile)]);
         render::MarchStats stats;
-        render::MarchParams params{fs.step_world, fs.termination_alpha};
+        render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
         PartialImage image = render::march_block(local->data, accel, *s->view, rect, lut_, params, stats);
         s->samples += stats.samples;
         ++s->render_tasks;

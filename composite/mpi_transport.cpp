@@ -9,6 +9,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <deque>
+#include <exception>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -90,6 +91,7 @@ struct MpiTransport::Impl {
     std::mutex mutex;
     std::condition_variable wake;
     bool stop = false;                                           // guarded by mutex
+    bool abandon = false;  // unwinding after an error: leave without completing sends; guarded by mutex
     std::deque<std::pair<int, std::vector<std::byte>>> outbox;   // guarded by mutex
     Handler handler;                                             // guarded by mutex until set
     std::vector<Message> early;                                  // guarded by mutex
@@ -195,7 +197,7 @@ void MpiTransport::Impl::run() {
             continue;
         }
         std::unique_lock lock(mutex);
-        if (stop && outbox.empty() && in_flight.empty()) return;
+        if (abandon || (stop && outbox.empty() && in_flight.empty())) return;
         if (!outbox.empty()) continue;
         const auto start = std::chrono::steady_clock::now();
         wake.wait_for(lock, sleep_us);
@@ -224,12 +226,17 @@ MpiTransport::MpiTransport(long long comm_handle) : impl_(std::make_unique<Impl>
 }
 
 MpiTransport::~MpiTransport() {
+    // Destroyed while an exception unwinds (this rank failed): peers may be waiting for us, so no
+    // collective teardown; the caller aborts the job.
+    const bool failing = std::uncaught_exceptions() > 0;
     {
         std::lock_guard lock(impl_->mutex);
         impl_->stop = true;
+        impl_->abandon = failing;
     }
     impl_->wake.notify_all();
     impl_->progress.join();
+    if (failing) return;
     MPI_Barrier(impl_->comm);
     MPI_Comm_free(&impl_->comm);
 }

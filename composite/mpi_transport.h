@@ -49,7 +49,8 @@ public:
     // portability); 0 means MPI_COMM_WORLD. Duplicates it; collective over it.
     explicit MpiTransport(long long comm_handle = 0);
     // Completes outstanding sends and stops the progress agent. Collective (ends with a barrier on
-    // the private communicator so no rank leaves while a peer still sends to it).
+    // the private communicator so no rank leaves while a peer still sends to it), except while an
+    // exception unwinds: then it only stops the agent, and the caller must abort the job.
     ~MpiTransport() override;
 
     int rank() const override;

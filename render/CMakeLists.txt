@@ -6,8 +6,12 @@ add_library(tessera_render STATIC
   embree_block_accel.cpp
   procedural_volume.cpp
   raw_volume.cpp
+  ray_kernel_avx2.cpp
+  ray_kernel_scalar.cpp
   sample_range.cpp
   transfer_function.cpp
   volume.cpp
 )
 target_link_libraries(tessera_render PUBLIC tessera_runtime PRIVATE embree tessera_warnings)
+# The SIMD kernel must not contract mul+add into FMA: it has to match the scalar kernel bit for bit.
+set_source_files_properties(ray_kernel_avx2.cpp ray_kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

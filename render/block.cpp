@@ -12,8 +12,9 @@ BlockData allocate_block(const BlockExtent& extent, ScalarType type) {
     block.type = type;
     Index3 d = extent.voxel_dims();
     auto bytes = static_cast<size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
-    block.storage = std::make_shared<std::vector<std::byte>>(bytes);
+    block.storage = std::make_shared<std::vector<std::byte>>(bytes + kSimdPaddingBytes);
     block.data = block.storage->data();
+    block.padded = true;
     return block;
 }
 

@@ -11,6 +11,10 @@
 
 namespace tessera::render {
 
+// Readable bytes after a block's last voxel that SIMD gathers may touch (32-bit loads of 8- and
+// 16-bit voxels read up to 3 bytes past the voxel).
+inline constexpr std::size_t kSimdPaddingBytes = 16;
+
 // Cells per macro-cell edge for empty-space skipping inside a block.
 inline constexpr std::int64_t kMacroCellSize = 8;
 
@@ -27,6 +31,8 @@ struct BlockData {
     ScalarType type = ScalarType::UInt8;
     const std::byte* data = nullptr;
     std::shared_ptr<std::vector<std::byte>> storage;
+    // True if kSimdPaddingBytes after the last voxel are readable (owned storage always is).
+    bool padded = false;
     // Range of the voxels [cell_lo, cell_hi] (everything trilinear interpolation inside the
     // block's box can touch).
     ValueRange range;
@@ -36,7 +42,7 @@ struct BlockData {
     std::vector<ValueRange> macro_ranges;
 };
 
-// Allocates owned storage for `extent`'s voxels (zero-filled).
+// Allocates owned storage for `extent`'s voxels (zero-filled), with SIMD padding.
 BlockData allocate_block(const BlockExtent& extent, ScalarType type);
 
 // Computes `range` and `macro_ranges` from the voxels. Call after the voxels are filled.

@@ -105,3 +105,43 @@ TEST_CASE("empty-space skipping changes no pixel and takes fewer samples", "[ren
         if (eye.x > 100) CHECK(skipped.samples < plain.samples / 2);
     }
 }
+
+TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding", "[render][block_renderer]") {
+    auto type = GENERATE(ScalarType::UInt8, ScalarType::UInt16, ScalarType::Float32);
+    VolumeDesc desc{{45, 38, 51}, {1.0, 0.8, 1.2}, type};
+    BlockLayout layout(desc, {20, 17, 30});
+    TransferFunction tf;
+    const double top = type == ScalarType::UInt8 ? 255 : (type == ScalarType::UInt16 ? 65535 : 1);
+    tf.color = {{0, 0.1, 0.3, 0.9}, {top * 0.5, 0.9, 0.6, 0.1}, {top, 1, 0.1, 0.1}};
+    tf.opacity = {{0, 0}, {top * 0.2, 0}, {top, 0.6}};
+    TransferLut lut(tf, 0.4);
+    for (const BlockExtent& e : layout.extents()) {
+        BlockData block = allocate_block(e, type);
+        Index3 d = e.voxel_dims();
+        for (std::int64_t k = 0; k < d[2]; ++k)
+            for (std::int64_t j = 0; j < d[1]; ++j)
+                for (std::int64_t i = 0; i < d[0]; ++i) {
+                    double gx = double(e.voxel_lo[0] + i), gy = double(e.voxel_lo[1] + j), gz = double(e.voxel_lo[2] + k);
+                    double v = 0.5 + 0.5 * std::sin(gx * 0.31) * std::cos(gy * 0.23 + gz * 0.17);
+                    size_t at = static_cast<size_t>(i + d[0] * (j + d[1] * k));
+                    if (type == ScalarType::UInt8) reinterpret_cast<std::uint8_t*>(block.storage->data())[at] = std::uint8_t(v * 255);
+                    if (type == ScalarType::UInt16) reinterpret_cast<std::uint16_t*>(block.storage->data())[at] = std::uint16_t(v * 65535);
+                    if (type == ScalarType::Float32) reinterpret_cast<float*>(block.storage->data())[at] = float(v);
+                }
+        compute_value_ranges(block);
+        for (float stop : {2.0f, 0.95f}) {
+            CameraView view({{70, -30, 40}, {22, 15, 30}, {0, 0, 1}, 45}, 48, 40);
+            MarchStats scalar_stats, simd_stats;
+            MarchParams scalar{0.4, stop, false}, simd{0.4, stop, true};
+            PartialImage a = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, scalar, scalar_stats);
+            PartialImage b = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, simd, simd_stats);
+            CAPTURE(e.id, stop);
+            for (size_t i = 0; i < a.rgba.size(); ++i) {
+                CAPTURE(i);
+                REQUIRE(std::abs(a.rgba[i] - b.rgba[i]) <= (stop > 1 ? 2e-5f : 0.01f));
+            }
+            // Termination can move by a sample where the threshold falls within rounding.
+            CHECK(std::llabs(scalar_stats.samples - simd_stats.samples) <= scalar_stats.samples / 1000 + 8);
+        }
+    }
+}

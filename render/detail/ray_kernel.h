@@ -1,0 +1,39 @@
+#pragma once
+// The inner loop of the ray marcher, in a scalar and an AVX2 version that give bit-identical
+// results (same IEEE operations in the same order; no FMA contraction). Internal to render/.
+
+#include "render/volume.h"
+
+#include <cstdint>
+
+namespace tessera::render::detail {
+
+// One ray segment through one block: sample k (begin <= k < end) sits at voxel-index coordinates
+// o + k*d relative to the block's first stored voxel.
+struct RaySegment {
+    const std::byte* data;
+    std::int64_t stride_y, stride_z;  // in voxels
+    int lo[3], hi[3];                 // valid base indices of a trilinear stencil
+    float o[3], d[3];
+    std::int64_t begin, end;
+};
+
+struct LutView {
+    const float* table;  // kLutSize entries of premultiplied RGBA
+    float scale, offset, max_index;
+};
+
+struct RayResult {
+    float rgba[4];
+    std::int64_t samples;
+};
+
+using RayKernel = void (*)(const RaySegment&, const LutView&, float stop, RayResult&);
+
+// The scalar kernel for `type`.
+RayKernel scalar_kernel(ScalarType type);
+// The AVX2 kernel for `type`, or nullptr when this CPU (or build) has no AVX2. Needs at least
+// kSimdPaddingBytes readable bytes after the block's last voxel (allocate_block provides them).
+RayKernel avx2_kernel(ScalarType type);
+
+}  // namespace tessera::render::detail

@@ -1,0 +1,181 @@
+// The AVX2 ray kernel: SIMD across 8 consecutive samples of one ray. Positions, stencil indices,
+// the 8 voxel gathers, trilinear weights and the transfer-function lookup run 8 samples at a
+// time, with the same IEEE operations in the same order as the scalar kernel (no FMA
+// contraction), so every sample's classified colour is bit-identical. The front-to-back
+// accumulation of a chunk uses a prefix product of transmittances instead of the scalar
+// recurrence (which costs a multiply-add latency per sample): that regroups the sums, so pixels
+// agree with the scalar kernel to float rounding (about 1e-6), and early termination happens at
+// the same sample except where the threshold falls within that rounding.
+// Selected at run time (__builtin_cpu_supports), so the binary runs on CPUs without AVX2.
+
+#include "render/detail/ray_kernel.h"
+
+#include <immintrin.h>
+
+#include <algorithm>
+
+namespace tessera::render::detail {
+namespace {
+
+template <typename T>
+__attribute__((target("avx2"))) inline __m256 gather_voxels(const std::byte* data, __m256i index) {
+    if constexpr (sizeof(T) == 1) {
+        __m256i w = _mm256_i32gather_epi32(reinterpret_cast<const int*>(data), index, 1);
+        return _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xff)));
+    } else if constexpr (sizeof(T) == 2) {
+        __m256i w = _mm256_i32gather_epi32(reinterpret_cast<const int*>(data),
+                                           _mm256_add_epi32(index, index), 1);
+        return _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xffff)));
+    } else {
+        return _mm256_i32gather_ps(reinterpret_cast<const float*>(data), index, 4);
+    }
+}
+
+// For 8- and 16-bit voxels: the voxel at `index` and the one after it, from one 32-bit gather.
+template <typename T>
+__attribute__((target("avx2"))) inline void gather_pair(const std::byte* data, __m256i index,
+                                                        __m256& first, __m256& second) {
+    constexpr int bits = 8 * sizeof(T);
+    const __m256i mask = _mm256_set1_epi32((1 << bits) - 1);
+    const __m256i offset = sizeof(T) == 1 ? index : _mm256_add_epi32(index, index);
+    const __m256i w = _mm256_i32gather_epi32(reinterpret_cast<const int*>(data), offset, 1);
+    first = _mm256_cvtepi32_ps(_mm256_and_si256(w, mask));
+    second = _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32(w, bits), mask));
+}
+
+__attribute__((target("avx2"))) inline __m256 lerp(__m256 a, __m256 b, __m256 t) {
+    return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
+}
+
+__attribute__((target("avx2"))) inline float hsum(__m256 v) {
+    __m128 x = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    x = _mm_add_ps(x, _mm_movehl_ps(x, x));
+    x = _mm_add_ss(x, _mm_shuffle_ps(x, x, 0x55));
+    return _mm_cvtss_f32(x);
+}
+
+template <typename T>
+__attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutView& lut, float stop,
+                                               RayResult& out) {
+    const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
+    const __m256 ox = _mm256_set1_ps(s.o[0]), oy = _mm256_set1_ps(s.o[1]), oz = _mm256_set1_ps(s.o[2]);
+    const __m256 dx = _mm256_set1_ps(s.d[0]), dy = _mm256_set1_ps(s.d[1]), dz = _mm256_set1_ps(s.d[2]);
+    const __m256i lo_x = _mm256_set1_epi32(s.lo[0]), hi_x = _mm256_set1_epi32(s.hi[0]);
+    const __m256i lo_y = _mm256_set1_epi32(s.lo[1]), hi_y = _mm256_set1_epi32(s.hi[1]);
+    const __m256i lo_z = _mm256_set1_epi32(s.lo[2]), hi_z = _mm256_set1_epi32(s.hi[2]);
+    const __m256i sy = _mm256_set1_epi32(static_cast<int>(s.stride_y));
+    const __m256i sz = _mm256_set1_epi32(static_cast<int>(s.stride_z));
+    const __m256i one = _mm256_set1_epi32(1);
+    const __m256 zero = _mm256_setzero_ps(), unit = _mm256_set1_ps(1.0f);
+    const __m256 lut_offset = _mm256_set1_ps(lut.offset), lut_scale = _mm256_set1_ps(lut.scale);
+    const __m256 half = _mm256_set1_ps(0.5f), lut_max = _mm256_set1_ps(lut.max_index);
+    const float* table = lut.table;
+
+    // Front-to-back accumulation of a chunk of 8 samples without a serial dependency from
+    // sample to sample: with t_j = 1 - a_j, the inclusive prefix products P_j = t_0...t_j give
+    // each sample's weight (the exclusive product, times the transmittance T before the chunk),
+    // and the first lane where T * P_j <= 1 - stop is where the scalar loop would stop.
+    const __m256i shift1 = _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6);
+    const __m256i shift2 = _mm256_setr_epi32(0, 0, 0, 1, 2, 3, 4, 5);
+    const __m256i shift4 = _mm256_setr_epi32(0, 0, 0, 0, 0, 1, 2, 3);
+    const __m256i lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    float transmittance = 1.0f, r = 0, g = 0, b = 0;
+    const float limit = 1.0f - stop;  // stop when the transmittance drops to this or below
+    // Chunks start at multiples of 8 in absolute sample index, so a range that begins later
+    // (skipped empty space, whose samples add exactly nothing) groups the same samples together
+    // and gives bit-identical pixels. Lanes before `begin` are masked out.
+    std::int64_t k = s.begin & ~std::int64_t(7);
+    const std::int64_t first = s.begin;
+    while (k < s.end) {
+        // Lane j holds sample k + j; float(k + j) is exact for k < 2^24, as in the scalar kernel.
+        const __m256 fk = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
+        const __m256 x = _mm256_add_ps(ox, _mm256_mul_ps(fk, dx));
+        const __m256 y = _mm256_add_ps(oy, _mm256_mul_ps(fk, dy));
+        const __m256 z = _mm256_add_ps(oz, _mm256_mul_ps(fk, dz));
+        const __m256i ix = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(x), lo_x), hi_x);
+        const __m256i iy = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(y), lo_y), hi_y);
+        const __m256i iz = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(z), lo_z), hi_z);
+        const __m256 fx = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), zero), unit);
+        const __m256 fy = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(y, _mm256_cvtepi32_ps(iy)), zero), unit);
+        const __m256 fz = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(z, _mm256_cvtepi32_ps(iz)), zero), unit);
+        const __m256i base = _mm256_add_epi32(
+            ix, _mm256_add_epi32(_mm256_mullo_epi32(iy, sy), _mm256_mullo_epi32(iz, sz)));
+        const __m256i b010 = _mm256_add_epi32(base, sy), b001 = _mm256_add_epi32(base, sz);
+        const __m256i b011 = _mm256_add_epi32(b010, sz);
+        __m256 v000, v100, v010, v110, v001, v101, v011, v111;
+        if constexpr (sizeof(T) <= 2) {
+            // One 32-bit gather fetches a voxel and its +x neighbour (adjacent in memory).
+            gather_pair<T>(s.data, base, v000, v100);
+            gather_pair<T>(s.data, b010, v010, v110);
+            gather_pair<T>(s.data, b001, v001, v101);
+            gather_pair<T>(s.data, b011, v011, v111);
+        } else {
+            v000 = gather_voxels<T>(s.data, base);
+            v100 = gather_voxels<T>(s.data, _mm256_add_epi32(base, one));
+            v010 = gather_voxels<T>(s.data, b010);
+            v110 = gather_voxels<T>(s.data, _mm256_add_epi32(b010, one));
+            v001 = gather_voxels<T>(s.data, b001);
+            v101 = gather_voxels<T>(s.data, _mm256_add_epi32(b001, one));
+            v011 = gather_voxels<T>(s.data, b011);
+            v111 = gather_voxels<T>(s.data, _mm256_add_epi32(b011, one));
+        }
+        const __m256 c0 = lerp(lerp(v000, v100, fx), lerp(v010, v110, fx), fy);
+        const __m256 c1 = lerp(lerp(v001, v101, fx), lerp(v011, v111, fx), fy);
+        const __m256 v = lerp(c0, c1, fz);
+        const __m256 f = _mm256_min_ps(
+            _mm256_max_ps(_mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(v, lut_offset), lut_scale), half), zero),
+            lut_max);
+        const __m256i entry = _mm256_slli_epi32(_mm256_cvttps_epi32(f), 2);
+        const __m256 cr = _mm256_i32gather_ps(table, entry, 4);
+        const __m256 cg = _mm256_i32gather_ps(table + 1, entry, 4);
+        const __m256 cb = _mm256_i32gather_ps(table + 2, entry, 4);
+        const __m256 ca = _mm256_i32gather_ps(table + 3, entry, 4);
+        const int count = static_cast<int>(std::min<std::int64_t>(8, s.end - k));
+        const int skip = static_cast<int>(std::max<std::int64_t>(0, first - k));
+        const __m256 valid = _mm256_castsi256_ps(
+            _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(count), lane_index),
+                             _mm256_cmpgt_epi32(lane_index, _mm256_set1_epi32(skip - 1))));
+        // Invalid lanes are fully transparent so they change nothing.
+        const __m256 t = _mm256_blendv_ps(unit, _mm256_sub_ps(unit, ca), valid);
+        __m256 p = t;
+        p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift1), unit, 0x01));
+        p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift2), unit, 0x03));
+        p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift4), unit, 0x0f));
+        const __m256 before_chunk = _mm256_set1_ps(transmittance);
+        const __m256 after = _mm256_mul_ps(before_chunk, p);  // transmittance after each sample
+        const int stop_mask =
+            _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(limit), _CMP_LE_OQ), valid));
+        int used = count;
+        if (stop_mask) used = __builtin_ctz(static_cast<unsigned>(stop_mask)) + 1;
+        const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(used), lane_index));
+        // Weight of sample j: the transmittance before it.
+        const __m256 before = _mm256_blend_ps(_mm256_permutevar8x32_ps(after, shift1), before_chunk, 0x01);
+        const __m256 w = _mm256_and_ps(before, _mm256_and_ps(keep, valid));
+        r += hsum(_mm256_mul_ps(w, cr));
+        g += hsum(_mm256_mul_ps(w, cg));
+        b += hsum(_mm256_mul_ps(w, cb));
+        alignas(32) float after_lanes[8];
+        _mm256_store_ps(after_lanes, after);
+        transmittance = after_lanes[used - 1];
+        k += used;
+        if (stop_mask) break;
+    }
+    const float alpha = 1.0f - transmittance;
+    k = std::max(k, first);
+    out.rgba[0] = r, out.rgba[1] = g, out.rgba[2] = b, out.rgba[3] = alpha;
+    out.samples = k - s.begin;
+}
+
+}  // namespace
+
+RayKernel avx2_kernel(ScalarType type) {
+    if (!__builtin_cpu_supports("avx2")) return nullptr;
+    switch (type) {
+        case ScalarType::UInt8: return march_ray<std::uint8_t>;
+        case ScalarType::UInt16: return march_ray<std::uint16_t>;
+        case ScalarType::Float32: return march_ray<float>;
+    }
+    return nullptr;
+}
+
+}  // namespace tessera::render::detail

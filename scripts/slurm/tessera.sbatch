@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+#SBATCH --job-name=tessera
+#SBATCH --nodes=2
+#SBATCH --ntasks-per-node=2
+#SBATCH --cpus-per-task=8
+#SBATCH --time=00:30:00
+#SBATCH --output=tessera-%j.out
+#
+# Tessera on a Slurm cluster: one MPI rank per Slurm task, THREADS worker threads per rank
+# (runtime.threads), each rank bound to its own cores. Adjust the #SBATCH lines to your nodes:
+# ntasks-per-node x cpus-per-task should be the cores of a node (e.g. one rank per socket).
+# See docs/running.md.
+#
+# Submit from the repository root; arguments after the script go to `tessera render`:
+#   CONFIG=configs/brain.toml OUT=out/brain_%04d.png sbatch scripts/slurm/tessera.sbatch --orbit 36
+#
+# Parameters (environment variables; sbatch passes the submitting shell's environment on):
+#   CONFIG   the TOML config                        (default configs/default.toml)
+#   THREADS  worker threads per rank                (default $SLURM_CPUS_PER_TASK)
+#   OUT      output image, .png or .exr; %d in the name writes every frame of an orbit
+#                                                   (default out/tessera-$SLURM_JOB_ID.png)
+#   STATS    statistics JSON                        (default OUT with .json)
+#   TESSERA  the tessera binary                     (default build/cli/tessera)
+#
+# Files: every rank opens the volume file and checks the output directories, and rank 0 writes
+# the image and the statistics, so CONFIG, the volume it names, OUT and STATS must be on a file
+# system that every node sees under the same path. Do not source scripts/env.sh here: its
+# settings are for one host (oversubscription, no binding) and would undo the binding below.
+# Across nodes Tessera needs MPI_THREAD_MULTIPLE and two-sided point-to-point messages only: no
+# one-sided MPI (the tile transfer to rank 0 is two-sided, MPI_Isend / MPI_Mrecv).
+set -euo pipefail
+cd "${SLURM_SUBMIT_DIR:-.}"
+
+CONFIG=${CONFIG:-configs/default.toml}
+THREADS=${THREADS:-${SLURM_CPUS_PER_TASK:-1}}
+OUT=${OUT:-out/tessera-${SLURM_JOB_ID:-0}.png}
+STATS=${STATS:-${OUT%.*}.json}
+TESSERA=${TESSERA:-build/cli/tessera}
+mkdir -p "$(dirname "$OUT")" "$(dirname "$STATS")"
+
+# Tessera does not use OpenMP: its threads are the runtime's workers (THREADS), one MPI progress
+# thread and the waiting main thread per rank. OMP_NUM_THREADS=1 keeps any OpenMP code in the
+# libraries it links from starting threads of its own on the rank's cores.
+export OMP_NUM_THREADS=1
+
+# With --cpu-bind=cores each rank's affinity mask holds its --cpus-per-task cores, which is also
+# what runtime.threads=0 would pick. Slurm 22.05 stopped handing the job's --cpus-per-task on
+# to srun; the explicit flag works with every version. Add --mpi=pmix (or what
+# `srun --mpi=list` offers) if your site's Open MPI needs it.
+srun --cpu-bind=cores --cpus-per-task="${SLURM_CPUS_PER_TASK:-1}" \
+  "$TESSERA" render "$CONFIG" -o "$OUT" --stats "$STATS" --set runtime.threads="$THREADS" "$@"
+
+# The alternative with Open MPI's own launcher inside the allocation. It takes the hosts from
+# Slurm; ppr:N:node places N ranks per node and pe=THREADS binds each rank to THREADS cores:
+# mpirun -np "$SLURM_NTASKS" --map-by "ppr:${SLURM_NTASKS_PER_NODE}:node:pe=$THREADS" \
+#   "$TESSERA" render "$CONFIG" -o "$OUT" --stats "$STATS" --set runtime.threads="$THREADS" "$@"

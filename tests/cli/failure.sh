@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# failure.sh TESSERA CONFIGDIR WORKDIR CASE: a job whose rank fails must end, with a non-zero
+# exit code and a message naming the rank, in under 10 seconds.
+#   truncated: the raw volume file is one byte short           -> exit 2, names the file
+#   rank_throws: rank 1 fails just before frame 2 of an orbit  -> exit 1, names rank 1
+#   kill9: one rank is killed with SIGKILL mid-orbit           -> mpirun ends, exit != 0
+set -u
+bin=$1 cfg=$2 work=$3 case=$4
+source "$(dirname "$0")/../../scripts/env.sh"
+mkdir -p "$work"
+cd "$work"
+start=$(date +%s.%N)
+log="$work/$case.log"
+case $case in
+  truncated)
+    head -c 728 /dev/zero > short_9x9x9_uint8.raw
+    printf '[volume]\npath = "short_9x9x9_uint8.raw"\n[transfer_function]\npoints = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]\n' > truncated.toml
+    timeout 30 mpirun -np 3 "$bin" render truncated.toml -o t.png > "$log" 2>&1
+    code=$?
+    want_code=2 pattern="rank [0-9]: .*short_9x9x9_uint8.raw: file size is 728 bytes; expected 729"
+    ;;
+  rank_throws)
+    TESSERA_FAULT_RANK=1 TESSERA_FAULT_FRAME=2 timeout 30 mpirun -np 3 -x TESSERA_FAULT_RANK -x TESSERA_FAULT_FRAME \
+      "$bin" render "$cfg/tiny.toml" --orbit 50 --set runtime.threads=1 > "$log" 2>&1
+    code=$?
+    want_code=1 pattern="rank 1: injected fault before frame 2"
+    ;;
+  kill9)
+    timeout 60 mpirun -np 3 "$bin" render "$cfg/tiny.toml" --orbit 100000 --set runtime.threads=1 > "$log" 2>&1 &
+    runner=$!
+    sleep 3
+    victim=$(pgrep -f "$bin render $cfg/tiny.toml --orbit 100000" | tail -n 1)
+    [ -n "$victim" ] || { echo "failure.sh: no rank to kill"; cat "$log"; exit 1; }
+    start=$(date +%s.%N)
+    kill -9 "$victim"
+    wait "$runner"
+    code=$?
+    want_code=nonzero pattern="."
+    ;;
+  *) echo "failure.sh: unknown case $case"; exit 1 ;;
+esac
+elapsed=$(python3 -c "import time; print(round(time.time() - $start, 2))")
+cat "$log"
+echo "failure.sh: $case ended with exit code $code after $elapsed s"
+if [ "$code" -eq 124 ]; then echo "failure.sh: the job hung (timeout)"; exit 1; fi
+if [ "$want_code" = nonzero ]; then [ "$code" -ne 0 ] || exit 1; else [ "$code" -eq "$want_code" ] || exit 1; fi
+grep -Eq -- "$pattern" "$log" || { echo "failure.sh: no message matching: $pattern"; exit 1; }
+python3 -c "import sys; sys.exit(0 if $elapsed < 10 else 1)" || { echo "failure.sh: took $elapsed s (limit 10)"; exit 1; }
