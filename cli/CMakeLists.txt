@@ -5,7 +5,7 @@ target_link_libraries(tessera_cli_config
   PUBLIC tessera_composite
   PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json tessera_warnings)
 
-add_executable(tessera main.cpp render_command.cpp image_output.cpp)
+add_executable(tessera main.cpp render_command.cpp image_output.cpp trace_output.cpp)
 target_link_libraries(tessera PRIVATE tessera_cli_config tessera_mpi CLI11::CLI11
   OpenImageIO::OpenImageIO nlohmann_json::nlohmann_json tessera_warnings)
 install(TARGETS tessera RUNTIME DESTINATION bin)

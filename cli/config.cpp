@@ -254,11 +254,15 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
     v.desc.type = *type;
     if (auto sp = s.numbers("spacing", 3)) {
         for (int a = 0; a < 3; ++a) {
-            if (!((*sp)[size_t(a)] > 0)) {
-                s.fail("spacing", fmt::format("= [{}]; expected values > 0", fmt::join(*sp, ", ")));
+            if (!((*sp)[size_t(a)] > 0) || !std::isfinite((*sp)[size_t(a)])) {
+                s.fail("spacing", fmt::format("= [{}]; expected finite values > 0", fmt::join(*sp, ", ")));
             }
             v.desc.spacing[a] = (*sp)[size_t(a)];
         }
+    }
+    if (v.procedural && (s.has("header_bytes") || s.has("endian"))) {
+        s.fail(s.has("header_bytes") ? "header_bytes" : "endian",
+               "applies to volume files only; remove it or use volume.path");
     }
     if (auto h = s.integer("header_bytes")) {
         if (*h < 0) s.fail("header_bytes", fmt::format("= {}; expected an integer >= 0", *h));
@@ -354,7 +358,10 @@ void read_camera(Config& c, Reader& r, const toml::table& root) {
         }
         if (auto a = os.numbers("axis", 3)) {
             orbit.axis = vec3(os, "axis", *a);
-            if (render::length(orbit.axis) == 0) os.fail("axis", "= [0, 0, 0]; expected a non-zero vector");
+            const double n = render::length(orbit.axis);
+            if (!(n > 0) || !std::isfinite(n)) {
+                os.fail("axis", fmt::format("= [{}]; expected a finite non-zero vector", fmt::join(*a, ", ")));
+            }
         }
         c.orbit = orbit;
     }
@@ -407,6 +414,16 @@ void read_render(Config& c, Reader& r, const toml::table& root) {
     if (auto v = s.number("termination_alpha")) {
         if (!(*v > 0 && *v <= 1)) s.fail("termination_alpha", fmt::format("= {}; expected a value in (0, 1] (1 disables)", *v));
         c.termination_alpha = *v;
+    }
+}
+
+void read_composite(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "composite"), "composite");
+    if (auto v = s.string("tile_transfer")) {
+        if (*v != "one-sided" && *v != "two-sided") {
+            s.fail("tile_transfer", fmt::format("= \"{}\"; expected \"one-sided\" or \"two-sided\"", *v));
+        }
+        c.one_sided_tiles = *v == "one-sided";
     }
 }
 
@@ -499,6 +516,7 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     read_image(c, r, root);
     read_decomposition(c, r, root);
     read_render(c, r, root);
+    read_composite(c, r, root);
     read_optimize(c, r, root);
     read_runtime(c, r, root);
     r.report_unused(root, "");
@@ -539,6 +557,7 @@ std::string to_json(const Config& c) {
         {"decomposition", {{"block_size", c.block_size}, {"tile_size", {c.tile_width, c.tile_height}},
                            {"distribution", composite::to_string(c.distribution)}}},
         {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha}}},
+        {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}}},
         {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd}}},
         {"runtime", {{"threads", c.threads}}},
     };

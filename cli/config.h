@@ -10,6 +10,7 @@
 //   [image]             width, height, background
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
 //   [render]            step (voxels), termination_alpha
+//   [composite]         tile_transfer
 //   [optimize]          empty_blocks, empty_space, simd
 //   [runtime]           threads (0 = all cores of the rank)
 
@@ -55,6 +56,8 @@ struct Config {
 
     double step_voxels = 0.5;
     double termination_alpha = 0.99;
+
+    bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
 
     bool empty_blocks = true;
     bool empty_space = true;

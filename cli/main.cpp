@@ -13,6 +13,7 @@
 #include <malloc.h>
 
 #include <chrono>
+#include <memory>
 #include <cstdio>
 #include <thread>
 
@@ -64,6 +65,9 @@ int main(int argc, char** argv) {
                            "Override a config key: section.key=value, value in TOML syntax "
                            "(e.g. --set decomposition.block_size=[64,64,64] --set image.width=800)");
     render_cmd->add_option("--stats", render.stats, "Write per-frame and per-rank statistics as JSON");
+    render_cmd->add_option("--trace", render.trace,
+                           "Write a Chrome trace / Perfetto JSON of every task (one process per rank, "
+                           "one thread per worker)");
     render_cmd->add_option("--orbit", render.orbit_frames,
                            "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));
@@ -80,7 +84,15 @@ int main(int argc, char** argv) {
     }
 
     tessera::set_abort_hook(abort_hook);
-    tessera::composite::MpiSession session(&argc, &argv);
+    std::unique_ptr<tessera::composite::MpiSession> session_holder;
+    try {
+        session_holder = std::make_unique<tessera::composite::MpiSession>(&argc, &argv);
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "tessera: %s\n", e.what());
+        if (tessera::composite::MpiSession::is_active()) tessera::composite::MpiSession::abort(1);
+        return 1;
+    }
+    tessera::composite::MpiSession& session = *session_holder;
     try {
         tessera::cli::setup_logging(session.world_rank(), log_level);
     } catch (const tessera::InputError& e) {
@@ -96,7 +108,8 @@ int main(int argc, char** argv) {
         // Config errors are the same on every rank; file errors may be on one rank only.
         const std::string what = e.what();
         const bool everywhere = what.find(render.config) == 0 || what.find("--set") == 0 ||
-                                what.find("-o ") == 0 || what.find("--stats") == 0;
+                                what.find("-o ") == 0 || what.find("--stats") == 0 ||
+                                what.find("--trace") == 0;
         return fail(session, 2, what, everywhere);
     } catch (const std::exception& e) {
         return fail(session, 1, e.what(), false);

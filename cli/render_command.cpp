@@ -2,6 +2,7 @@
 
 #include "cli/config.h"
 #include "cli/image_output.h"
+#include "cli/trace_output.h"
 #include "composite/frame_renderer.h"
 #include "render/procedural_volume.h"
 #include "render/raw_volume.h"
@@ -18,6 +19,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <thread>
 
 namespace tessera::cli {
@@ -35,12 +37,14 @@ std::unique_ptr<render::VolumeSource> open_volume(const Config& c) {
                                                c.volume.big_endian);
 }
 
-// Frame f's output path: printf-style numbering when the name holds a '%' (frame_%04d.png).
+// Frame f's output path: "%d" or "%0Nd" (N a digit) in the name is replaced by the frame number
+// (frame_%04d.png); names without it are used as they are. Nothing else is interpreted.
 std::string frame_path(const std::string& pattern, int frame) {
-    if (pattern.find('%') == std::string::npos) return pattern;
-    std::vector<char> buffer(pattern.size() + 32);
-    std::snprintf(buffer.data(), buffer.size(), pattern.c_str(), frame);
-    return buffer.data();
+    const std::regex number(R"(%(0[1-9])?d)");
+    std::smatch m;
+    if (!std::regex_search(pattern, m, number)) return pattern;
+    const int width = m[1].matched ? m[1].str()[1] - '0' : 0;
+    return m.prefix().str() + fmt::format("{:0{}d}", frame, width) + m.suffix().str();
 }
 
 // Loads this rank's blocks in parallel on the scheduler.
@@ -62,10 +66,10 @@ std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& sou
     return blocks;
 }
 
-void check_output_path_json(const std::string& path) {
+void check_output_path_json(const std::string& path, const std::string& flag) {
     std::filesystem::path dir = std::filesystem::path(path).parent_path();
     if (!dir.empty() && !std::filesystem::is_directory(dir)) {
-        throw InputError("--stats " + path + ": directory " + dir.string() + " does not exist");
+        throw InputError(flag + " " + path + ": directory " + dir.string() + " does not exist");
     }
 }
 
@@ -98,7 +102,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         config.orbit->frames = options.orbit_frames;
     }
     if (!options.output.empty()) check_output_path(options.output, "-o");
-    if (!options.stats.empty()) check_output_path_json(options.stats);
+    if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
+    if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
 
     const int threads = config.threads > 0 ? config.threads : cores_of_this_rank();
     auto source = open_volume(config);
@@ -118,7 +123,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
 
     render::EmbreeDevice device;
-    composite::MpiTransport transport;
+    composite::MpiTransport transport(
+        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0, 0);
     composite::FrameRenderer renderer(layout, owners, std::move(blocks), transport, scheduler, device);
 
     composite::FrameSettings settings;
@@ -137,6 +143,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
 
     std::vector<composite::FrameStats> stats;
     const int fault_frame = fault_frame_for(rank);
+    std::vector<runtime::TraceEvent> trace;
+    double busy_seconds = 0;
     const auto run_start = std::chrono::steady_clock::now();
     for (int f = 0; f < frames; ++f) {
         if (f == fault_frame) {
@@ -145,10 +153,15 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
         composite::FrameResult result = renderer.render_frame(f, settings);
         stats.push_back(result.stats);
+        // Drain the trace every frame so a long orbit does not hold all of it.
+        for (runtime::TraceEvent& e : scheduler.take_trace()) {
+            if (e.info.frame >= 0) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
+            if (!options.trace.empty()) trace.push_back(e);
+        }
         if (rank == 0) {
             log->info("frame {}/{}: {:.3f} s, {} samples, {} render tasks", f + 1, frames,
                       result.stats.seconds, result.stats.samples, result.stats.render_tasks);
-            if (!options.output.empty() && (f == 0 || options.output.find('%') != std::string::npos)) {
+            if (!options.output.empty() && (f == 0 || frame_path(options.output, 1) != options.output)) {
                 write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
                             config.background);
             }
@@ -162,18 +175,23 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     totals.messages_sent = ts.messages_sent;
     totals.messages_received = ts.messages_received;
     // Worker time not spent in tasks during the frames: waiting for packets or for work.
-    double busy = 0, frame_seconds = 0;
-    for (const runtime::TraceEvent& e : scheduler.take_trace()) {
-        if (e.info.frame >= 0) busy += double(e.end_ns - e.start_ns) * 1e-9;
-    }
+    double frame_seconds = 0;
     for (const composite::FrameStats& s : stats) frame_seconds += s.seconds;
-    totals.wait_seconds = std::max(0.0, threads * frame_seconds - busy);
+    totals.wait_seconds = std::max(0.0, threads * frame_seconds - busy_seconds);
 
     // Statistics: per-frame sums/maxima over ranks and per-rank totals, gathered after the frames.
     std::vector<std::byte> mine(sizeof(RankTotals) + stats.size() * sizeof(composite::FrameStats));
     std::memcpy(mine.data(), &totals, sizeof(RankTotals));
     std::memcpy(mine.data() + sizeof(RankTotals), stats.data(), stats.size() * sizeof(composite::FrameStats));
     std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
+    if (!options.trace.empty()) {
+        std::vector<std::vector<std::byte>> traces = transport.all_gather(pack_trace(trace));
+        if (rank == 0) {
+            std::vector<std::vector<runtime::TraceEvent>> per_rank;
+            for (const auto& bytes : traces) per_rank.push_back(unpack_trace(bytes));
+            write_chrome_trace(options.trace, per_rank, threads);
+        }
+    }
     if (rank != 0 || options.stats.empty()) return;
 
     using nlohmann::json;

@@ -15,6 +15,7 @@ struct RenderOptions {
     std::string output;               // empty: no image
     std::vector<std::string> sets;    // --set overrides
     std::string stats;                // empty: no stats file
+    std::string trace;                // empty: no Chrome trace
     int orbit_frames = 0;             // --orbit N (0: as the config says)
 };
 

@@ -50,6 +50,10 @@ render::TransferFunction read_transfer_function_file(const std::string& path) {
     }
     if (!doc.is_object()) throw InputError(fmt::format("{}: expected a JSON object", path));
     render::TransferFunction tf;
+    if (doc.contains("ColorSpace") && doc["ColorSpace"] != "RGB") {
+        throw InputError(fmt::format("{}: ColorSpace = {}; only \"RGB\" interpolation is supported",
+                                     path, doc["ColorSpace"].dump()));
+    }
     if (doc.contains("RGBPoints")) {
         std::vector<double> rgb = flat_numbers(doc["RGBPoints"], path, "RGBPoints", 4);
         for (size_t i = 0; i < rgb.size(); i += 4) tf.color.push_back({rgb[i], rgb[i + 1], rgb[i + 2], rgb[i + 3]});

@@ -63,6 +63,8 @@ struct FrameRenderer::FrameState {
     std::int64_t nodes_left = 0;
     std::int64_t tiles_left = 0;
     std::vector<float> rgba;
+    float* pixels = nullptr;  // the frame buffer: rgba's data or the transport's window
+    bool window = false;      // pixels is the transport's one-sided window
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
 };
 
@@ -187,13 +189,24 @@ void FrameRenderer::plan_frame(FrameState& s) {
             Node& node = s.nodes[node_key(static_cast<int>(t), p)];
             node.planned = true;
             node.num_receives = plan.num_receives;
+            for (const auto& [step, image] : node.held) {
+                TESSERA_CHECK(step >= 1 && step <= node.num_receives,
+                              "frame {} tile {} position {}: early step {} outside [1, {}]", s.frame,
+                              t, p, step, node.num_receives);
+            }
             node.parent = plan.parent;
             node.parent_step = plan.parent_step;
             ++s.nodes_left;
         }
     }
     if (rank == output_rank_) {
-        s.rgba.assign(static_cast<size_t>(fs.width) * static_cast<size_t>(fs.height) * 4, 0.0f);
+        const size_t floats = static_cast<size_t>(fs.width) * static_cast<size_t>(fs.height) * 4;
+        s.pixels = transport_.open_frame_buffer(s.frame, fs.width, fs.height);
+        s.window = s.pixels != nullptr;
+        if (!s.window) {
+            s.rgba.assign(floats, 0.0f);
+            s.pixels = s.rgba.data();
+        }
     }
     s.planned = true;
 }
@@ -250,7 +263,13 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     erase();
 
     FrameResult result;
-    result.rgba = std::move(state->rgba);
+    if (state->window) {
+        transport_.close_frame_buffer(frame);
+        const size_t floats = static_cast<size_t>(settings.width) * static_cast<size_t>(settings.height) * 4;
+        result.rgba.assign(state->pixels, state->pixels + floats);
+    } else {
+        result.rgba = std::move(state->rgba);
+    }
     FrameStats& st = result.stats;
     st.samples = state->samples.load();
     st.render_tasks = state->render_tasks.load();
@@ -399,6 +418,15 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
             return;
         }
     }
+    if (m.kind == MessageKind::TilePlaced) {
+        // The pixels are already in the window; only count the tile.
+        std::lock_guard lock(s.mutex);
+        TESSERA_CHECK(s.window, "frame {}: tile {} placed by rank {} without a window", s.frame,
+                      m.tile, m.source_rank);
+        --s.tiles_left;
+        s.cv.notify_all();
+        return;
+    }
     TaskInfo info{TaskKind::Assemble, s.frame, m.tile, -1, 0, false};
     auto message = std::make_shared<Message>(std::move(m));
     scheduler_.spawn(s.group, info, [&s, message] {
@@ -408,7 +436,7 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
                       message->tile, image.rect, tile);
         const int width = s.settings.width;
         for (int y = image.rect.y0; y < image.rect.y1; ++y) {
-            std::memcpy(s.rgba.data() + (static_cast<size_t>(y) * width + image.rect.x0) * 4,
+            std::memcpy(s.pixels + (static_cast<size_t>(y) * width + image.rect.x0) * 4,
                         image.row(y), static_cast<size_t>(image.rect.width()) * 4 * sizeof(float));
         }
         std::lock_guard lock(s.mutex);
@@ -424,10 +452,10 @@ void FrameRenderer::on_message(Message&& m) {
                                   transport_.rank(), m.frame, m.source_rank);
         return;
     }
-    if (m.kind == MessageKind::Tile) {
-        add_tile(*state, std::move(m));
-    } else {
+    if (m.kind == MessageKind::Composite) {
         add_step(*state, std::move(m));
+    } else {
+        add_tile(*state, std::move(m));
     }
 }
 

@@ -43,7 +43,7 @@ struct FrameSettings {
     float termination_alpha = 1.0f;
     bool skip_empty_blocks = true;   // TF-aware empty-block skipping
     bool skip_empty_space = true;    // Embree hull skipping inside blocks
-    bool simd = true;                // AVX2 ray kernel where available (same pixels)
+    bool simd = true;                // AVX2 ray kernel where available (same to float rounding)
 };
 
 struct FrameStats {

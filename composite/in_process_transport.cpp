@@ -39,7 +39,7 @@ public:
         TESSERA_CHECK(dest >= 0 && dest < num_ranks() && dest != rank_, "bad destination {} from {}",
                       dest, rank_);
         const std::int64_t bytes =
-            static_cast<std::int64_t>(message.image.rgba.size() * sizeof(float)) + 48;
+            static_cast<std::int64_t>(encoded_size(message));  // what MPI would move
         message.source_rank = rank_;
         bytes_sent_ += bytes;
         ++messages_sent_;

@@ -16,6 +16,9 @@ enum class MessageKind : std::uint8_t {
     Composite = 1,
     // A finished tile (position 0's image) for the output rank.
     Tile = 2,
+    // A finished tile already written into the output rank's frame buffer by a one-sided put:
+    // carries the rect, no pixels.
+    TilePlaced = 3,
 };
 
 struct Message {
@@ -30,6 +33,8 @@ struct Message {
 
 // Byte encoding for transports that move bytes (MPI): a fixed header then the pixels.
 std::vector<std::byte> encode(const Message& message);
+// The size encode() would produce, without encoding.
+std::size_t encoded_size(const Message& message);
 // Decodes and validates a received buffer; throws std::runtime_error naming the problem (size,
 // kind, rect) and `peer` for anything malformed.
 Message decode(const std::byte* data, std::size_t size, int peer);

@@ -92,7 +92,12 @@ struct MpiTransport::Impl {
     std::condition_variable wake;
     bool stop = false;                                           // guarded by mutex
     bool abandon = false;  // unwinding after an error: leave without completing sends; guarded by mutex
-    std::deque<std::pair<int, std::vector<std::byte>>> outbox;   // guarded by mutex
+    struct Outgoing {
+        int dest;
+        std::vector<std::byte> bytes;  // encoded message (two-sided)
+        std::shared_ptr<Message> tile; // a tile to put one-sided, or null
+    };
+    std::deque<Outgoing> outbox;                                 // guarded by mutex
     Handler handler;                                             // guarded by mutex until set
     std::vector<Message> early;                                  // guarded by mutex
 
@@ -108,6 +113,14 @@ struct MpiTransport::Impl {
     std::atomic<std::int64_t> idle_ns{0};
     std::thread progress;
 
+    // One-sided tile window (null when two-sided).
+    MPI_Win window = MPI_WIN_NULL;
+    int output_rank = 0;
+    std::size_t window_floats = 0;
+    float* window_base = nullptr;  // local memory of the window (output rank)
+    static constexpr std::size_t kHeaderBytes = 64;
+
+    bool put_tile(const Message& m);
     void run();
     bool post_sends();
     bool receive_one();
@@ -115,13 +128,52 @@ struct MpiTransport::Impl {
     void deliver(Message&& m);
 };
 
+// Puts `m`'s pixels into the output rank's window if it is open for m.frame. Returns false when
+// it is not (the caller then sends the tile two-sided).
+bool MpiTransport::Impl::put_tile(const Message& m) {
+    check_mpi(MPI_Win_lock(MPI_LOCK_SHARED, output_rank, 0, window), "MPI_Win_lock", rank, output_rank);
+    std::int64_t header[2] = {-1, 0};  // open frame, frame width
+    check_mpi(MPI_Get(header, 2, MPI_INT64_T, output_rank, 0, 2, MPI_INT64_T, window), "MPI_Get",
+              rank, output_rank);
+    check_mpi(MPI_Win_flush(output_rank, window), "MPI_Win_flush", rank, output_rank);
+    const render::Rect r = m.image.rect;
+    const std::int64_t width = header[1];
+    const bool open = header[0] == m.frame && width > 0 &&
+                      static_cast<std::size_t>(std::int64_t(r.y1) * width * 4) <= window_floats;
+    if (open) {
+        for (int y = r.y0; y < r.y1; ++y) {
+            const MPI_Aint disp = static_cast<MPI_Aint>(kHeaderBytes) +
+                                  static_cast<MPI_Aint>((std::int64_t(y) * width + r.x0) * 4) *
+                                      static_cast<MPI_Aint>(sizeof(float));
+            check_mpi(MPI_Put(m.image.row(y), r.width() * 4, MPI_FLOAT, output_rank, disp,
+                              r.width() * 4, MPI_FLOAT, window),
+                      "MPI_Put", rank, output_rank);
+        }
+    }
+    check_mpi(MPI_Win_unlock(output_rank, window), "MPI_Win_unlock", rank, output_rank);
+    return open;
+}
+
 bool MpiTransport::Impl::post_sends() {
-    std::deque<std::pair<int, std::vector<std::byte>>> batch;
+    std::deque<Outgoing> batch;
     {
         std::lock_guard lock(mutex);
         batch.swap(outbox);
     }
-    for (auto& [dest, bytes] : batch) {
+    for (Outgoing& out : batch) {
+        int dest = out.dest;
+        std::vector<std::byte> bytes = std::move(out.bytes);
+        if (out.tile) {
+            Message& m = *out.tile;
+            if (put_tile(m)) {
+                bytes_sent += static_cast<std::int64_t>(m.image.rgba.size() * sizeof(float));
+                m.kind = MessageKind::TilePlaced;
+                bytes = encode(m);  // header only
+            } else {
+                bytes = encode(m);
+            }
+            bytes_sent += static_cast<std::int64_t>(bytes.size());
+        }
         in_flight.push_back({MPI_REQUEST_NULL, std::move(bytes), dest});
         InFlight& f = in_flight.back();
         check_mpi(MPI_Isend(f.bytes.data(), static_cast<int>(f.bytes.size()), MPI_BYTE, dest,
@@ -207,12 +259,30 @@ void MpiTransport::Impl::run() {
     }
 }
 
-MpiTransport::MpiTransport(long long comm_handle) : impl_(std::make_unique<Impl>()) {
+MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int output_rank)
+    : impl_(std::make_unique<Impl>()) {
     MPI_Comm base = comm_handle == 0 ? MPI_COMM_WORLD : MPI_Comm_f2c(static_cast<MPI_Fint>(comm_handle));
     check_mpi(MPI_Comm_dup(base, &impl_->comm), "MPI_Comm_dup", -1, -1);
     MPI_Comm_set_errhandler(impl_->comm, MPI_ERRORS_RETURN);
     MPI_Comm_rank(impl_->comm, &impl_->rank);
     MPI_Comm_size(impl_->comm, &impl_->size);
+    impl_->output_rank = output_rank;
+    if (window_floats > 0 && impl_->size > 1) {
+        impl_->window_floats = window_floats;
+        const MPI_Aint bytes = impl_->rank == output_rank
+                                   ? static_cast<MPI_Aint>(Impl::kHeaderBytes + window_floats * sizeof(float))
+                                   : 0;
+        void* base_ptr = nullptr;
+        check_mpi(MPI_Win_allocate(bytes, 1, MPI_INFO_NULL, impl_->comm, &base_ptr, &impl_->window),
+                  "MPI_Win_allocate", impl_->rank, output_rank);
+        MPI_Win_set_errhandler(impl_->window, MPI_ERRORS_RETURN);
+        if (impl_->rank == output_rank) {
+            auto* header = static_cast<std::int64_t*>(base_ptr);
+            header[0] = -1;  // no frame open
+            header[1] = 0;
+            impl_->window_base = reinterpret_cast<float*>(static_cast<std::byte*>(base_ptr) + Impl::kHeaderBytes);
+        }
+    }
     impl_->progress = std::thread([impl = impl_.get()] {
         try {
             impl->run();
@@ -238,6 +308,7 @@ MpiTransport::~MpiTransport() {
     impl_->progress.join();
     if (failing) return;
     MPI_Barrier(impl_->comm);
+    if (impl_->window != MPI_WIN_NULL) MPI_Win_free(&impl_->window);
     MPI_Comm_free(&impl_->comm);
 }
 
@@ -258,12 +329,17 @@ void MpiTransport::send(int dest, Message&& message) {
     TESSERA_CHECK(dest >= 0 && dest < impl_->size && dest != impl_->rank, "rank {}: bad destination {}",
                   impl_->rank, dest);
     message.source_rank = impl_->rank;
-    std::vector<std::byte> bytes = encode(message);
-    impl_->bytes_sent += static_cast<std::int64_t>(bytes.size());
+    Impl::Outgoing out{dest, {}, nullptr};
+    if (message.kind == MessageKind::Tile && impl_->window != MPI_WIN_NULL && dest == impl_->output_rank) {
+        out.tile = std::make_shared<Message>(std::move(message));  // put by the progress agent
+    } else {
+        out.bytes = encode(message);
+        impl_->bytes_sent += static_cast<std::int64_t>(out.bytes.size());
+    }
     ++impl_->messages_sent;
     {
         std::lock_guard lock(impl_->mutex);
-        impl_->outbox.emplace_back(dest, std::move(bytes));
+        impl_->outbox.push_back(std::move(out));
     }
     impl_->wake.notify_one();
 }
@@ -295,6 +371,34 @@ void MpiTransport::abort_job(const std::string&, int exit_code) { MpiSession::ab
 TransportStats MpiTransport::stats() const {
     return {impl_->bytes_sent.load(), impl_->bytes_received.load(), impl_->messages_sent.load(),
             impl_->messages_received.load()};
+}
+
+float* MpiTransport::open_frame_buffer(int frame, int width, int height) {
+    const std::size_t floats = static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 4;
+    if (impl_->window_base == nullptr || floats > impl_->window_floats) return nullptr;
+    // Exclusive: no peer's put can overlap the zeroing and the publication of the frame number.
+    check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
+              impl_->rank, impl_->rank);
+    std::fill(impl_->window_base, impl_->window_base + floats, 0.0f);
+    auto* header = reinterpret_cast<std::int64_t*>(reinterpret_cast<std::byte*>(impl_->window_base) -
+                                                   Impl::kHeaderBytes);
+    header[0] = frame;
+    header[1] = width;
+    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank, impl_->rank);
+    return impl_->window_base;
+}
+
+void MpiTransport::close_frame_buffer(int frame) {
+    if (impl_->window_base == nullptr) return;
+    // Every peer unlocked (completing its puts) before its TilePlaced message was sent; this
+    // epoch makes those writes visible to our loads.
+    check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
+              impl_->rank, impl_->rank);
+    auto* header = reinterpret_cast<std::int64_t*>(reinterpret_cast<std::byte*>(impl_->window_base) -
+                                                   Impl::kHeaderBytes);
+    TESSERA_CHECK(header[0] == frame, "closing frame {} but frame {} is open", frame, header[0]);
+    header[0] = -1;
+    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank, impl_->rank);
 }
 
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }

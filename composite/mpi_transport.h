@@ -8,6 +8,14 @@
 // checks each one's size and header before use, and completes sends (MPI_Testsome). When there is
 // nothing to do it sleeps with exponential back-off (20 us .. 250 us) and is woken at once when a
 // send is queued, so a waiting rank uses next to no CPU.
+//
+// One-sided tiles: the output rank's frame buffer lives in an MPI window whose first 64 bytes
+// hold the number of the frame it is open for. A peer with a finished tile locks the window
+// (shared), reads that number, and only if it is the tile's frame puts the rows and unlocks
+// (which completes them); then it sends a small TilePlaced message. Otherwise it sends the tile
+// as a normal message. The output rank zeroes the buffer and publishes the frame number under an
+// exclusive lock when it starts a frame, after the previous frame was copied out, so a put can
+// never land in a frame that is still being read.
 
 #include "composite/transport.h"
 
@@ -45,9 +53,12 @@ private:
 
 class MpiTransport : public Transport {
 public:
-    // `comm_handle` is an MPI_Comm cast to a 64-bit integer (MPI_Comm_c2f for Fortran-free
-    // portability); 0 means MPI_COMM_WORLD. Duplicates it; collective over it.
-    explicit MpiTransport(long long comm_handle = 0);
+    // `comm_handle` is an MPI_Comm converted with MPI_Comm_c2f; 0 means MPI_COMM_WORLD.
+    // Duplicates it; collective over it. With window_floats > 0, finished tiles go to
+    // `output_rank` by one-sided puts (passive target) into a window of that many floats that
+    // holds its frame buffer; otherwise (and whenever the output rank has not opened the frame's
+    // buffer yet) as two-sided Tile messages.
+    explicit MpiTransport(long long comm_handle = 0, std::size_t window_floats = 0, int output_rank = 0);
     // Completes outstanding sends and stops the progress agent. Collective (ends with a barrier on
     // the private communicator so no rank leaves while a peer still sends to it), except while an
     // exception unwinds: then it only stops the agent, and the caller must abort the job.
@@ -61,6 +72,8 @@ public:
     void abort_job(const std::string& message, int exit_code) override;
     bool job_failed() const override { return false; }  // MPI_Abort ends every rank
     TransportStats stats() const override;
+    float* open_frame_buffer(int frame, int width, int height) override;
+    void close_frame_buffer(int frame) override;
     // Seconds the progress agent slept waiting for work since construction.
     double idle_seconds() const;
 

@@ -52,6 +52,15 @@ public:
     virtual bool job_failed() const = 0;
 
     virtual TransportStats stats() const = 0;
+
+    // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame buffer
+    // that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this
+    // transport has none (then tiles come as Tile messages). Peers then deliver TilePlaced
+    // messages after their writes completed. Valid until close_frame_buffer(frame).
+    virtual float* open_frame_buffer(int frame, int width, int height) { return nullptr; }
+    // On the output rank, after the last tile of `frame` arrived: makes the peers' writes
+    // visible to the calling thread.
+    virtual void close_frame_buffer(int frame) {}
 };
 
 }  // namespace tessera::composite

@@ -13,5 +13,5 @@ add_library(tessera_render STATIC
   volume.cpp
 )
 target_link_libraries(tessera_render PUBLIC tessera_runtime PRIVATE embree tessera_warnings)
-# The SIMD kernel must not contract mul+add into FMA: it has to match the scalar kernel bit for bit.
+# No FMA contraction: both kernels must classify every sample bit-identically.
 set_source_files_properties(ray_kernel_avx2.cpp ray_kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

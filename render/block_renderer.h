@@ -22,7 +22,7 @@ namespace tessera::render {
 struct MarchParams {
     double step_world = 1.0;          // distance between samples along a ray, world units (> 0)
     float termination_alpha = 1.0f;  // stop a ray once alpha >= this; values > 1 never stop
-    bool simd = true;                 // use the AVX2 kernel where the CPU has it (same results)
+    bool simd = true;                 // use the AVX2 kernel where the CPU has it (same to rounding)
 };
 
 struct MarchStats {

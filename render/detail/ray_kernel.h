@@ -1,6 +1,7 @@
 #pragma once
-// The inner loop of the ray marcher, in a scalar and an AVX2 version that give bit-identical
-// results (same IEEE operations in the same order; no FMA contraction). Internal to render/.
+// The inner loop of the ray marcher, in a scalar and an AVX2 version. Both classify every sample
+// bit-identically (same IEEE operations, no FMA contraction); the AVX2 kernel accumulates chunks
+// of 8 samples with a prefix product, so pixels agree to float rounding. Internal to render/.
 
 #include "render/volume.h"
 

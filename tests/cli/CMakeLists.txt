@@ -51,3 +51,7 @@ foreach(_case truncated rank_throws kill9)
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/failure.sh ${_bin} ${_cfg} ${_work}/failure ${_case})
   set_tests_properties(mpi.failure_${_case}_ends_job PROPERTIES TIMEOUT 90 RUN_SERIAL TRUE)
 endforeach()
+add_test(NAME mpi.two_sided_tile_transfer_same_image
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_two_sided 1 1x1 2x1 4x1
+  -- --set composite.tile_transfer="two-sided")
+set_tests_properties(mpi.two_sided_tile_transfer_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)

@@ -1,0 +1,67 @@
+#include "cli/trace_output.h"
+
+#include <nlohmann/json.hpp>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+
+namespace tessera::cli {
+
+std::vector<std::byte> pack_trace(const std::vector<runtime::TraceEvent>& events) {
+    std::vector<std::byte> bytes(events.size() * sizeof(runtime::TraceEvent));
+    if (!events.empty()) std::memcpy(bytes.data(), events.data(), bytes.size());
+    return bytes;
+}
+
+std::vector<runtime::TraceEvent> unpack_trace(const std::vector<std::byte>& bytes) {
+    std::vector<runtime::TraceEvent> events(bytes.size() / sizeof(runtime::TraceEvent));
+    if (!events.empty()) std::memcpy(events.data(), bytes.data(), events.size() * sizeof(runtime::TraceEvent));
+    return events;
+}
+
+void write_chrome_trace(const std::string& path,
+                        const std::vector<std::vector<runtime::TraceEvent>>& per_rank,
+                        int threads_per_rank) {
+    using nlohmann::json;
+    std::int64_t t0 = std::numeric_limits<std::int64_t>::max();
+    for (const auto& events : per_rank) {
+        for (const auto& e : events) t0 = std::min(t0, e.start_ns);
+    }
+    json events = json::array();
+    for (size_t rank = 0; rank < per_rank.size(); ++rank) {
+        events.push_back({{"name", "process_name"}, {"ph", "M"}, {"pid", rank},
+                          {"args", {{"name", "rank " + std::to_string(rank)}}}});
+        for (int w = 0; w < threads_per_rank; ++w) {
+            events.push_back({{"name", "thread_name"}, {"ph", "M"}, {"pid", rank}, {"tid", w},
+                              {"args", {{"name", "worker " + std::to_string(w)}}}});
+        }
+        for (const runtime::TraceEvent& e : per_rank[rank]) {
+            json args = {{"frame", e.info.frame}, {"tile", e.info.tile}, {"block", e.info.block}};
+            if (e.info.has_priority) args["priority"] = e.info.priority;
+            if (e.cancelled) args["cancelled"] = true;
+            events.push_back({{"name", std::string(runtime::to_string(e.info.kind))},
+                              {"cat", std::string(runtime::to_string(e.info.kind))},
+                              {"ph", "X"},
+                              {"ts", double(e.start_ns - t0) * 1e-3},
+                              {"dur", double(e.end_ns - e.start_ns) * 1e-3},
+                              {"pid", rank},
+                              {"tid", e.worker},
+                              {"args", args}});
+        }
+    }
+    json doc = {{"traceEvents", events}, {"displayTimeUnit", "ms"}};
+    const std::string temp = path + ".tmp" + std::to_string(::getpid());
+    {
+        std::ofstream out(temp);
+        out << doc.dump() << "\n";
+        if (!out) throw std::runtime_error("writing " + temp + " failed");
+    }
+    std::filesystem::rename(temp, path);
+}
+
+}  // namespace tessera::cli
