@@ -56,6 +56,7 @@ int main(int argc, char** argv) {
 
     tessera::cli::RenderOptions render;
     CLI::App* render_cmd = app.add_subcommand("render", "Render one frame (or an orbit) of a volume");
+    render_cmd->fallthrough();  // --log-level may follow the subcommand too
     render_cmd->add_option("config", render.config, "TOML config file (see configs/ and docs/config.md)")
         ->required();
     render_cmd->add_option("-o,--output", render.output,

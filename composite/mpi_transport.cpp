@@ -255,7 +255,7 @@ void MpiTransport::Impl::run() {
         wake.wait_for(lock, sleep_us);
         idle_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                        std::chrono::steady_clock::now() - start).count();
-        sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(250));
+        sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(2000));
     }
 }
 
