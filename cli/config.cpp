@@ -415,6 +415,10 @@ void read_render(Config& c, Reader& r, const toml::table& root) {
         if (!(*v > 0 && *v <= 1)) s.fail("termination_alpha", fmt::format("= {}; expected a value in (0, 1] (1 disables)", *v));
         c.termination_alpha = *v;
     }
+    if (auto v = s.number("opacity_threshold")) {
+        if (!(*v > 0 && *v <= 1)) s.fail("opacity_threshold", fmt::format("= {}; expected a value in (0, 1]", *v));
+        c.opacity_threshold = *v;
+    }
 }
 
 void read_composite(Config& c, Reader& r, const toml::table& root) {
@@ -432,6 +436,7 @@ void read_optimize(Config& c, Reader& r, const toml::table& root) {
     if (auto v = s.boolean("empty_blocks")) c.empty_blocks = *v;
     if (auto v = s.boolean("empty_space")) c.empty_space = *v;
     if (auto v = s.boolean("simd")) c.simd = *v;
+    if (auto v = s.boolean("opacity_culling")) c.opacity_culling = *v;
 }
 
 void read_runtime(Config& c, Reader& r, const toml::table& root) {
@@ -556,9 +561,11 @@ std::string to_json(const Config& c) {
         {"image", {{"width", c.width}, {"height", c.height}, {"background", c.background}}},
         {"decomposition", {{"block_size", c.block_size}, {"tile_size", {c.tile_width, c.tile_height}},
                            {"distribution", composite::to_string(c.distribution)}}},
-        {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha}}},
+        {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha},
+                    {"opacity_threshold", c.opacity_threshold}}},
         {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}}},
-        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd}}},
+        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd},
+                      {"opacity_culling", c.opacity_culling}}},
         {"runtime", {{"threads", c.threads}}},
     };
     return out.dump();

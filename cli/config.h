@@ -9,9 +9,9 @@
 //   [camera]            position, look_at, up, fov_deg; [camera.orbit] frames, elevation_deg, axis
 //   [image]             width, height, background
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
-//   [render]            step (voxels), termination_alpha
+//   [render]            step (voxels), termination_alpha, opacity_threshold
 //   [composite]         tile_transfer
-//   [optimize]          empty_blocks, empty_space, simd
+//   [optimize]          empty_blocks, empty_space, simd, opacity_culling
 //   [runtime]           threads (0 = all cores of the rank)
 
 #include "composite/distribution.h"
@@ -62,6 +62,8 @@ struct Config {
     bool empty_blocks = true;
     bool empty_space = true;
     bool simd = true;
+    bool opacity_culling = true;
+    double opacity_threshold = 0.99;
 
     int threads = 0;
 

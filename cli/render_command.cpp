@@ -138,6 +138,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.skip_empty_blocks = config.empty_blocks;
     settings.skip_empty_space = config.empty_space;
     settings.simd = config.simd;
+    settings.opacity_culling = config.opacity_culling;
+    settings.opacity_threshold = static_cast<float>(config.opacity_threshold);
     const int frames = config.orbit ? config.orbit->frames : 1;
     const int empty_blocks = renderer.num_empty_blocks(settings);
 
@@ -159,8 +161,9 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             if (!options.trace.empty()) trace.push_back(e);
         }
         if (rank == 0) {
-            log->info("frame {}/{}: {:.3f} s, {} samples, {} render tasks", f + 1, frames,
-                      result.stats.seconds, result.stats.samples, result.stats.render_tasks);
+            log->info("frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled)",
+                      f + 1, frames, result.stats.seconds, result.stats.samples,
+                      result.stats.render_tasks, result.stats.render_cancelled);
             if (!options.output.empty() && (f == 0 || frame_path(options.output, 1) != options.output)) {
                 write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
                             config.background);
@@ -198,7 +201,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     json frames_json = json::array();
     for (int f = 0; f < frames; ++f) {
         json frame = {{"index", f}, {"seconds", 0.0}, {"samples", 0}, {"render_tasks", 0},
-                      {"composite_steps", 0}, {"tiles", stats[size_t(f)].tiles},
+                      {"composite_steps", 0}, {"render_tasks_cancelled", 0}, {"steps_culled", 0},
+                      {"tiles", stats[size_t(f)].tiles},
                       {"visible_pairs", stats[size_t(f)].visible_pairs}};
         for (const auto& bytes : all) {
             composite::FrameStats s;
@@ -207,6 +211,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             frame["samples"] = frame["samples"].get<std::int64_t>() + s.samples;
             frame["render_tasks"] = frame["render_tasks"].get<std::int64_t>() + s.render_tasks;
             frame["composite_steps"] = frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
+            frame["render_tasks_cancelled"] = frame["render_tasks_cancelled"].get<std::int64_t>() + s.render_cancelled;
+            frame["steps_culled"] = frame["steps_culled"].get<std::int64_t>() + s.steps_culled;
         }
         frames_json.push_back(frame);
     }

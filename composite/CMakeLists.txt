@@ -1,9 +1,11 @@
 add_library(tessera_composite STATIC
   blend.cpp
+  blend_avx2.cpp
   distribution.cpp
   frame_renderer.cpp
   in_process_transport.cpp
   message.cpp
+  opacity_culling.cpp
   plan.cpp
   visibility.cpp
 )
@@ -12,3 +14,4 @@ target_link_libraries(tessera_composite PUBLIC tessera_render tessera_runtime PR
 # The MPI transport is its own library so that unit tests (in-process transport) need no MPI.
 add_library(tessera_mpi STATIC mpi_transport.cpp)
 target_link_libraries(tessera_mpi PUBLIC tessera_composite MPI::MPI_CXX PRIVATE tessera_warnings)
+set_source_files_properties(blend.cpp blend_avx2.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

@@ -6,10 +6,26 @@
 
 namespace tessera::composite {
 
+void blend_under_span_scalar(float* front, const float* back, std::int64_t count);
+
 using render::PartialImage;
 using render::Rect;
 
+namespace detail {
+void blend_under_span_avx2(float* front, const float* back, std::int64_t count);
+bool has_avx2();
+}  // namespace detail
+
+namespace {
+using SpanKernel = void (*)(float*, const float*, std::int64_t);
+const SpanKernel g_span_kernel = detail::has_avx2() ? detail::blend_under_span_avx2 : blend_under_span_scalar;
+}  // namespace
+
 void blend_under_span(float* front, const float* back, std::int64_t count) {
+    g_span_kernel(front, back, count);
+}
+
+void blend_under_span_scalar(float* front, const float* back, std::int64_t count) {
     for (std::int64_t i = 0; i < count; ++i) {
         const float t = 1.0f - front[4 * i + 3];
         front[4 * i + 0] += t * back[4 * i + 0];

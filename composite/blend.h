@@ -15,8 +15,11 @@ namespace tessera::composite {
 // neither are transparent). Returns the number of pixels blended.
 std::int64_t blend_under(render::PartialImage& front, const render::PartialImage& back);
 
-// The scalar kernel over `count` RGBA pixels: front[i] = front[i] + (1 - front[i].a) * back[i].
+// front[i] = front[i] + (1 - front[i].a) * back[i] over `count` RGBA pixels, with the AVX2
+// kernel where the CPU has it (chosen once at start-up), else the scalar one.
 void blend_under_span(float* front, const float* back, std::int64_t count);
+// The portable scalar kernel (the baseline of tests/bench/composite/blend_bench.cpp).
+void blend_under_span_scalar(float* front, const float* back, std::int64_t count);
 
 // Composites the premultiplied frame over an opaque background colour and quantizes to 8-bit
 // RGB (round to nearest): out = round(255 * clamp(c + (1 - a) * background)).

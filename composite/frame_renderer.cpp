@@ -1,6 +1,7 @@
 #include "composite/frame_renderer.h"
 
 #include "composite/blend.h"
+#include "composite/opacity_culling.h"
 #include "composite/plan.h"
 #include "composite/visibility.h"
 #include "render/block_renderer.h"
@@ -12,6 +13,8 @@
 #include <cstring>
 #include <stdexcept>
 #include <unordered_map>
+#include <algorithm>
+#include <array>
 
 namespace tessera::composite {
 
@@ -37,6 +40,10 @@ struct FrameRenderer::Node {
     bool have_own = false;
     bool busy = false;  // a composite task owns `acc`
     bool done = false;
+    bool cancelled = false;  // culled by a node in front: never sends, drops what arrives
+    bool culled = false;     // this node skipped its remaining steps (opacity culling)
+    int cull_checked_step = 0;
+    runtime::TaskRef render;
     int num_receives = 0;
     int next_step = 1;
     int parent = -1;
@@ -60,12 +67,14 @@ struct FrameRenderer::FrameState {
     std::vector<Rect> footprints;
     std::unordered_map<std::int64_t, Node> nodes;
     std::vector<Message> early_tiles;
+    std::vector<std::array<int, 3>> early_cancels;  // (tile, first, last) before planning
     std::int64_t nodes_left = 0;
     std::int64_t tiles_left = 0;
     std::vector<float> rgba;
     float* pixels = nullptr;  // the frame buffer: rgba's data or the transport's window
     bool window = false;      // pixels is the transport's one-sided window
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
+    std::atomic<std::int64_t> render_cancelled{0}, steps_culled{0};
 };
 
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
@@ -199,6 +208,11 @@ void FrameRenderer::plan_frame(FrameState& s) {
             ++s.nodes_left;
         }
     }
+    std::vector<std::array<int, 3>> cancels;
+    cancels.swap(s.early_cancels);
+    s.planned = true;  // cancel_local needs the plan
+    for (const auto& c : cancels) cancel_local(s, c[0], c[1], c[2]);
+    s.planned = false;
     if (rank == output_rank_) {
         const size_t floats = static_cast<size_t>(fs.width) * static_cast<size_t>(fs.height) * 4;
         s.pixels = transport_.open_frame_buffer(s.frame, fs.width, fs.height);
@@ -225,7 +239,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         for (size_t t = 0; t < state->tiles.size(); ++t) {
             const auto& order = state->orders[t];
             for (size_t p = 0; p < order.size(); ++p) {
-                if (owners_[static_cast<size_t>(order[p])] == transport_.rank()) {
+                if (owners_[static_cast<size_t>(order[p])] == transport_.rank() &&
+                    !state->nodes.at(node_key(static_cast<int>(t), static_cast<int>(p))).cancelled) {
                     renders.emplace_back(node_key(static_cast<int>(t), static_cast<int>(p)), order[p]);
                 }
             }
@@ -274,6 +289,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     st.samples = state->samples.load();
     st.render_tasks = state->render_tasks.load();
     st.composite_steps = state->composite_steps.load();
+    st.render_cancelled = state->render_cancelled.load();
+    st.steps_culled = state->steps_culled.load();
     for (const auto& order : state->orders) {
         st.tiles += !order.empty();
         st.visible_pairs += static_cast<std::int64_t>(order.size());
@@ -288,7 +305,7 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
     const render::Index3 camera = camera_block(layout_, s->settings.camera.position);
     TaskInfo info{TaskKind::Render, s->frame, tile, block,
                   manhattan_distance(layout_, camera, block), true};
-    scheduler_.spawn(s->group, info, [this, s, local, tile, position] {
+    runtime::TaskRef task = scheduler_.create(s->group, info, [this, s, local, tile, position] {
         const FrameSettings& fs = s->settings;
         const render::BlockAccel* accel = nullptr;
         if (fs.skip_empty_space) {
@@ -307,12 +324,18 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
         ++s->render_tasks;
         add_own_image(*s, tile, position, std::move(image));
     });
+    {
+        std::lock_guard lock(s->mutex);
+        s->nodes.at(node_key(tile, position)).render = task;
+    }
+    scheduler_.submit(task);
 }
 
 void FrameRenderer::add_own_image(FrameState& s, int tile, int position, PartialImage&& image) {
     std::lock_guard lock(s.mutex);
     const std::int64_t key = node_key(tile, position);
     Node& node = s.nodes.at(key);
+    if (node.cancelled) return;  // culled while rendering: the image is not needed
     TESSERA_CHECK(!node.have_own, "tile {} position {} rendered twice", tile, position);
     node.acc = std::move(image);
     node.have_own = true;
@@ -323,6 +346,8 @@ void FrameRenderer::add_step(FrameState& s, Message&& m) {
     std::lock_guard lock(s.mutex);
     const std::int64_t key = node_key(m.tile, m.position);
     Node& node = s.nodes[key];  // may precede planning: then only `held` is filled
+    // Late packets of culled work are dropped (freed, never blended).
+    if (node.cancelled || node.done || (node.culled && m.step > node.num_receives)) return;
     if (node.planned) {
         TESSERA_CHECK(m.step >= node.next_step && m.step <= node.num_receives,
                       "frame {} tile {} position {}: step {} from rank {} outside [{}, {}]",
@@ -347,10 +372,38 @@ void FrameRenderer::maybe_schedule(FrameState& s, std::int64_t key, Node& node) 
 void FrameRenderer::run_composite(FrameState& s, std::int64_t key) {
     const int tile = static_cast<int>(key >> 32);
     const int position = static_cast<int>(key & 0xffffffff);
+    const auto& order = s.orders[static_cast<size_t>(tile)];
+    const int n = static_cast<int>(order.size());
     std::unique_lock lock(s.mutex);
     Node& node = s.nodes.at(key);  // unordered_map references stay valid across inserts
     // Apply every step that is ready, in step order; `acc` is ours while `busy` is set.
-    while (node.next_step <= node.num_receives) {
+    while (true) {
+        if (node.cancelled) {
+            node.busy = false;
+            return;
+        }
+        if (node.next_step > node.num_receives) break;
+        if (s.settings.opacity_culling && node.cull_checked_step != node.next_step) {
+            // Saturated over everything still behind in this subtree? Then skip the rest.
+            node.cull_checked_step = node.next_step;
+            const PositionRange behind =
+                remaining_positions(n, position, node.next_step, node.num_receives);
+            lock.unlock();
+            const Rect region = footprint_of_positions(order, s.footprints, behind.first, behind.last,
+                                                       s.tiles[static_cast<size_t>(tile)]);
+            const bool saturated = is_saturated(node.acc, region, s.settings.opacity_threshold);
+            lock.lock();
+            if (saturated && !node.cancelled) {
+                s.steps_culled += node.num_receives - node.next_step + 1;
+                node.num_receives = node.next_step - 1;
+                node.culled = true;
+                node.held.clear();
+                lock.unlock();
+                cull_positions(s, tile, behind.first, behind.last);
+                lock.lock();
+                continue;
+            }
+        }
         auto it = node.held.find(node.next_step);
         if (it == node.held.end()) {
             node.busy = false;
@@ -369,6 +422,50 @@ void FrameRenderer::run_composite(FrameState& s, std::int64_t key) {
     PartialImage result = std::move(node.acc);
     lock.unlock();
     finish_node(s, tile, position, std::move(result));
+}
+
+void FrameRenderer::cull_positions(FrameState& s, int tile, int first, int last) {
+    const auto& order = s.orders[static_cast<size_t>(tile)];
+    std::vector<int> ranks;
+    for (int p = first; p < last; ++p) {
+        const int r = owners_[static_cast<size_t>(order[static_cast<size_t>(p)])];
+        if (std::find(ranks.begin(), ranks.end(), r) == ranks.end()) ranks.push_back(r);
+    }
+    for (int r : ranks) {
+        if (r == transport_.rank()) {
+            std::lock_guard lock(s.mutex);
+            cancel_local(s, tile, first, last);
+            continue;
+        }
+        Message m;
+        m.kind = MessageKind::Cancel;
+        m.frame = s.frame;
+        m.tile = tile;
+        m.position = first;
+        m.step = last;
+        transport_.send(r, std::move(m));
+    }
+}
+
+void FrameRenderer::cancel_local(FrameState& s, int tile, int first, int last) {
+    if (!s.planned) {
+        s.early_cancels.push_back({tile, first, last});
+        return;
+    }
+    const auto& order = s.orders[static_cast<size_t>(tile)];
+    TESSERA_CHECK(first >= 0 && last <= static_cast<int>(order.size()) && first <= last,
+                  "frame {} tile {}: cancel range [{}, {}) outside {} positions", s.frame, tile,
+                  first, last, order.size());
+    for (int p = first; p < last; ++p) {
+        if (owners_[static_cast<size_t>(order[static_cast<size_t>(p)])] != transport_.rank()) continue;
+        Node& node = s.nodes.at(node_key(tile, p));
+        if (node.done || node.cancelled) continue;
+        node.cancelled = true;
+        node.held.clear();
+        --s.nodes_left;
+        if (!node.render.empty() && scheduler_.cancel(node.render)) ++s.render_cancelled;
+    }
+    s.cv.notify_all();
 }
 
 void FrameRenderer::finish_node(FrameState& s, int tile, int position, PartialImage&& image) {
@@ -448,8 +545,16 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
 void FrameRenderer::on_message(Message&& m) {
     std::shared_ptr<FrameState> state = frame_state(m.frame);
     if (!state) {
-        logger("composite")->warn("rank {}: dropped a message for finished frame {} from rank {}",
-                                  transport_.rank(), m.frame, m.source_rank);
+        // Late cancels are normal (culling raced with completion); anything else is not.
+        if (m.kind != MessageKind::Cancel) {
+            logger("composite")->warn("rank {}: dropped a message for finished frame {} from rank {}",
+                                      transport_.rank(), m.frame, m.source_rank);
+        }
+        return;
+    }
+    if (m.kind == MessageKind::Cancel) {
+        std::lock_guard lock(state->mutex);
+        cancel_local(*state, m.tile, m.position, m.step);
         return;
     }
     if (m.kind == MessageKind::Composite) {

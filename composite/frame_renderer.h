@@ -44,6 +44,8 @@ struct FrameSettings {
     bool skip_empty_blocks = true;   // TF-aware empty-block skipping
     bool skip_empty_space = true;    // Embree hull skipping inside blocks
     bool simd = true;                // AVX2 ray kernel where available (same to float rounding)
+    bool opacity_culling = true;     // skip steps behind saturated pixels, cancel their renders
+    float opacity_threshold = 0.99f; // alpha at which a pixel counts as saturated
 };
 
 struct FrameStats {
@@ -51,6 +53,8 @@ struct FrameStats {
     std::int64_t samples = 0;         // trilinear samples taken on this rank
     std::int64_t render_tasks = 0;    // render tasks run on this rank
     std::int64_t composite_steps = 0; // blends of a received image performed on this rank
+    std::int64_t render_cancelled = 0;  // render tasks cancelled by opacity culling (this rank)
+    std::int64_t steps_culled = 0;      // compositing steps skipped by opacity culling (this rank)
     std::int64_t tiles = 0;           // tiles with at least one visible block (whole frame)
     std::int64_t visible_pairs = 0;   // (tile, block) pairs in all visibility orders
 };
@@ -103,6 +107,10 @@ private:
     void maybe_schedule(FrameState& state, std::int64_t key, Node& node);
     void run_composite(FrameState& state, std::int64_t key);
     void finish_node(FrameState& state, int tile, int position, render::PartialImage&& image);
+    // Opacity culling: cancels the nodes of `tile` at positions [first, last) here and on their
+    // owner ranks. cancel_local: caller holds state.mutex.
+    void cull_positions(FrameState& state, int tile, int first, int last);
+    void cancel_local(FrameState& state, int tile, int first, int last);
     void prepare_blocks(const FrameSettings& settings);
 
     render::BlockLayout layout_;

@@ -19,6 +19,9 @@ enum class MessageKind : std::uint8_t {
     // A finished tile already written into the output rank's frame buffer by a one-sided put:
     // carries the rect, no pixels.
     TilePlaced = 3,
+    // Opacity culling: the receiver cancels its nodes of `tile` at positions
+    // [position, step) (the fields are reused as the range); no pixels.
+    Cancel = 4,
 };
 
 struct Message {

@@ -1,10 +1,29 @@
 #include "render/block.h"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
+#include <new>
+
+#include <sys/mman.h>
 #include <limits>
 
 namespace tessera::render {
+
+VoxelStorage::VoxelStorage(std::size_t bytes) : size_(bytes) {
+    constexpr std::size_t kHuge = std::size_t(2) << 20;
+    const std::size_t total = bytes + kSimdPaddingBytes;
+    const bool huge = total >= kHuge;
+    const std::size_t alignment = huge ? kHuge : 64;
+    const std::size_t rounded = (total + alignment - 1) / alignment * alignment;
+    data_ = static_cast<std::byte*>(std::aligned_alloc(alignment, rounded));
+    if (!data_) throw std::bad_alloc();
+    // Advise before the first touch, so the pages are huge from the start.
+    if (huge) ::madvise(data_, rounded, MADV_HUGEPAGE);
+    std::memset(data_, 0, total);
+}
+
+VoxelStorage::~VoxelStorage() { std::free(data_); }
 
 BlockData allocate_block(const BlockExtent& extent, ScalarType type) {
     BlockData block;
@@ -12,7 +31,7 @@ BlockData allocate_block(const BlockExtent& extent, ScalarType type) {
     block.type = type;
     Index3 d = extent.voxel_dims();
     auto bytes = static_cast<size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
-    block.storage = std::make_shared<std::vector<std::byte>>(bytes + kSimdPaddingBytes);
+    block.storage = std::make_shared<VoxelStorage>(bytes);
     block.data = block.storage->data();
     block.padded = true;
     return block;

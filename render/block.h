@@ -18,6 +18,24 @@ inline constexpr std::size_t kSimdPaddingBytes = 16;
 // Cells per macro-cell edge for empty-space skipping inside a block.
 inline constexpr std::int64_t kMacroCellSize = 8;
 
+// Owned, zero-initialized voxel memory: 2 MiB aligned and advised for transparent huge pages
+// when large (rays cross many pages: 4 KiB pages make a large block TLB-bound), followed by
+// kSimdPaddingBytes of readable padding. size() excludes the padding.
+class VoxelStorage {
+public:
+    explicit VoxelStorage(std::size_t bytes);
+    ~VoxelStorage();
+    VoxelStorage(const VoxelStorage&) = delete;
+    VoxelStorage& operator=(const VoxelStorage&) = delete;
+    std::byte* data() { return data_; }
+    const std::byte* data() const { return data_; }
+    std::size_t size() const { return size_; }
+
+private:
+    std::byte* data_ = nullptr;
+    std::size_t size_ = 0;
+};
+
 struct ValueRange {
     float min = 0;
     float max = 0;
@@ -30,7 +48,7 @@ struct BlockData {
     BlockExtent extent;
     ScalarType type = ScalarType::UInt8;
     const std::byte* data = nullptr;
-    std::shared_ptr<std::vector<std::byte>> storage;
+    std::shared_ptr<VoxelStorage> storage;
     // True if kSimdPaddingBytes after the last voxel are readable (owned storage always is).
     bool padded = false;
     // Range of the voxels [cell_lo, cell_hi] (everything trilinear interpolation inside the

@@ -40,26 +40,54 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     float o[3];
     for (int a = 0; a < 3; ++a) o[a] = static_cast<float>(eye[a] / spacing[a] - double(e.voxel_lo[a]));
     std::int64_t samples = 0, rays = 0;
-    for (int py = rect.y0; py < rect.y1; ++py) {
-        float* out = image.row(py);
-        for (int px = rect.x0; px < rect.x1; ++px, out += 4) {
-            const Vec3 dir = view.ray_direction(px, py);
-            SampleRange range = sample_range(eye, dir, e.world, dt);
-            if (range.empty()) continue;
-            if (accel) accel->clip(eye, dir, dt, range);
-            if (range.empty()) continue;
-            ++rays;
-            for (int a = 0; a < 3; ++a) {
-                seg.o[a] = o[a];
-                seg.d[a] = static_cast<float>(dt * dir[a] / spacing[a]);
+    // Rays are marched in packets of kPacket x kPacket pixels, kStride samples per turn, so
+    // neighbouring rays reuse each other's cache lines (a ray alone streams through the block).
+    constexpr int kPacket = 4;
+    constexpr std::int64_t kStride = 32;
+    detail::RaySegment segs[kPacket * kPacket];
+    detail::RayState states[kPacket * kPacket];
+    float* outs[kPacket * kPacket];
+    for (int py0 = rect.y0; py0 < rect.y1; py0 += kPacket) {
+        for (int px0 = rect.x0; px0 < rect.x1; px0 += kPacket) {
+            int active = 0;
+            for (int py = py0; py < std::min(py0 + kPacket, rect.y1); ++py) {
+                for (int px = px0; px < std::min(px0 + kPacket, rect.x1); ++px) {
+                    const Vec3 dir = view.ray_direction(px, py);
+                    SampleRange range = sample_range(eye, dir, e.world, dt);
+                    if (range.empty()) continue;
+                    if (accel) accel->clip(eye, dir, dt, range);
+                    if (range.empty()) continue;
+                    detail::RaySegment& s = segs[active];
+                    s = seg;
+                    for (int a = 0; a < 3; ++a) {
+                        s.o[a] = o[a];
+                        s.d[a] = static_cast<float>(dt * dir[a] / spacing[a]);
+                    }
+                    s.begin = range.begin;
+                    s.end = range.end;
+                    states[active] = detail::RayState{};
+                    outs[active] = image.row(py) + (px - rect.x0) * 4;
+                    ++active;
+                }
             }
-            seg.begin = range.begin;
-            seg.end = range.end;
-            detail::RayResult result;
-            kernel(seg, lut_view, params.termination_alpha, result);
-            samples += result.samples;
-            out[0] = result.rgba[0], out[1] = result.rgba[1], out[2] = result.rgba[2];
-            out[3] = result.rgba[3];
+            rays += active;
+            int live = active;
+            while (live > 0) {
+                live = 0;
+                for (int i = 0; i < active; ++i) {
+                    detail::RayState& st = states[i];
+                    if (st.done) continue;
+                    const std::int64_t k = st.k < 0 ? segs[i].begin : st.k;
+                    kernel(segs[i], lut_view, params.termination_alpha, (k / kStride + 1) * kStride, st);
+                    live += !st.done;
+                }
+            }
+            for (int i = 0; i < active; ++i) {
+                samples += states[i].samples;
+                float* out = outs[i];
+                out[0] = states[i].r, out[1] = states[i].g, out[2] = states[i].b;
+                out[3] = states[i].alpha;
+            }
         }
     }
     stats.samples += samples;

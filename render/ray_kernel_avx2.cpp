@@ -56,7 +56,7 @@ __attribute__((target("avx2"))) inline float hsum(__m256 v) {
 
 template <typename T>
 __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutView& lut, float stop,
-                                               RayResult& out) {
+                                               std::int64_t limit, RayState& st) {
     const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
     const __m256 ox = _mm256_set1_ps(s.o[0]), oy = _mm256_set1_ps(s.o[1]), oz = _mm256_set1_ps(s.o[2]);
     const __m256 dx = _mm256_set1_ps(s.d[0]), dy = _mm256_set1_ps(s.d[1]), dz = _mm256_set1_ps(s.d[2]);
@@ -79,14 +79,18 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     const __m256i shift2 = _mm256_setr_epi32(0, 0, 0, 1, 2, 3, 4, 5);
     const __m256i shift4 = _mm256_setr_epi32(0, 0, 0, 0, 0, 1, 2, 3);
     const __m256i lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    float transmittance = 1.0f, r = 0, g = 0, b = 0;
-    const float limit = 1.0f - stop;  // stop when the transmittance drops to this or below
+    float transmittance = st.transmittance, r = st.r, g = st.g, b = st.b;
+    const float floor_t = 1.0f - stop;  // stop when the transmittance drops to this or below
     // Chunks start at multiples of 8 in absolute sample index, so a range that begins later
     // (skipped empty space, whose samples add exactly nothing) groups the same samples together
     // and gives bit-identical pixels. Lanes before `begin` are masked out.
-    std::int64_t k = s.begin & ~std::int64_t(7);
     const std::int64_t first = s.begin;
-    while (k < s.end) {
+    std::int64_t k = st.k < 0 ? (first & ~std::int64_t(7)) : st.k;
+    const std::int64_t k_start = std::max(k, first);
+    // Limits are multiples of 8, so chunks stay aligned across calls.
+    const std::int64_t end = std::min(limit, s.end);
+    bool stopped = false;
+    while (k < end) {
         // Lane j holds sample k + j; float(k + j) is exact for k < 2^24, as in the scalar kernel.
         const __m256 fk = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);
         const __m256 x = _mm256_add_ps(ox, _mm256_mul_ps(fk, dx));
@@ -144,7 +148,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 before_chunk = _mm256_set1_ps(transmittance);
         const __m256 after = _mm256_mul_ps(before_chunk, p);  // transmittance after each sample
         const int stop_mask =
-            _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(limit), _CMP_LE_OQ), valid));
+            _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(floor_t), _CMP_LE_OQ), valid));
         int used = count;
         if (stop_mask) used = __builtin_ctz(static_cast<unsigned>(stop_mask)) + 1;
         const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(used), lane_index));
@@ -158,12 +162,18 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         _mm256_store_ps(after_lanes, after);
         transmittance = after_lanes[used - 1];
         k += used;
-        if (stop_mask) break;
+        if (stop_mask) {
+            stopped = true;
+            break;
+        }
     }
-    const float alpha = 1.0f - transmittance;
     k = std::max(k, first);
-    out.rgba[0] = r, out.rgba[1] = g, out.rgba[2] = b, out.rgba[3] = alpha;
-    out.samples = k - s.begin;
+    k = std::min(k, s.end);
+    st.samples += std::max<std::int64_t>(0, k - k_start);
+    st.r = r, st.g = g, st.b = b, st.transmittance = transmittance;
+    st.k = k;
+    st.done = stopped || k >= s.end;
+    if (st.done) st.alpha = 1.0f - transmittance;
 }
 
 }  // namespace

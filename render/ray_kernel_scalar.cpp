@@ -6,11 +6,13 @@ namespace tessera::render::detail {
 namespace {
 
 template <typename T>
-void march_ray(const RaySegment& s, const LutView& lut, float stop, RayResult& out) {
+void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t limit, RayState& st) {
     const T* data = reinterpret_cast<const T*>(s.data);
-    float r = 0, g = 0, b = 0, alpha = 0;
-    std::int64_t k = s.begin;
-    for (; k < s.end; ++k) {
+    float r = st.r, g = st.g, b = st.b, alpha = st.alpha;
+    std::int64_t k = st.k < 0 ? s.begin : st.k;
+    const std::int64_t end = std::min(limit, s.end);
+    bool stopped = false;
+    for (; k < end; ++k) {
         const float fk = float(k);
         const float x = s.o[0] + fk * s.d[0], y = s.o[1] + fk * s.d[1], z = s.o[2] + fk * s.d[2];
         const int ix = std::clamp(static_cast<int>(x), s.lo[0], s.hi[0]);
@@ -41,11 +43,14 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, RayResult& o
         alpha += transmit * entry[3];
         if (alpha >= stop) {
             ++k;
+            stopped = true;
             break;
         }
     }
-    out.rgba[0] = r, out.rgba[1] = g, out.rgba[2] = b, out.rgba[3] = alpha;
-    out.samples = k - s.begin;
+    st.samples += k - (st.k < 0 ? s.begin : st.k);
+    st.r = r, st.g = g, st.b = b, st.alpha = alpha;
+    st.k = k;
+    st.done = stopped || k >= s.end;
 }
 
 }  // namespace

@@ -6,3 +6,10 @@ if(NOT TESSERA_ONLY_RUNTIME)
   add_subdirectory(composite)
   add_subdirectory(cli)
 endif()
+
+if(TESSERA_BUILD_BENCHMARKS AND NOT TESSERA_ONLY_RUNTIME)
+  execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                  OUTPUT_VARIABLE _commit OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  add_compile_definitions(TESSERA_COMMIT="${_commit}")
+  add_subdirectory(bench)
+endif()

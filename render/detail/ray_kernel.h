@@ -24,12 +24,21 @@ struct LutView {
     float scale, offset, max_index;
 };
 
-struct RayResult {
-    float rgba[4];
-    std::int64_t samples;
+// The state of a ray between kernel calls. A kernel call advances the ray up to (not including)
+// sample `limit` and may be called again to continue; rays of a pixel packet are advanced in
+// turns so that neighbouring rays read the same cache lines at about the same time. Call limits
+// are absolute sample indices, so the arithmetic does not depend on where a range begins.
+struct RayState {
+    float r = 0, g = 0, b = 0;
+    float alpha = 0;          // scalar kernel's accumulator; final alpha when done
+    float transmittance = 1;  // AVX2 kernel's accumulator
+    std::int64_t k = -1;      // next sample; -1 before the first call
+    std::int64_t samples = 0;
+    bool done = false;
 };
 
-using RayKernel = void (*)(const RaySegment&, const LutView&, float stop, RayResult&);
+using RayKernel = void (*)(const RaySegment&, const LutView&, float stop, std::int64_t limit,
+                           RayState&);
 
 // The scalar kernel for `type`.
 RayKernel scalar_kernel(ScalarType type);

@@ -43,3 +43,16 @@ TEST_CASE("the background shows through in proportion to transparency, rounded t
     CHECK(rgb[4] == 64);   // 0.25 -> 63.75
     CHECK(rgb[5] == 26);   // 0.1 -> 25.5
 }
+
+TEST_CASE("the SIMD blend kernel gives exactly the scalar kernel's pixels", "[composite][blend]") {
+    auto count = GENERATE(0, 1, 2, 3, 17, 1000);
+    std::vector<float> front(static_cast<size_t>(count) * 4), back(front.size());
+    for (size_t i = 0; i < front.size(); ++i) {
+        front[i] = float((i * 37) % 101) / 101.0f * ((i % 4 == 3) ? 1.0f : 0.5f);
+        back[i] = float((i * 53) % 97) / 97.0f * 0.5f;
+    }
+    std::vector<float> expected = front;
+    blend_under_span_scalar(expected.data(), back.data(), count);
+    blend_under_span(front.data(), back.data(), count);
+    REQUIRE(front == expected);
+}

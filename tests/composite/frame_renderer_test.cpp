@@ -54,6 +54,7 @@ FrameSettings settings_for(const render::VolumeDesc& desc, Vec3 eye_dir, double 
     double min_spacing = std::min({desc.spacing.x, desc.spacing.y, desc.spacing.z});
     s.step_world = step_voxels * min_spacing;
     s.termination_alpha = 2.0f;  // off: the exact comparison needs no early termination
+    s.opacity_culling = false;   // likewise
     return s;
 }
 
@@ -164,4 +165,34 @@ TEST_CASE("an orbit of frames renders each frame with its own camera", "[composi
     ClusterRun run = test::run_cluster(volume, {3, 1, {16, 16, 16}}, s, 3);
     ClusterRun single = test::run_cluster(volume, {1, 1, {1 << 20, 1 << 20, 1 << 20}}, s);
     REQUIRE(test::max_abs_diff(test::to_rgb8(single.rgba), test::to_rgb8(run.rgba)) <= 1);
+}
+
+TEST_CASE("opacity culling cancels hidden work and keeps frames within its tolerance", "[composite][frame_renderer]") {
+    // An opaque transfer function: front blocks saturate their tiles, so blocks behind them are
+    // culled. Tolerance: 1 + floor(255 * (1 - threshold)) levels (what culled steps could add).
+    render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
+    render::TransferFunction tf = jet_tf();
+    for (auto& p : tf.opacity) p.alpha = p.x < 12 ? 0.0 : 1.0;
+    FrameSettings base = settings_for(volume.desc(), {1.0, 0.6, 0.45}, 2.6, 160, 120, tf, 0.5);
+    base.tile_width = 32;
+    base.tile_height = 32;
+    base.termination_alpha = 0.99f;
+    ClusterRun reference = test::run_cluster(volume, {1, 1, {1 << 20, 1 << 20, 1 << 20}}, base);
+    FrameSettings culled = base;
+    culled.opacity_culling = true;
+    culled.opacity_threshold = 0.99f;
+    auto ranks = GENERATE(1, 3, 4);
+    ClusterRun run = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
+    CAPTURE(ranks);
+    CHECK(test::max_abs_diff(test::to_rgb8(reference.rgba), test::to_rgb8(run.rgba)) <= 1 + 2);
+    std::int64_t cancelled = 0, skipped = 0;
+    for (const auto& st : run.stats) {
+        cancelled += st.render_cancelled;
+        skipped += st.steps_culled;
+    }
+    CHECK(skipped > 0);
+    CHECK(cancelled > 0);
+    // Culling never changes the picture from run to run, whatever was cancelled in time.
+    ClusterRun again = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
+    REQUIRE(again.rgba == run.rgba);
 }
