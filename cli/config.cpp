@@ -437,6 +437,7 @@ void read_optimize(Config& c, Reader& r, const toml::table& root) {
     if (auto v = s.boolean("empty_space")) c.empty_space = *v;
     if (auto v = s.boolean("simd")) c.simd = *v;
     if (auto v = s.boolean("opacity_culling")) c.opacity_culling = *v;
+    if (auto v = s.boolean("priority")) c.priority = *v;
 }
 
 void read_runtime(Config& c, Reader& r, const toml::table& root) {
@@ -565,7 +566,7 @@ std::string to_json(const Config& c) {
                     {"opacity_threshold", c.opacity_threshold}}},
         {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}}},
         {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd},
-                      {"opacity_culling", c.opacity_culling}}},
+                      {"opacity_culling", c.opacity_culling}, {"priority", c.priority}}},
         {"runtime", {{"threads", c.threads}}},
     };
     return out.dump();

@@ -11,7 +11,7 @@
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
 //   [render]            step (voxels), termination_alpha, opacity_threshold
 //   [composite]         tile_transfer
-//   [optimize]          empty_blocks, empty_space, simd, opacity_culling
+//   [optimize]          empty_blocks, empty_space, simd, opacity_culling, priority
 //   [runtime]           threads (0 = all cores of the rank)
 
 #include "composite/distribution.h"
@@ -63,6 +63,7 @@ struct Config {
     bool empty_space = true;
     bool simd = true;
     bool opacity_culling = true;
+    bool priority = true;
     double opacity_threshold = 0.99;
 
     int threads = 0;

@@ -139,6 +139,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.skip_empty_space = config.empty_space;
     settings.simd = config.simd;
     settings.opacity_culling = config.opacity_culling;
+    settings.priority = config.priority;
     settings.opacity_threshold = static_cast<float>(config.opacity_threshold);
     const int frames = config.orbit ? config.orbit->frames : 1;
     const int empty_blocks = renderer.num_empty_blocks(settings);

@@ -247,6 +247,14 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         }
         early_tiles.swap(state->early_tiles);
     }
+    // Submit nearest-first too, so that workers that start while the rest are still being
+    // submitted already take the most useful work.
+    if (settings.priority) {
+        const render::Index3 camera = camera_block(layout_, settings.camera.position);
+        std::stable_sort(renders.begin(), renders.end(), [&](const auto& a, const auto& b) {
+            return manhattan_distance(layout_, camera, a.second) < manhattan_distance(layout_, camera, b.second);
+        });
+    }
     for (const auto& [key, block] : renders) {
         spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block);
     }
@@ -304,7 +312,7 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
     LocalBlock* local = local_.at(block).get();
     const render::Index3 camera = camera_block(layout_, s->settings.camera.position);
     TaskInfo info{TaskKind::Render, s->frame, tile, block,
-                  manhattan_distance(layout_, camera, block), true};
+                  manhattan_distance(layout_, camera, block), s->settings.priority};
     runtime::TaskRef task = scheduler_.create(s->group, info, [this, s, local, tile, position] {
         const FrameSettings& fs = s->settings;
         const render::BlockAccel* accel = nullptr;

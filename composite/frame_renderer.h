@@ -45,6 +45,7 @@ struct FrameSettings {
     bool skip_empty_space = true;    // Embree hull skipping inside blocks
     bool simd = true;                // AVX2 ray kernel where available (same to float rounding)
     bool opacity_culling = true;     // skip steps behind saturated pixels, cancel their renders
+    bool priority = true;            // render tasks nearest the camera first (else FIFO)
     float opacity_threshold = 0.99f; // alpha at which a pixel counts as saturated
 };
 

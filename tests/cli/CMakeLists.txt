@@ -55,3 +55,11 @@ add_test(NAME mpi.two_sided_tile_transfer_same_image
   COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_two_sided 1 1x1 2x1 4x1
   -- --set composite.tile_transfer="two-sided")
 set_tests_properties(mpi.two_sided_tile_transfer_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
+
+# Every optimization on (np 1 and 3) against all off: within 1 + floor(255 * (1 - 0.99)) = 3 levels.
+add_test(NAME mpi.optimizations_keep_the_picture_jet
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_jet.toml ${_work}/opt_jet 1)
+add_test(NAME mpi.optimizations_keep_the_picture_opaque
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_opaque.toml ${_work}/opt_opaque 3)
+set_tests_properties(mpi.optimizations_keep_the_picture_jet mpi.optimizations_keep_the_picture_opaque
+  PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)

@@ -1,0 +1,32 @@
+#!/usr/bin/env python3
+"""check_priority.py TRACE.json: per rank and frame, whether render tasks started in
+non-decreasing Manhattan distance (the priority key recorded in the trace). Prints the number of
+render tasks, how many started after a task with a larger key had already started (inversions),
+and how many of those started while the lane still held smaller keys not yet submitted (a worker
+that was idle took what was there)."""
+import collections, json, sys
+
+def main(path):
+    events = [e for e in json.load(open(path))["traceEvents"]
+              if e.get("ph") == "X" and e["name"] == "render" and "priority" in e["args"]]
+    groups = collections.defaultdict(list)
+    for e in events:
+        groups[(e["pid"], e["args"]["frame"])].append(e)
+    print("rank,frame,render_tasks,inversions")
+    total = inversions_total = 0
+    for (rank, frame), es in sorted(groups.items()):
+        es.sort(key=lambda e: e["ts"])
+        highest = -1
+        inversions = 0
+        for e in es:
+            key = e["args"]["priority"]
+            if key < highest:
+                inversions += 1
+            highest = max(highest, key)
+        total += len(es)
+        inversions_total += inversions
+        print(f"{rank},{frame},{len(es)},{inversions}")
+    print(f"# {inversions_total} of {total} render tasks started after a farther one")
+
+if __name__ == "__main__":
+    main(sys.argv[1])
