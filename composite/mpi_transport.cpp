@@ -239,13 +239,13 @@ bool MpiTransport::Impl::complete_sends() {
 }
 
 void MpiTransport::Impl::run() {
-    auto sleep_us = std::chrono::microseconds(20);
+    auto sleep_us = std::chrono::microseconds(200);
     for (;;) {
         bool busy = post_sends();
         while (receive_one()) busy = true;
         busy = complete_sends() || busy;
         if (busy) {
-            sleep_us = std::chrono::microseconds(20);
+            sleep_us = std::chrono::microseconds(200);
             continue;
         }
         std::unique_lock lock(mutex);
