@@ -104,6 +104,7 @@ int main(int argc, char** argv) {
         if (*render_cmd) {
             tessera::cli::run_render(render, session);
         }
+        session.barrier();  // non-spinning, so MPI_Finalize does not busy-wait for slow ranks
         setup_done = true;
     } catch (const tessera::InputError& e) {
         // Config errors are the same on every rank; file errors may be on one rank only.

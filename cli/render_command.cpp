@@ -115,6 +115,10 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     log->debug("effective config: {}", to_json(config));
 
     runtime::Scheduler scheduler({threads, true});
+    // Collective set-up before the loads, so that ranks that finish loading early wait in the
+    // (non-spinning) exchange of block ranges rather than in a busy-polling MPI_Comm_dup.
+    composite::MpiTransport transport(
+        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0, 0);
     const auto load_start = std::chrono::steady_clock::now();
     std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
     RankTotals totals;
@@ -123,8 +127,6 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
 
     render::EmbreeDevice device;
-    composite::MpiTransport transport(
-        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0, 0);
     composite::FrameRenderer renderer(layout, owners, std::move(blocks), transport, scheduler, device);
 
     composite::FrameSettings settings;

@@ -36,6 +36,19 @@ void check_mpi(int code, const char* call, int rank, int peer) {
 
 std::atomic<bool> g_session_active{false};
 
+// Completes a non-blocking request without burning a core: blocking MPI calls busy-poll, which
+// on a shared node steals the CPU from ranks still rendering. Sleeps 50 us .. 2 ms between tests.
+void wait_without_spinning(MPI_Request& request, const char* call, int rank) {
+    auto sleep = std::chrono::microseconds(50);
+    for (;;) {
+        int done = 0;
+        check_mpi(MPI_Test(&request, &done, MPI_STATUS_IGNORE), call, rank, -1);
+        if (done) return;
+        std::this_thread::sleep_for(sleep);
+        sleep = std::min(sleep * 2, std::chrono::microseconds(2000));
+    }
+}
+
 }  // namespace
 
 MpiSession::MpiSession(int* argc, char*** argv) {
@@ -70,7 +83,11 @@ MpiSession::~MpiSession() {
 
 void MpiSession::abort(int exit_code) { MPI_Abort(MPI_COMM_WORLD, exit_code); std::abort(); }
 bool MpiSession::is_active() { return g_session_active.load(); }
-void MpiSession::barrier() { MPI_Barrier(MPI_COMM_WORLD); }
+void MpiSession::barrier() {
+    MPI_Request request;
+    MPI_Ibarrier(MPI_COMM_WORLD, &request);
+    wait_without_spinning(request, "MPI_Ibarrier", rank_);
+}
 
 double MpiSession::all_sum(double value) {
     double out = 0;
@@ -307,7 +324,9 @@ MpiTransport::~MpiTransport() {
     impl_->wake.notify_all();
     impl_->progress.join();
     if (failing) return;
-    MPI_Barrier(impl_->comm);
+    MPI_Request request;
+    check_mpi(MPI_Ibarrier(impl_->comm, &request), "MPI_Ibarrier", impl_->rank, -1);
+    wait_without_spinning(request, "MPI_Ibarrier", impl_->rank);
     if (impl_->window != MPI_WIN_NULL) MPI_Win_free(&impl_->window);
     MPI_Comm_free(&impl_->comm);
 }
@@ -347,8 +366,10 @@ void MpiTransport::send(int dest, Message&& message) {
 std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<std::byte>& mine) {
     int my_count = static_cast<int>(mine.size());
     std::vector<int> counts(static_cast<size_t>(impl_->size));
-    check_mpi(MPI_Allgather(&my_count, 1, MPI_INT, counts.data(), 1, MPI_INT, impl_->comm),
-              "MPI_Allgather", impl_->rank, -1);
+    MPI_Request request;
+    check_mpi(MPI_Iallgather(&my_count, 1, MPI_INT, counts.data(), 1, MPI_INT, impl_->comm, &request),
+              "MPI_Iallgather", impl_->rank, -1);
+    wait_without_spinning(request, "MPI_Iallgather", impl_->rank);
     std::vector<int> offsets(counts.size(), 0);
     int total = 0;
     for (size_t i = 0; i < counts.size(); ++i) {
@@ -356,9 +377,10 @@ std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<s
         total += counts[i];
     }
     std::vector<std::byte> all(static_cast<size_t>(total));
-    check_mpi(MPI_Allgatherv(mine.data(), my_count, MPI_BYTE, all.data(), counts.data(),
-                             offsets.data(), MPI_BYTE, impl_->comm),
-              "MPI_Allgatherv", impl_->rank, -1);
+    check_mpi(MPI_Iallgatherv(mine.data(), my_count, MPI_BYTE, all.data(), counts.data(),
+                              offsets.data(), MPI_BYTE, impl_->comm, &request),
+              "MPI_Iallgatherv", impl_->rank, -1);
+    wait_without_spinning(request, "MPI_Iallgatherv", impl_->rank);
     std::vector<std::vector<std::byte>> out(counts.size());
     for (size_t i = 0; i < counts.size(); ++i) {
         out[i].assign(all.begin() + offsets[i], all.begin() + offsets[i] + counts[i]);
