@@ -158,7 +158,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
         composite::FrameResult result = renderer.render_frame(f, settings);
         stats.push_back(result.stats);
-        // Drain the trace every frame so a long orbit does not hold all of it.
+        // Drain the trace every frame: without --trace a long orbit then holds none of it.
         for (runtime::TraceEvent& e : scheduler.take_trace()) {
             if (e.info.frame >= 0) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
             if (!options.trace.empty()) trace.push_back(e);

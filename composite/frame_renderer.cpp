@@ -332,11 +332,15 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
         ++s->render_tasks;
         add_own_image(*s, tile, position, std::move(image));
     });
+    bool cancelled = false;
     {
         std::lock_guard lock(s->mutex);
-        s->nodes.at(node_key(tile, position)).render = task;
+        Node& node = s->nodes.at(node_key(tile, position));
+        node.render = task;
+        cancelled = node.cancelled;  // culled between planning and now
     }
-    scheduler_.submit(task);
+    if (cancelled && scheduler_.cancel(task)) ++s->render_cancelled;
+    scheduler_.submit(task);  // a cancelled task is skipped, but must be submitted to finish
 }
 
 void FrameRenderer::add_own_image(FrameState& s, int tile, int position, PartialImage&& image) {
@@ -553,8 +557,9 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
 void FrameRenderer::on_message(Message&& m) {
     std::shared_ptr<FrameState> state = frame_state(m.frame);
     if (!state) {
-        // Late cancels are normal (culling raced with completion); anything else is not.
-        if (m.kind != MessageKind::Cancel) {
+        // Late cancels and late packets of culled work are normal (culling raced with
+        // completion); a late tile is not.
+        if (m.kind == MessageKind::Tile || m.kind == MessageKind::TilePlaced) {
             logger("composite")->warn("rank {}: dropped a message for finished frame {} from rank {}",
                                       transport_.rank(), m.frame, m.source_rank);
         }

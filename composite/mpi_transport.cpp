@@ -69,7 +69,7 @@ MpiSession::MpiSession(int* argc, char*** argv) {
     if (provided < MPI_THREAD_MULTIPLE) {
         throw std::runtime_error(fmt::format(
             "MPI provides thread level {}; Tessera needs MPI_THREAD_MULTIPLE ({}) because its "
-            "progress agent and workers call MPI concurrently",
+            "progress agent and the application thread call MPI concurrently",
             provided, MPI_THREAD_MULTIPLE));
     }
 }

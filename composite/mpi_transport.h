@@ -6,7 +6,7 @@
 // non-blocking point-to-point messages on a private duplicate of it. One progress agent thread
 // per rank posts sends (MPI_Isend), probes for incoming messages (MPI_Improbe + MPI_Mrecv),
 // checks each one's size and header before use, and completes sends (MPI_Testsome). When there is
-// nothing to do it sleeps with exponential back-off (20 us .. 250 us) and is woken at once when a
+// nothing to do it sleeps with exponential back-off (200 us .. 2 ms) and is woken at once when a
 // send is queued, so a waiting rank uses next to no CPU.
 //
 // One-sided tiles: the output rank's frame buffer lives in an MPI window whose first 64 bytes

@@ -5,7 +5,7 @@
 # and env.sh are found from the repository root; CONFIG and the other arguments are passed as
 # given, so relative paths in them are relative to the current directory.
 #   scripts/run_mpi.sh 2 1 configs/default.toml -o out/default.png --stats out/default.json
-# TESSERA_LOG_LEVEL=debug passes --log-level (an option that must come before `render`).
+# TESSERA_LOG_LEVEL=debug passes --log-level.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 if [ $# -lt 3 ]; then

@@ -1,14 +1,14 @@
 #!/usr/bin/env python3
 """check_priority.py TRACE.json: per rank and frame, whether render tasks started in
 non-decreasing Manhattan distance (the priority key recorded in the trace). Prints the number of
-render tasks, how many started after a task with a larger key had already started (inversions),
-and how many of those started while the lane still held smaller keys not yet submitted (a worker
-that was idle took what was there)."""
+render tasks that ran (cancelled ones are skipped) and how many started after a task with a
+larger key had already started (inversions)."""
 import collections, json, sys
 
 def main(path):
     events = [e for e in json.load(open(path))["traceEvents"]
-              if e.get("ph") == "X" and e["name"] == "render" and "priority" in e["args"]]
+              if e.get("ph") == "X" and e["name"] == "render" and "priority" in e["args"]
+              and not e["args"].get("cancelled")]
     groups = collections.defaultdict(list)
     for e in events:
         groups[(e["pid"], e["args"]["frame"])].append(e)

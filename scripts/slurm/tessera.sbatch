@@ -26,8 +26,11 @@
 # the image and the statistics, so CONFIG, the volume it names, OUT and STATS must be on a file
 # system that every node sees under the same path. Do not source scripts/env.sh here: its
 # settings are for one host (oversubscription, no binding) and would undo the binding below.
-# Across nodes Tessera needs MPI_THREAD_MULTIPLE and two-sided point-to-point messages only: no
-# one-sided MPI (the tile transfer to rank 0 is two-sided, MPI_Isend / MPI_Mrecv).
+# Across nodes Tessera needs MPI_THREAD_MULTIPLE, two-sided point-to-point messages and, by
+# default, one-sided MPI (RMA): finished tiles are put into a window on rank 0
+# (composite.tile_transfer = "one-sided"). Open MPI 4.1's RMA fails across nodes over TCP under
+# MPI_THREAD_MULTIPLE, so on a TCP cluster send the tiles two-sided instead:
+#   CONFIG=configs/brain.toml sbatch scripts/slurm/tessera.sbatch --set composite.tile_transfer=\"two-sided\"
 set -euo pipefail
 cd "${SLURM_SUBMIT_DIR:-.}"
 
