@@ -7,5 +7,13 @@ target_link_libraries(tessera_cli_config
 
 add_executable(tessera main.cpp render_command.cpp image_output.cpp trace_output.cpp)
 target_link_libraries(tessera PRIVATE tessera_cli_config tessera_mpi CLI11::CLI11
-  OpenImageIO::OpenImageIO nlohmann_json::nlohmann_json tessera_warnings)
+  nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} tessera_warnings)
+
+# OpenImageIO behind dlopen(): loaded by the output rank when it first writes an image.
+add_library(tessera_image_writer MODULE image_writer_plugin.cpp)
+target_link_libraries(tessera_image_writer PRIVATE OpenImageIO::OpenImageIO tessera_warnings)
+set_target_properties(tessera_image_writer PROPERTIES PREFIX "lib"
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR} CXX_VISIBILITY_PRESET hidden)
+add_dependencies(tessera tessera_image_writer)
 install(TARGETS tessera RUNTIME DESTINATION bin)
+install(TARGETS tessera_image_writer LIBRARY DESTINATION lib/tessera)

@@ -3,12 +3,13 @@
 #include "composite/blend.h"
 #include "runtime/input_error.h"
 
-#include <OpenImageIO/imageio.h>
+#include <dlfcn.h>
 #include <unistd.h>
 
 #include <cstdio>
 #include <filesystem>
 #include <stdexcept>
+#include <vector>
 
 namespace tessera::cli {
 namespace {
@@ -33,6 +34,38 @@ void check_output_path(const std::string& path, const std::string& flag) {
     }
 }
 
+namespace {
+
+using WriteImage = int (*)(const char*, const void*, int, int, int, char*, std::size_t);
+
+// Loads the image writer module once (next to the executable in the build tree, or in
+// ../lib/tessera when installed).
+WriteImage image_writer() {
+    static WriteImage writer = [] {
+        std::error_code ec;
+        const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+        std::vector<std::filesystem::path> candidates;
+        if (!ec) {
+            candidates.push_back(exe.parent_path() / "libtessera_image_writer.so");
+            candidates.push_back(exe.parent_path().parent_path() / "lib" / "tessera" / "libtessera_image_writer.so");
+        }
+        std::string tried;
+        for (const auto& path : candidates) {
+            if (void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL)) {
+                if (void* symbol = ::dlsym(handle, "tessera_write_image")) {
+                    return reinterpret_cast<WriteImage>(symbol);
+                }
+            }
+            const char* why = ::dlerror();
+            tried += "\n  " + path.string() + ": " + (why ? why : "no tessera_write_image");
+        }
+        throw std::runtime_error("cannot load the image writer module:" + tried);
+    }();
+    return writer;
+}
+
+}  // namespace
+
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background) {
     const std::string ext = extension_of(path);
@@ -40,23 +73,17 @@ void write_frame(const std::string& path, const std::vector<float>& rgba, int wi
     const std::string temp = (final_path.parent_path() /
                               (final_path.stem().string() + ".tmp" + std::to_string(::getpid()) + ext))
                                  .string();
-    auto out = OIIO::ImageOutput::create(temp);
-    if (!out) throw std::runtime_error("cannot create an image writer for " + path + ": " + OIIO::geterror());
-    bool ok;
+    char error[1024] = {0};
+    int status;
     if (ext == ".png") {
         std::vector<std::uint8_t> rgb(static_cast<size_t>(width) * static_cast<size_t>(height) * 3);
         composite::over_background_rgb8(rgba.data(), static_cast<std::int64_t>(width) * height,
                                         background, rgb.data());
-        OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::UINT8);
-        ok = out->open(temp, spec) && out->write_image(OIIO::TypeDesc::UINT8, rgb.data());
+        status = image_writer()(temp.c_str(), rgb.data(), width, height, 3, error, sizeof(error));
     } else {
-        OIIO::ImageSpec spec(width, height, 4, OIIO::TypeDesc::FLOAT);
-        spec.alpha_channel = 3;
-        ok = out->open(temp, spec) && out->write_image(OIIO::TypeDesc::FLOAT, rgba.data());
+        status = image_writer()(temp.c_str(), rgba.data(), width, height, 4, error, sizeof(error));
     }
-    ok = out->close() && ok;
-    if (!ok) {
-        std::string error = out->geterror();
+    if (status != 0) {
         std::remove(temp.c_str());
         throw std::runtime_error("writing " + path + " failed: " + error);
     }

@@ -2,7 +2,8 @@
 // Writes frames with OpenImageIO: PNG as 8-bit RGB over the background, EXR as float RGBA
 // (premultiplied, no background: alpha says where the volume is). The file is written under a
 // temporary name in the same directory and renamed, so a crash never leaves a partial file under
-// the final name. OIIO stays in this translation unit (its headers carry their own fmt).
+// the final name. OpenImageIO itself lives in a module (image_writer_plugin.cpp) loaded on first
+// use, so ranks that never write an image never load its ~260 libraries.
 
 #include <array>
 #include <string>
