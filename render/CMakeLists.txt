@@ -7,6 +7,7 @@ add_library(tessera_render STATIC
   procedural_volume.cpp
   raw_volume.cpp
   ray_kernel_avx2.cpp
+  ray_kernel_avx512.cpp
   ray_kernel_scalar.cpp
   sample_range.cpp
   transfer_function.cpp
@@ -15,3 +16,5 @@ add_library(tessera_render STATIC
 target_link_libraries(tessera_render PUBLIC tessera_runtime PRIVATE embree tessera_warnings)
 # No FMA contraction: both kernels must classify every sample bit-identically.
 set_source_files_properties(ray_kernel_avx2.cpp ray_kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+# GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on _mm512_undefined_*() (a known false positive).
+set_source_files_properties(ray_kernel_avx512.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-maybe-uninitialized")

@@ -29,7 +29,11 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     // The AVX2 kernel indexes voxels with 32-bit offsets and reads past the last voxel.
     const std::int64_t bytes = vd[0] * vd[1] * vd[2] * static_cast<std::int64_t>(scalar_size(block.type));
     detail::RayKernel kernel = nullptr;
-    if (params.simd && block.padded && bytes < (std::int64_t(1) << 30)) kernel = detail::avx2_kernel(block.type);
+    // Widest first: AVX-512, then AVX2, then the portable scalar kernel.
+    if (params.simd && block.padded && bytes < (std::int64_t(1) << 30)) {
+        if (params.max_simd_width >= 16) kernel = detail::avx512_kernel(block.type);
+        if (!kernel) kernel = detail::avx2_kernel(block.type);
+    }
     if (!kernel) kernel = detail::scalar_kernel(block.type);
 
     const Vec3 eye = view.eye();

@@ -22,7 +22,8 @@ namespace tessera::render {
 struct MarchParams {
     double step_world = 1.0;          // distance between samples along a ray, world units (> 0)
     float termination_alpha = 1.0f;  // stop a ray once alpha >= this; values > 1 never stop
-    bool simd = true;                 // use the AVX2 kernel where the CPU has it (same to rounding)
+    bool simd = true;                 // use a SIMD kernel where the CPU has one (same to rounding)
+    int max_simd_width = 16;          // 16: AVX-512 if available, else AVX2; 8: AVX2 at most
 };
 
 struct MarchStats {

@@ -160,7 +160,10 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         b += hsum(_mm256_mul_ps(w, cb));
         alignas(32) float after_lanes[8];
         _mm256_store_ps(after_lanes, after);
-        transmittance = after_lanes[used - 1];
+        // Without a stop take the last lane even past the range's end (those lanes are t = 1):
+        // the scan's grouping then never depends on where a range ends, so trailing skipped
+        // space changes no bit.
+        transmittance = after_lanes[stop_mask ? used - 1 : 7];
         k += used;
         if (stop_mask) {
             stopped = true;

@@ -45,5 +45,7 @@ RayKernel scalar_kernel(ScalarType type);
 // The AVX2 kernel for `type`, or nullptr when this CPU (or build) has no AVX2. Needs at least
 // kSimdPaddingBytes readable bytes after the block's last voxel (allocate_block provides them).
 RayKernel avx2_kernel(ScalarType type);
+// The AVX-512 (F/BW/VL) kernel, 16 samples per chunk, or nullptr without AVX-512. Same padding.
+RayKernel avx512_kernel(ScalarType type);
 
 }  // namespace tessera::render::detail

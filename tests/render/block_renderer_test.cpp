@@ -95,6 +95,13 @@ TEST_CASE("empty-space skipping changes no pixel and takes fewer samples", "[ren
     for (Vec3 eye : {Vec3{150, -60, 90}, Vec3{32, 32, 32}, Vec3{-40, 30, 32}}) {
         CameraView view({eye, {40, 30, 32}, {0, 0, 1}, 50}, 80, 60);
         MarchStats plain, skipped;
+        for (int width : {8, 16}) {
+            MarchStats p2, s2;
+            PartialImage a2 = march_block(block, nullptr, view, {0, 0, 80, 60}, lut, {0.5, 1.0f, true, width}, p2);
+            PartialImage b2 = march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f, true, width}, s2);
+            CAPTURE(width);
+            REQUIRE(a2.rgba == b2.rgba);
+        }
         PartialImage a = march_block(block, nullptr, view, {0, 0, 80, 60}, lut, {0.5, 1.0f}, plain);
         PartialImage b = march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f}, skipped);
         INFO("eye " << eye.x << "," << eye.y << "," << eye.z);
@@ -129,10 +136,11 @@ TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding", "[rende
                     if (type == ScalarType::Float32) reinterpret_cast<float*>(block.storage->data())[at] = float(v);
                 }
         compute_value_ranges(block);
-        for (float stop : {2.0f, 0.95f}) {
+        for (auto [stop, width] : {std::pair{2.0f, 8}, std::pair{0.95f, 8}, std::pair{2.0f, 16}, std::pair{0.95f, 16}}) {
             CameraView view({{70, -30, 40}, {22, 15, 30}, {0, 0, 1}, 45}, 48, 40);
             MarchStats scalar_stats, simd_stats;
-            MarchParams scalar{0.4, stop, false}, simd{0.4, stop, true};
+            MarchParams scalar{0.4, stop, false}, simd{0.4, stop, true, width};
+            CAPTURE(width);
             PartialImage a = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, scalar, scalar_stats);
             PartialImage b = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, simd, simd_stats);
             CAPTURE(e.id, stop);

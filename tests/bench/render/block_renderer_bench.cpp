@@ -37,16 +37,17 @@ int main(int argc, char** argv) {
     bench::print_header("block_renderer: 512^3 uint8, step 0.5 voxel, 256x256 rays, no skipping");
     std::printf("kernel,seconds,samples,msamples_per_s,ratio_to_scalar\n");
     double scalar_rate = 0;
-    for (bool simd : {false, true}) {
+    for (int width : {0, 8, 16}) {
+        const bool simd = width > 0;
         MarchStats stats;
         PartialImage image;
         double t = bench::median_seconds(5, [&] {
             stats = MarchStats{};
-            image = march_block(block, nullptr, view, {0, 0, 256, 256}, lut, {0.5, 2.0f, simd}, stats);
+            image = march_block(block, nullptr, view, {0, 0, 256, 256}, lut, {0.5, 2.0f, simd, width}, stats);
         });
         double rate = stats.samples / t / 1e6;
         if (!simd) scalar_rate = rate;
-        std::printf("%s,%.4f,%lld,%.1f,%.2f\n", simd ? "avx2" : "scalar", t,
+        std::printf("%s,%.4f,%lld,%.1f,%.2f\n", width == 0 ? "scalar" : (width == 8 ? "avx2" : "widest (avx512 if available)"), t,
                     static_cast<long long>(stats.samples), rate, rate / scalar_rate);
     }
 }
