@@ -11,7 +11,13 @@ src=/usr/share/mricron/templates/ch2better.nii.gz
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 if [ ! -f "$src" ]; then
-  (cd "$work" && apt-get download mricron-data >/dev/null)
+  if ! (cd "$work" && apt-get download mricron-data >/dev/null 2>&1); then
+    # A machine with no package lists yet: fetch them once, then retry.
+    sudo=""
+    [ "$(id -u)" -eq 0 ] || sudo=sudo
+    $sudo apt-get update -q >/dev/null
+    (cd "$work" && apt-get download mricron-data >/dev/null)
+  fi
   dpkg-deb -x "$work"/mricron-data_*.deb "$work/pkg"
   src="$work/pkg/usr/share/mricron/templates/ch2better.nii.gz"
 fi
