@@ -60,6 +60,7 @@ struct FrameRenderer::FrameState {
     // Everything below is guarded by `mutex`, except the read-only plan after `planned` is set
     // and the pixels of `rgba`, which assemble tasks write in disjoint tiles.
     bool planned = false;
+    bool closed = false;  // render_frame is draining the group: handlers add no more tasks
     FrameSettings settings;
     std::unique_ptr<render::CameraView> view;
     std::vector<Rect> tiles;
@@ -125,7 +126,7 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
 }
 
-FrameRenderer::~FrameRenderer() = default;
+FrameRenderer::~FrameRenderer() { transport_.clear_handler(); }
 
 int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
     render::TransferLut lut(settings.transfer_function, settings.step_world);
@@ -255,12 +256,22 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
             return manhattan_distance(layout_, camera, a.second) < manhattan_distance(layout_, camera, b.second);
         });
     }
-    for (const auto& [key, block] : renders) {
-        spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block);
-    }
-    for (Message& m : early_tiles) add_tile(*state, std::move(m));
-
-    {
+    auto erase = [&] {
+        std::lock_guard lock(frames_mutex_);
+        frames_.erase(frame);
+        finished_below_ = frame + 1;
+    };
+    // From here on tasks hold raw pointers to `state` and `this`: whatever happens, close the
+    // frame (so message handlers add no more tasks) and drain its group before leaving.
+    auto close = [&] {
+        std::lock_guard lock(state->mutex);
+        state->closed = true;
+    };
+    try {
+        for (const auto& [key, block] : renders) {
+            spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block);
+        }
+        for (Message& m : early_tiles) add_tile(*state, std::move(m));
         std::unique_lock lock(state->mutex);
         while (!(state->nodes_left == 0 && state->tiles_left == 0)) {
             if (state->group.has_failed()) break;
@@ -271,12 +282,10 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
             }
             state->cv.wait_for(lock, std::chrono::milliseconds(50));
         }
+    } catch (...) {
+        state->group.fail(std::current_exception());
     }
-    auto erase = [&] {
-        std::lock_guard lock(frames_mutex_);
-        frames_.erase(frame);
-        finished_below_ = frame + 1;
-    };
+    close();
     try {
         state->group.wait();
     } catch (...) {
@@ -357,6 +366,7 @@ void FrameRenderer::add_own_image(FrameState& s, int tile, int position, Partial
 void FrameRenderer::add_step(FrameState& s, Message&& m) {
     std::lock_guard lock(s.mutex);
     const std::int64_t key = node_key(m.tile, m.position);
+    if (s.closed) return;
     Node& node = s.nodes[key];  // may precede planning: then only `held` is filled
     // Late packets of culled work are dropped (freed, never blended).
     if (node.cancelled || node.done || (node.culled && m.step > node.num_receives)) return;
@@ -373,7 +383,7 @@ void FrameRenderer::add_step(FrameState& s, Message&& m) {
 }
 
 void FrameRenderer::maybe_schedule(FrameState& s, std::int64_t key, Node& node) {
-    if (!node.planned || !node.have_own || node.busy || node.done) return;
+    if (s.closed || !node.planned || !node.have_own || node.busy || node.done) return;
     if (node.next_step <= node.num_receives && node.held.count(node.next_step) == 0) return;
     node.busy = true;
     const int tile = static_cast<int>(key >> 32);
@@ -460,6 +470,7 @@ void FrameRenderer::cull_positions(FrameState& s, int tile, int first, int last)
 }
 
 void FrameRenderer::cancel_local(FrameState& s, int tile, int first, int last) {
+    if (s.closed) return;
     if (!s.planned) {
         s.early_cancels.push_back({tile, first, last});
         return;
@@ -518,24 +529,23 @@ void FrameRenderer::finish_node(FrameState& s, int tile, int position, PartialIm
 }
 
 void FrameRenderer::add_tile(FrameState& s, Message&& m) {
-    {
-        std::lock_guard lock(s.mutex);
-        TESSERA_CHECK(transport_.rank() == output_rank_, "tile {} sent to rank {}", m.tile,
-                      transport_.rank());
-        if (!s.planned) {
-            s.early_tiles.push_back(std::move(m));
-            return;
-        }
+    std::lock_guard lock(s.mutex);
+    TESSERA_CHECK(transport_.rank() == output_rank_, "tile {} sent to rank {}", m.tile,
+                  transport_.rank());
+    if (s.closed) return;
+    if (!s.planned) {
+        s.early_tiles.push_back(std::move(m));
+        return;
     }
     if (m.kind == MessageKind::TilePlaced) {
         // The pixels are already in the window; only count the tile.
-        std::lock_guard lock(s.mutex);
         TESSERA_CHECK(s.window, "frame {}: tile {} placed by rank {} without a window", s.frame,
                       m.tile, m.source_rank);
         --s.tiles_left;
         s.cv.notify_all();
         return;
     }
+    // Spawned under the lock, so that it cannot race with render_frame closing the frame.
     TaskInfo info{TaskKind::Assemble, s.frame, m.tile, -1, 0, false};
     auto message = std::make_shared<Message>(std::move(m));
     scheduler_.spawn(s.group, info, [&s, message] {

@@ -35,6 +35,12 @@ public:
         for (Message& m : early) handler_(std::move(m));
     }
 
+    void clear_handler() override {
+        std::unique_lock lock(mutex_);
+        cleared_ = true;
+        delivered_.wait(lock, [&] { return delivering_ == 0; });
+    }
+
     void send(int dest, Message&& message) override {
         TESSERA_CHECK(dest >= 0 && dest < num_ranks() && dest != rank_, "bad destination {} from {}",
                       dest, rank_);
@@ -81,12 +87,17 @@ public:
         ++messages_received_;
         {
             std::lock_guard lock(mutex_);
+            if (cleared_) return;
             if (!handler_) {
                 early_.push_back(std::move(message));
                 return;
             }
+            ++delivering_;
         }
         handler_(std::move(message));
+        std::lock_guard lock(mutex_);
+        --delivering_;
+        delivered_.notify_all();
     }
 
 private:
@@ -95,6 +106,9 @@ private:
     std::mutex mutex_;
     Handler handler_;
     std::vector<Message> early_;
+    bool cleared_ = false;
+    int delivering_ = 0;
+    std::condition_variable delivered_;
     std::atomic<std::int64_t> bytes_sent_{0}, bytes_received_{0}, messages_sent_{0},
         messages_received_{0};
 };

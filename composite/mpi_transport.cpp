@@ -109,6 +109,9 @@ struct MpiTransport::Impl {
     std::condition_variable wake;
     bool stop = false;                                           // guarded by mutex
     bool abandon = false;  // unwinding after an error: leave without completing sends; guarded by mutex
+    bool handler_cleared = false;  // guarded by mutex
+    int delivering = 0;            // handler calls in progress; guarded by mutex
+    std::condition_variable delivered;
     struct Outgoing {
         int dest;
         std::vector<std::byte> bytes;  // encoded message (two-sided)
@@ -193,9 +196,9 @@ bool MpiTransport::Impl::post_sends() {
         }
         in_flight.push_back({MPI_REQUEST_NULL, std::move(bytes), dest});
         InFlight& f = in_flight.back();
-        check_mpi(MPI_Isend(f.bytes.data(), static_cast<int>(f.bytes.size()), MPI_BYTE, dest,
-                            kTagMessage, comm, &f.request),
-                  "MPI_Isend", rank, dest);
+        check_mpi(MPI_Issend(f.bytes.data(), static_cast<int>(f.bytes.size()), MPI_BYTE, dest,
+                             kTagMessage, comm, &f.request),
+                  "MPI_Issend", rank, dest);
     }
     return !batch.empty();
 }
@@ -226,12 +229,17 @@ bool MpiTransport::Impl::receive_one() {
 void MpiTransport::Impl::deliver(Message&& m) {
     {
         std::lock_guard lock(mutex);
+        if (handler_cleared) return;  // the receiver is gone (teardown): drop
         if (!handler) {
             early.push_back(std::move(m));
             return;
         }
+        ++delivering;
     }
     handler(std::move(m));
+    std::lock_guard lock(mutex);
+    --delivering;
+    delivered.notify_all();
 }
 
 bool MpiTransport::Impl::complete_sends() {
@@ -257,16 +265,38 @@ bool MpiTransport::Impl::complete_sends() {
 
 void MpiTransport::Impl::run() {
     auto sleep_us = std::chrono::microseconds(200);
+    // Shutdown (non-blocking consensus, "NBX"): once stopping with nothing left to send, join
+    // an MPI_Ibarrier but keep receiving until it completes. Sends are synchronous (Issend), so
+    // a completed send was received, and when the barrier completes no rank sends any more.
+    MPI_Request barrier = MPI_REQUEST_NULL;
     for (;;) {
+        {
+            std::lock_guard lock(mutex);
+            if (abandon) {
+                // Unwinding after an error; an abort follows. MPI may still read the buffers of
+                // posted sends, so they are left allocated on purpose.
+                new std::vector<InFlight>(std::move(in_flight));
+                return;
+            }
+        }
         bool busy = post_sends();
         while (receive_one()) busy = true;
         busy = complete_sends() || busy;
+        if (barrier != MPI_REQUEST_NULL) {
+            int done = 0;
+            check_mpi(MPI_Test(&barrier, &done, MPI_STATUS_IGNORE), "MPI_Test", rank, -1);
+            if (done) return;
+        }
         if (busy) {
             sleep_us = std::chrono::microseconds(200);
             continue;
         }
         std::unique_lock lock(mutex);
-        if (abandon || (stop && outbox.empty() && in_flight.empty())) return;
+        if (stop && outbox.empty() && in_flight.empty() && barrier == MPI_REQUEST_NULL) {
+            lock.unlock();
+            check_mpi(MPI_Ibarrier(comm, &barrier), "MPI_Ibarrier", rank, -1);
+            continue;
+        }
         if (!outbox.empty()) continue;
         const auto start = std::chrono::steady_clock::now();
         wake.wait_for(lock, sleep_us);
@@ -322,13 +352,16 @@ MpiTransport::~MpiTransport() {
         impl_->abandon = failing;
     }
     impl_->wake.notify_all();
-    impl_->progress.join();
+    impl_->progress.join();  // after the agent's shutdown barrier (see Impl::run)
     if (failing) return;
-    MPI_Request request;
-    check_mpi(MPI_Ibarrier(impl_->comm, &request), "MPI_Ibarrier", impl_->rank, -1);
-    wait_without_spinning(request, "MPI_Ibarrier", impl_->rank);
     if (impl_->window != MPI_WIN_NULL) MPI_Win_free(&impl_->window);
     MPI_Comm_free(&impl_->comm);
+}
+
+void MpiTransport::clear_handler() {
+    std::unique_lock lock(impl_->mutex);
+    impl_->handler_cleared = true;
+    impl_->delivered.wait(lock, [&] { return impl_->delivering == 0; });
 }
 
 int MpiTransport::rank() const { return impl_->rank; }

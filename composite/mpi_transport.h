@@ -67,6 +67,7 @@ public:
     int rank() const override;
     int num_ranks() const override;
     void set_handler(Handler handler) override;
+    void clear_handler() override;
     void send(int dest, Message&& message) override;
     std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine) override;
     void abort_job(const std::string& message, int exit_code) override;

@@ -37,6 +37,10 @@ public:
     // any peer starts a frame); messages that arrive earlier are kept and delivered then.
     virtual void set_handler(Handler handler) = 0;
 
+    // Detaches the handler: returns once no handler call is in progress; later messages are
+    // dropped. The receiver calls it before it is destroyed.
+    virtual void clear_handler() = 0;
+
     // Sends `message` to rank `dest` (!= rank()). Non-blocking: returns once the transport owns it.
     virtual void send(int dest, Message&& message) = 0;
 
