@@ -63,3 +63,7 @@ add_test(NAME mpi.optimizations_keep_the_picture_opaque
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_opaque.toml ${_work}/opt_opaque 3)
 set_tests_properties(mpi.optimizations_keep_the_picture_jet mpi.optimizations_keep_the_picture_opaque
   PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
+tessera_cli_test(renders_exr 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.exr)
+add_test(NAME cli.orbit_writes_a_numbered_sequence
+  COMMAND bash -c "rm -f orbit_0*.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 3 -o orbit_%02d.png && test -s orbit_00.png && test -s orbit_01.png && test -s orbit_02.png && ! ls orbit_*.tmp* 2>/dev/null")
+set_tests_properties(cli.orbit_writes_a_numbered_sequence PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
