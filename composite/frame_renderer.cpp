@@ -58,7 +58,7 @@ struct FrameRenderer::FrameState {
     std::condition_variable cv;
     runtime::TaskGroup group;
     // Everything below is guarded by `mutex`, except the read-only plan after `planned` is set
-    // and the pixels of `rgba`, which assemble tasks write in disjoint tiles.
+    // and the frame buffer's pixels, which assemble tasks write in disjoint tiles.
     bool planned = false;
     bool closed = false;  // render_frame is draining the group: handlers add no more tasks
     FrameSettings settings;
@@ -71,8 +71,7 @@ struct FrameRenderer::FrameState {
     std::vector<std::array<int, 3>> early_cancels;  // (tile, first, last) before planning
     std::int64_t nodes_left = 0;
     std::int64_t tiles_left = 0;
-    std::vector<float> rgba;
-    float* pixels = nullptr;  // the frame buffer: rgba's data or the transport's window
+    float* pixels = nullptr;  // the frame buffer: frame_pixels_ or the transport's window
     bool window = false;      // pixels is the transport's one-sided window
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
     std::atomic<std::int64_t> render_cancelled{0}, steps_culled{0};
@@ -219,8 +218,8 @@ void FrameRenderer::plan_frame(FrameState& s) {
         s.pixels = transport_.open_frame_buffer(s.frame, fs.width, fs.height);
         s.window = s.pixels != nullptr;
         if (!s.window) {
-            s.rgba.assign(floats, 0.0f);
-            s.pixels = s.rgba.data();
+            frame_pixels_.assign(floats, 0.0f);  // keeps its capacity: no new pages per frame
+            s.pixels = frame_pixels_.data();
         }
     }
     s.planned = true;
@@ -299,8 +298,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         transport_.close_frame_buffer(frame);
         const size_t floats = static_cast<size_t>(settings.width) * static_cast<size_t>(settings.height) * 4;
         result.rgba.assign(state->pixels, state->pixels + floats);
-    } else {
-        result.rgba = std::move(state->rgba);
+    } else if (state->pixels) {
+        result.rgba = frame_pixels_;
     }
     FrameStats& st = result.stats;
     st.samples = state->samples.load();

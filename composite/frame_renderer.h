@@ -123,6 +123,10 @@ private:
     const render::EmbreeDevice& device_;
     int output_rank_;
 
+    // The output rank's frame buffer when the transport has no window, reused from frame to
+    // frame so its pages are faulted in once.
+    std::vector<float> frame_pixels_;
+
     render::TransferLut lut_;
     render::TransferFunction lut_tf_;
     double lut_step_ = -1;

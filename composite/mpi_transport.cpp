@@ -8,6 +8,7 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <cstring>
 #include <deque>
 #include <exception>
 #include <mutex>
@@ -328,6 +329,9 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
             header[0] = -1;  // no frame open
             header[1] = 0;
             impl_->window_base = reinterpret_cast<float*>(static_cast<std::byte*>(base_ptr) + Impl::kHeaderBytes);
+            // Touch every page now (set-up), not in the first frame: first-touch faults of the
+            // shared-memory window cost ~0.15 s for a 1080p frame here.
+            std::memset(impl_->window_base, 0, window_floats * sizeof(float));
         }
     }
     impl_->progress = std::thread([impl = impl_.get()] {
