@@ -185,13 +185,14 @@ TEST_CASE("opacity culling cancels hidden work and keeps frames within its toler
     ClusterRun run = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
     CAPTURE(ranks);
     CHECK(test::max_abs_diff(test::to_rgb8(reference.rgba), test::to_rgb8(run.rgba)) <= 1 + 2);
-    std::int64_t cancelled = 0, skipped = 0;
-    for (const auto& st : run.stats) {
-        cancelled += st.render_cancelled;
-        skipped += st.steps_culled;
-    }
-    CHECK(skipped > 0);
-    CHECK(cancelled > 0);
+    std::int64_t skipped = 0;
+    for (const auto& st : run.stats) skipped += st.steps_culled;
+    CHECK(skipped > 0);  // depends only on the images: deterministic
+    // Whether a render task is cancelled before it starts depends on timing, except with one
+    // worker: it runs composites (its own deque) before the next render (the priority lane), so
+    // a saturated tile cancels the farther renders still queued.
+    ClusterRun serial = test::run_cluster(volume, {1, 1, {16, 16, 16}}, culled);
+    CHECK(serial.stats[0].render_cancelled > 0);
     // Culling never changes the picture from run to run, whatever was cancelled in time.
     ClusterRun again = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
     REQUIRE(again.rgba == run.rgba);
