@@ -1,5 +1,7 @@
 #include "composite/in_process_transport.h"
 
+#include "composite/detail/handler_slot.h"
+
 #include "runtime/check.h"
 
 #include <stdexcept>
@@ -25,21 +27,8 @@ public:
     int rank() const override { return rank_; }
     int num_ranks() const override { return hub_.shared_->num_ranks; }
 
-    void set_handler(Handler handler) override {
-        std::vector<Message> early;
-        {
-            std::lock_guard lock(mutex_);
-            handler_ = std::move(handler);
-            early.swap(early_);
-        }
-        for (Message& m : early) handler_(std::move(m));
-    }
-
-    void clear_handler() override {
-        std::unique_lock lock(mutex_);
-        cleared_ = true;
-        delivered_.wait(lock, [&] { return delivering_ == 0; });
-    }
+    void set_handler(Handler handler) override { slot_.set(std::move(handler)); }
+    void clear_handler() override { slot_.clear(); }
 
     void send(int dest, Message&& message) override {
         TESSERA_CHECK(dest >= 0 && dest < num_ranks() && dest != rank_, "bad destination {} from {}",
@@ -85,30 +74,13 @@ public:
     void deliver(Message&& message, std::int64_t bytes) {
         bytes_received_ += bytes;
         ++messages_received_;
-        {
-            std::lock_guard lock(mutex_);
-            if (cleared_) return;
-            if (!handler_) {
-                early_.push_back(std::move(message));
-                return;
-            }
-            ++delivering_;
-        }
-        handler_(std::move(message));
-        std::lock_guard lock(mutex_);
-        --delivering_;
-        delivered_.notify_all();
+        slot_.deliver(std::move(message));
     }
 
 private:
     InProcessHub& hub_;
     int rank_;
-    std::mutex mutex_;
-    Handler handler_;
-    std::vector<Message> early_;
-    bool cleared_ = false;
-    int delivering_ = 0;
-    std::condition_variable delivered_;
+    detail::HandlerSlot slot_;
     std::atomic<std::int64_t> bytes_sent_{0}, bytes_received_{0}, messages_sent_{0},
         messages_received_{0};
 };

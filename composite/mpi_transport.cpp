@@ -1,5 +1,7 @@
 #include "composite/mpi_transport.h"
 
+#include "composite/detail/handler_slot.h"
+
 #include "runtime/check.h"
 #include "runtime/log.h"
 
@@ -110,17 +112,13 @@ struct MpiTransport::Impl {
     std::condition_variable wake;
     bool stop = false;                                           // guarded by mutex
     bool abandon = false;  // unwinding after an error: leave without completing sends; guarded by mutex
-    bool handler_cleared = false;  // guarded by mutex
-    int delivering = 0;            // handler calls in progress; guarded by mutex
-    std::condition_variable delivered;
     struct Outgoing {
         int dest;
         std::vector<std::byte> bytes;  // encoded message (two-sided)
         std::shared_ptr<Message> tile; // a tile to put one-sided, or null
     };
     std::deque<Outgoing> outbox;                                 // guarded by mutex
-    Handler handler;                                             // guarded by mutex until set
-    std::vector<Message> early;                                  // guarded by mutex
+    detail::HandlerSlot handler;
 
     struct InFlight {
         MPI_Request request;
@@ -227,21 +225,7 @@ bool MpiTransport::Impl::receive_one() {
     return true;
 }
 
-void MpiTransport::Impl::deliver(Message&& m) {
-    {
-        std::lock_guard lock(mutex);
-        if (handler_cleared) return;  // the receiver is gone (teardown): drop
-        if (!handler) {
-            early.push_back(std::move(m));
-            return;
-        }
-        ++delivering;
-    }
-    handler(std::move(m));
-    std::lock_guard lock(mutex);
-    --delivering;
-    delivered.notify_all();
-}
+void MpiTransport::Impl::deliver(Message&& m) { handler.deliver(std::move(m)); }
 
 bool MpiTransport::Impl::complete_sends() {
     if (in_flight.empty()) return false;
@@ -362,24 +346,12 @@ MpiTransport::~MpiTransport() {
     MPI_Comm_free(&impl_->comm);
 }
 
-void MpiTransport::clear_handler() {
-    std::unique_lock lock(impl_->mutex);
-    impl_->handler_cleared = true;
-    impl_->delivered.wait(lock, [&] { return impl_->delivering == 0; });
-}
+void MpiTransport::clear_handler() { impl_->handler.clear(); }
 
 int MpiTransport::rank() const { return impl_->rank; }
 int MpiTransport::num_ranks() const { return impl_->size; }
 
-void MpiTransport::set_handler(Handler handler) {
-    std::vector<Message> early;
-    {
-        std::lock_guard lock(impl_->mutex);
-        impl_->handler = std::move(handler);
-        early.swap(impl_->early);
-    }
-    for (Message& m : early) impl_->handler(std::move(m));
-}
+void MpiTransport::set_handler(Handler handler) { impl_->handler.set(std::move(handler)); }
 
 void MpiTransport::send(int dest, Message&& message) {
     TESSERA_CHECK(dest >= 0 && dest < impl_->size && dest != impl_->rank, "rank {}: bad destination {}",
