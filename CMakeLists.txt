@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.20)
-project(tessera VERSION 0.1.0 LANGUAGES CXX)
+project(tessera VERSION 0.1.0 LANGUAGES C CXX)  # C: FindHDF5 compiles a C test program
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

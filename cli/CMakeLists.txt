@@ -1,11 +1,11 @@
 # The command-line front end. OpenImageIO is confined to image_output.cpp; CLI11 and toml++ stay in
 # cli/. The config reader is a library of its own so that test_cli does not link OpenImageIO.
-add_library(tessera_cli_config STATIC config.cpp logging.cpp transfer_function_file.cpp)
+add_library(tessera_cli_config STATIC config.cpp logging.cpp transfer_function_file.cpp volume_file.cpp)
 target_link_libraries(tessera_cli_config
   PUBLIC tessera_composite
   PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json tessera_warnings)
 
-add_executable(tessera main.cpp render_command.cpp image_output.cpp trace_output.cpp)
+add_executable(tessera main.cpp convert_command.cpp render_command.cpp image_output.cpp trace_output.cpp)
 target_link_libraries(tessera PRIVATE tessera_cli_config tessera_mpi CLI11::CLI11
   nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} tessera_warnings)
 

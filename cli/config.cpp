@@ -1,6 +1,7 @@
 #include "cli/config.h"
 
 #include "cli/transfer_function_file.h"
+#include "render/bricked_volume.h"
 #include "render/raw_volume.h"
 #include "runtime/input_error.h"
 
@@ -10,6 +11,7 @@
 #include <cmath>
 #include <filesystem>
 #include <map>
+#include <regex>
 #include <set>
 
 namespace tessera::cli {
@@ -234,10 +236,54 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         if (!type) type = render::ScalarType::UInt8;
     } else {
         v.path = resolve(*s.string("path"), dir, overrides.count("volume.path") > 0);
-        if (auto name = render::parse_raw_name(v.path)) {
-            dims = name->dims;
-            type = name->type;
+        if (auto f = s.string("format")) {
+            auto parsed = parse_volume_format(*f);
+            if (!parsed) {
+                s.fail("format", fmt::format("= \"{}\"; expected \"raw\", \"nrrd\", \"nifti\", \"hdf5\" or "
+                                             "\"bricked\"", *f));
+            }
+            v.format = *parsed;
+        } else if (auto from_name = format_from_path(v.path)) {
+            v.format = *from_name;
+        } else {
+            s.fail("path", fmt::format("= \"{}\": the format is not clear from the name (.raw, .nrrd, .nhdr, "
+                                       ".nii, .nii.gz, .h5, .hdf5, .tsb); set volume.format", v.path));
         }
+        if (v.format == VolumeFormat::Raw) {
+            if (auto name = render::parse_raw_name(v.path)) {
+                dims = name->dims;
+                type = name->type;
+            }
+        }
+    }
+    if (v.procedural && s.has("format")) s.fail("format", "applies to volume files only; remove it or use volume.path");
+    if (auto d = s.string("dataset")) {
+        if (v.procedural || v.format != VolumeFormat::Hdf5) {
+            s.fail("dataset", fmt::format("= \"{}\" applies to HDF5 files only (volume.format = \"hdf5\")", *d));
+        }
+        v.dataset = *d;
+    }
+    if (auto m = s.string("mode")) {
+        if (*m != "in-situ" && *m != "offline") {
+            s.fail("mode", fmt::format("= \"{}\"; expected \"in-situ\" (load every block, then render) or "
+                                       "\"offline\" (load blocks on demand while rendering)", *m));
+        }
+        v.offline = *m == "offline";
+    }
+    if (!v.procedural && v.format != VolumeFormat::Raw) {
+        // The header says dims, type and spacing; a second source of truth is refused.
+        for (const char* key : {"dims", "type", "spacing", "header_bytes", "endian"}) {
+            if (s.has(key)) {
+                s.fail(key, fmt::format("is read from the {} file's header; remove it", to_string(v.format)));
+            }
+        }
+        if (v.format == VolumeFormat::Hdf5 && v.dataset.empty()) {
+            s.fail("path", fmt::format("= \"{}\" is an HDF5 file: set volume.dataset to the 3D dataset's path "
+                                       "(e.g. \"/volume\")", v.path));
+        }
+        v.file = open_volume_file(v.format, v.path, v.dataset);
+        v.desc = v.file->desc();
+        return;
     }
     if (auto d = s.numbers("dims", 3)) dims = positive_ints(s, "dims", *d);
     if (auto t = s.string("type")) {
@@ -387,7 +433,12 @@ void read_image(Config& c, Reader& r, const toml::table& root) {
 
 void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "decomposition"), "decomposition");
-    if (auto b = s.numbers("block_size", 3)) c.block_size = positive_ints(s, "block_size", *b);
+    if (auto b = s.numbers("block_size", 3)) {
+        c.block_size = positive_ints(s, "block_size", *b);
+        c.block_size_set = true;
+    } else if (auto* bricked = dynamic_cast<const render::BrickedVolume*>(c.volume.file.get())) {
+        c.block_size = bricked->block_size();  // one read per block, ranges from the header
+    }
     if (auto t = s.numbers("tile_size", 2)) {
         for (size_t i = 0; i < 2; ++i) {
             double v = (*t)[i];
@@ -440,11 +491,50 @@ void read_optimize(Config& c, Reader& r, const toml::table& root) {
     if (auto v = s.boolean("priority")) c.priority = *v;
 }
 
+// A byte count: an integer, or a string "<number> <unit>" with unit B, KiB, MiB, GiB or TiB.
+std::int64_t parse_bytes(Section& s, const char* key, const toml::node& n) {
+    if (auto i = n.as_integer()) {
+        if (i->get() < 0) s.fail(key, fmt::format("= {}; expected bytes >= 0 (0 = no bound)", i->get()));
+        return i->get();
+    }
+    static const std::regex pattern(R"(^\s*([0-9]+(\.[0-9]+)?)\s*(B|KiB|MiB|GiB|TiB)\s*$)");
+    std::smatch m;
+    const std::string text = n.as_string() ? n.as_string()->get() : std::string();
+    if (!n.as_string() || !std::regex_match(text, m, pattern)) {
+        s.fail(key, fmt::format("= {}; expected bytes as an integer or a string like \"256 MiB\" (units B, KiB, "
+                                "MiB, GiB, TiB)", show(n)));
+    }
+    const std::string unit = m[3].str();
+    const double scale = unit == "B" ? 1.0 : unit == "KiB" ? 1024.0 : unit == "MiB" ? 1048576.0
+                         : unit == "GiB" ? 1073741824.0 : 1099511627776.0;
+    const double bytes = std::stod(m[1].str()) * scale;
+    if (bytes > 9.0e18) s.fail(key, fmt::format("= {}; too large", show(n)));
+    return static_cast<std::int64_t>(bytes);
+}
+
 void read_runtime(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "runtime"), "runtime");
     if (auto v = s.integer("threads")) {
         if (*v < 0 || *v > 1024) s.fail("threads", fmt::format("= {}; expected an integer in [0, 1024] (0 = all cores)", *v));
         c.threads = static_cast<int>(*v);
+    }
+    if (auto v = s.integer("io_threads")) {
+        if (*v < 0 || *v > 64) {
+            s.fail("io_threads", fmt::format("= {}; expected an integer in [0, 64] (0 = reads run on the "
+                                             "render threads)", *v));
+        }
+        c.io_threads = static_cast<int>(*v);
+    }
+    if (const toml::node* n = s.take("max_block_memory")) {
+        c.max_block_memory = parse_bytes(s, "max_block_memory", *n);
+        if (c.max_block_memory > 0 && c.io_threads == 0) {
+            s.fail("max_block_memory", fmt::format("= {} needs runtime.io_threads >= 1 (loads that wait for memory "
+                                                   "must not occupy the render threads)", show(*n)));
+        }
+        if (c.max_block_memory > 0 && !c.volume.offline) {
+            s.fail("max_block_memory", fmt::format("= {} bounds the blocks of volume.mode = \"offline\"; this "
+                                                   "run is in-situ (every block stays in memory)", show(*n)));
+        }
     }
 }
 
@@ -537,12 +627,15 @@ std::string to_json(const Config& c) {
         volume["procedural"] = {{"dims", c.volume.desc.dims}, {"type", render::to_string(c.volume.desc.type)}};
     } else {
         volume["path"] = c.volume.path;
+        volume["format"] = to_string(c.volume.format);
+        if (!c.volume.dataset.empty()) volume["dataset"] = c.volume.dataset;
         volume["dims"] = c.volume.desc.dims;
         volume["type"] = render::to_string(c.volume.desc.type);
         volume["header_bytes"] = c.volume.header_bytes;
         volume["endian"] = c.volume.big_endian ? "big" : "little";
     }
     volume["spacing"] = v3(c.volume.desc.spacing);
+    volume["mode"] = c.volume.offline ? "offline" : "in-situ";
     json points = json::array();
     for (const auto& p : c.transfer_function.color) points.push_back({p.x, p.r, p.g, p.b});
     json opacity = json::array();
@@ -567,7 +660,8 @@ std::string to_json(const Config& c) {
         {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}}},
         {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd},
                       {"opacity_culling", c.opacity_culling}, {"priority", c.priority}}},
-        {"runtime", {{"threads", c.threads}}},
+        {"runtime", {{"threads", c.threads}, {"io_threads", c.io_threads},
+                     {"max_block_memory", c.max_block_memory}}},
     };
     return out.dump();
 }

@@ -4,7 +4,8 @@
 // InputErrors naming file:line:column (or the --set flag), the value, and what is accepted.
 //
 // Keys (see docs/config.md):
-//   [volume]            path | procedural = { dims, type }, type, dims, spacing, header_bytes, endian
+//   [volume]            path | procedural = { dims, type }, format, dataset, mode, and for raw
+//                       files type, dims, spacing, header_bytes, endian
 //   [transfer_function] file | points = [[x, r, g, b, a], ...] | color + opacity, unit_distance
 //   [camera]            position, look_at, up, fov_deg; [camera.orbit] frames, elevation_deg, axis
 //   [image]             width, height, background
@@ -12,8 +13,9 @@
 //   [render]            step (voxels), termination_alpha, opacity_threshold
 //   [composite]         tile_transfer
 //   [optimize]          empty_blocks, empty_space, simd, opacity_culling, priority
-//   [runtime]           threads (0 = all cores of the rank)
+//   [runtime]           threads (0 = all cores of the rank), io_threads, max_block_memory
 
+#include "cli/volume_file.h"
 #include "composite/distribution.h"
 #include "render/camera.h"
 #include "render/math.h"
@@ -33,6 +35,11 @@ struct VolumeConfig {
     render::VolumeDesc desc;                  // dims/type/spacing after reading the file name or keys
     std::int64_t header_bytes = 0;
     bool big_endian = false;
+    VolumeFormat format = VolumeFormat::Raw;  // of `path`
+    std::string dataset;                      // HDF5 dataset path
+    bool offline = false;                     // volume.mode = "offline": blocks loaded on demand
+    // The opened file, for formats with a header (they are read to learn dims, type, spacing).
+    std::shared_ptr<render::VolumeSource> file;
 };
 
 struct Config {
@@ -50,6 +57,7 @@ struct Config {
     std::array<float, 3> background{0.0f, 0.0f, 0.0f};
 
     render::Index3 block_size{64, 64, 64};
+    bool block_size_set = false;  // given in the config (else a bricked file's own block size)
     int tile_width = 128;
     int tile_height = 128;
     composite::Distribution distribution = composite::Distribution::Contiguous;
@@ -67,6 +75,8 @@ struct Config {
     double opacity_threshold = 0.99;
 
     int threads = 0;
+    int io_threads = 2;                  // offline: threads that only read blocks
+    std::int64_t max_block_memory = 0;   // offline: bytes of resident blocks per rank (0: no bound)
 
     // Ray step in world units: step_voxels times the smallest voxel spacing.
     double step_world() const;

@@ -2,6 +2,7 @@
 // other failure. With several MPI ranks, a failure on any rank logs the message (rank named) and
 // ends the whole job with MPI_Abort, so no peer is left waiting.
 
+#include "cli/convert_command.h"
 #include "cli/logging.h"
 #include "cli/render_command.h"
 #include "composite/mpi_transport.h"
@@ -73,6 +74,25 @@ int main(int argc, char** argv) {
                            "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));
 
+    tessera::cli::ConvertOptions convert;
+    CLI::App* convert_cmd = app.add_subcommand(
+        "convert", "Write a volume as a bricked .tsb file (blocks contiguous, value ranges in the header) "
+                   "for out-of-core rendering (volume.mode = \"offline\")");
+    convert_cmd->fallthrough();
+    convert_cmd->add_option("input", convert.input,
+                            "Volume file (.raw, .nrrd, .nhdr, .nii, .nii.gz, .h5, .tsb) or a TOML config")
+        ->required();
+    convert_cmd->add_option("output", convert.output, "Output bricked volume (.tsb)")->required();
+    convert_cmd->add_option("--block-size", convert.block_size,
+                            "Cells per block: N or X,Y,Z (default: the config's decomposition.block_size, or 64)")
+        ->delimiter(',');
+    convert_cmd->add_option("--dims", convert.dims, "Raw input: X,Y,Z voxels")->delimiter(',');
+    convert_cmd->add_option("--type", convert.type, "Raw input: uint8, uint16 or float32");
+    convert_cmd->add_option("--format", convert.format, "Input format if the name does not say it");
+    convert_cmd->add_option("--dataset", convert.dataset, "HDF5 input: the 3D dataset's path");
+    convert_cmd->add_option("--set", convert.sets, "TOML input: override a config key (section.key=value)");
+    convert_cmd->add_option("--threads", convert.threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp& e) {
@@ -103,6 +123,8 @@ int main(int argc, char** argv) {
     try {
         if (*render_cmd) {
             tessera::cli::run_render(render, session);
+        } else if (*convert_cmd) {
+            tessera::cli::run_convert(convert, session.world_size());
         }
         session.barrier();  // non-spinning, so MPI_Finalize does not busy-wait for slow ranks
         setup_done = true;

@@ -31,10 +31,21 @@ int cores_of_this_rank() {
     return std::max(1u, std::thread::hardware_concurrency());
 }
 
-std::unique_ptr<render::VolumeSource> open_volume(const Config& c) {
-    if (c.volume.procedural) return std::make_unique<render::ProceduralVolume>(c.volume.desc);
-    return std::make_unique<render::RawVolume>(c.volume.path, c.volume.desc, c.volume.header_bytes,
+std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
+    if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
+    if (c.volume.file) return c.volume.file;  // opened (and validated) with the config
+    return std::make_shared<render::RawVolume>(c.volume.path, c.volume.desc, c.volume.header_bytes,
                                                c.volume.big_endian);
+}
+
+// Peak resident set of this process (VmHWM of /proc/self/status), bytes; 0 if unknown.
+std::int64_t peak_rss_bytes() {
+    std::ifstream status("/proc/self/status");
+    std::string line;
+    while (std::getline(status, line)) {
+        if (line.rfind("VmHWM:", 0) == 0) return std::atoll(line.c_str() + 6) * 1024;
+    }
+    return 0;
 }
 
 // Frame f's output path: "%d" or "%0Nd" (N a digit) in the name is replaced by the frame number
@@ -88,6 +99,8 @@ struct RankTotals {
     double wait_seconds = 0;
     std::int64_t bytes_sent = 0, bytes_received = 0, messages_sent = 0, messages_received = 0;
     std::int64_t blocks = 0;
+    std::int64_t peak_rss_bytes = 0;
+    std::int64_t peak_block_bytes = 0;
 };
 
 }  // namespace
@@ -106,28 +119,47 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
 
     const int threads = config.threads > 0 ? config.threads : cores_of_this_rank();
+    const bool offline = config.volume.offline;
     auto source = open_volume(config);
     render::BlockLayout layout(config.volume.desc, config.block_size, "decomposition.block_size");
     std::vector<std::int32_t> owners = composite::assign_blocks(layout, num_ranks, config.distribution);
-    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank", source->name(),
+    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}", source->name(),
               layout.num_blocks(), config.block_size[0], config.block_size[1], config.block_size[2],
-              num_ranks, composite::to_string(config.distribution), threads);
+              num_ranks, composite::to_string(config.distribution), threads,
+              offline ? fmt::format(", offline ({} I/O threads, {})", config.io_threads,
+                                    config.max_block_memory > 0
+                                        ? fmt::format("at most {} MiB of blocks", config.max_block_memory >> 20)
+                                        : std::string("no memory bound"))
+                      : std::string());
+    if (offline && !source->stored_range(layout.extent(0))) {
+        log->info("{} stores no per-block value ranges for this block size: every block is read once "
+                  "before the first frame (`tessera convert` writes a file that avoids this)", source->name());
+    }
     log->debug("effective config: {}", to_json(config));
 
-    runtime::Scheduler scheduler({threads, true});
+    runtime::Scheduler scheduler({threads, true, offline ? config.io_threads : 0});
     // Collective set-up before the loads, so that ranks that finish loading early wait in the
     // (non-spinning) exchange of block ranges rather than in a busy-polling MPI_Comm_dup.
     composite::MpiTransport transport(
         0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0, 0);
     const auto load_start = std::chrono::steady_clock::now();
-    std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
     RankTotals totals;
-    totals.blocks = static_cast<std::int64_t>(blocks.size());
+    render::EmbreeDevice device;
+    std::unique_ptr<composite::FrameRenderer> renderer_ptr;
+    if (offline) {
+        // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
+        renderer_ptr = std::make_unique<composite::FrameRenderer>(
+            layout, owners, *source, config.max_block_memory, transport, scheduler, device);
+        for (std::int32_t owner : owners) totals.blocks += owner == rank;
+    } else {
+        std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
+        totals.blocks = static_cast<std::int64_t>(blocks.size());
+        renderer_ptr = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
+                                                                  transport, scheduler, device);
+    }
+    composite::FrameRenderer& renderer = *renderer_ptr;
     totals.load_seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
-
-    render::EmbreeDevice device;
-    composite::FrameRenderer renderer(layout, owners, std::move(blocks), transport, scheduler, device);
 
     composite::FrameSettings settings;
     settings.width = config.width;
@@ -156,17 +188,25 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             throw std::runtime_error(fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
         }
         settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
-        composite::FrameResult result = renderer.render_frame(f, settings);
+        composite::FrameSettings next = settings;
+        if (f + 1 < frames) next.camera = render::orbit_camera(config.camera, *config.orbit, f + 1);
+        composite::FrameResult result = renderer.render_frame(f, settings, f + 1 < frames ? &next : nullptr);
         stats.push_back(result.stats);
         // Drain the trace every frame: without --trace a long orbit then holds none of it.
         for (runtime::TraceEvent& e : scheduler.take_trace()) {
-            if (e.info.frame >= 0) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
+            // Compute workers' time in frame tasks (I/O workers' reads are not compute).
+            if (e.info.frame >= 0 && e.worker < threads) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
             if (!options.trace.empty()) trace.push_back(e);
         }
         if (rank == 0) {
-            log->info("frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled)",
+            log->info("frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}",
                       f + 1, frames, result.stats.seconds, result.stats.samples,
-                      result.stats.render_tasks, result.stats.render_cancelled);
+                      result.stats.render_tasks, result.stats.render_cancelled,
+                      offline ? fmt::format("; blocks: {} hits, {} misses, {} prefetched, {} evicted, {} MiB resident",
+                                            result.stats.cache_hits, result.stats.cache_misses,
+                                            result.stats.blocks_prefetched, result.stats.evictions,
+                                            result.stats.resident_bytes >> 20)
+                              : std::string());
             if (!options.output.empty() && (f == 0 || frame_path(options.output, 1) != options.output)) {
                 write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
                             config.background);
@@ -184,6 +224,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     double frame_seconds = 0;
     for (const composite::FrameStats& s : stats) frame_seconds += s.seconds;
     totals.wait_seconds = std::max(0.0, threads * frame_seconds - busy_seconds);
+    totals.peak_rss_bytes = peak_rss_bytes();
+    totals.peak_block_bytes = stats.empty() ? 0 : stats.back().peak_resident_bytes;
 
     // Statistics: per-frame sums/maxima over ranks and per-rank totals, gathered after the frames.
     std::vector<std::byte> mine(sizeof(RankTotals) + stats.size() * sizeof(composite::FrameStats));
@@ -195,7 +237,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         if (rank == 0) {
             std::vector<std::vector<runtime::TraceEvent>> per_rank;
             for (const auto& bytes : traces) per_rank.push_back(unpack_trace(bytes));
-            write_chrome_trace(options.trace, per_rank, threads);
+            write_chrome_trace(options.trace, per_rank, threads, scheduler.num_io_workers());
         }
     }
     if (rank != 0 || options.stats.empty()) return;
@@ -205,6 +247,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     for (int f = 0; f < frames; ++f) {
         json frame = {{"index", f}, {"seconds", 0.0}, {"samples", 0}, {"render_tasks", 0},
                       {"composite_steps", 0}, {"render_tasks_cancelled", 0}, {"steps_culled", 0},
+                      {"cache_hits", 0}, {"cache_misses", 0}, {"blocks_loaded", 0}, {"blocks_prefetched", 0},
+                      {"evictions", 0}, {"bytes_read", 0},
                       {"tiles", stats[size_t(f)].tiles},
                       {"visible_pairs", stats[size_t(f)].visible_pairs}};
         for (const auto& bytes : all) {
@@ -216,6 +260,11 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             frame["composite_steps"] = frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
             frame["render_tasks_cancelled"] = frame["render_tasks_cancelled"].get<std::int64_t>() + s.render_cancelled;
             frame["steps_culled"] = frame["steps_culled"].get<std::int64_t>() + s.steps_culled;
+            for (auto [key, value] : {std::pair{"cache_hits", s.cache_hits}, {"cache_misses", s.cache_misses},
+                                      {"blocks_loaded", s.blocks_loaded}, {"blocks_prefetched", s.blocks_prefetched},
+                                      {"evictions", s.evictions}, {"bytes_read", s.bytes_read}}) {
+                frame[key] = frame[key].get<std::int64_t>() + value;
+            }
         }
         frames_json.push_back(frame);
     }
@@ -226,7 +275,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         ranks_json.push_back({{"rank", r}, {"blocks", t.blocks}, {"load_seconds", t.load_seconds},
                               {"bytes_sent", t.bytes_sent}, {"bytes_received", t.bytes_received},
                               {"packets_sent", t.messages_sent}, {"packets_received", t.messages_received},
-                              {"wait_seconds", t.wait_seconds}});
+                              {"wait_seconds", t.wait_seconds}, {"peak_rss_bytes", t.peak_rss_bytes},
+                              {"peak_block_bytes", t.peak_block_bytes}});
     }
     json doc = {
         {"frames", frames_json},

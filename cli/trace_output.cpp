@@ -26,7 +26,7 @@ std::vector<runtime::TraceEvent> unpack_trace(const std::vector<std::byte>& byte
 
 void write_chrome_trace(const std::string& path,
                         const std::vector<std::vector<runtime::TraceEvent>>& per_rank,
-                        int threads_per_rank) {
+                        int threads_per_rank, int io_threads_per_rank) {
     using nlohmann::json;
     std::int64_t t0 = std::numeric_limits<std::int64_t>::max();
     for (const auto& events : per_rank) {
@@ -36,9 +36,11 @@ void write_chrome_trace(const std::string& path,
     for (size_t rank = 0; rank < per_rank.size(); ++rank) {
         events.push_back({{"name", "process_name"}, {"ph", "M"}, {"pid", rank},
                           {"args", {{"name", "rank " + std::to_string(rank)}}}});
-        for (int w = 0; w < threads_per_rank; ++w) {
+        for (int w = 0; w < threads_per_rank + io_threads_per_rank; ++w) {
+            const std::string name = w < threads_per_rank ? "worker " + std::to_string(w)
+                                                          : "I/O " + std::to_string(w - threads_per_rank);
             events.push_back({{"name", "thread_name"}, {"ph", "M"}, {"pid", rank}, {"tid", w},
-                              {"args", {{"name", "worker " + std::to_string(w)}}}});
+                              {"args", {{"name", name}}}});
         }
         for (const runtime::TraceEvent& e : per_rank[rank]) {
             json args = {{"frame", e.info.frame}, {"tile", e.info.tile}, {"block", e.info.block}};

@@ -6,6 +6,7 @@
 #include "composite/visibility.h"
 #include "render/block_renderer.h"
 #include "runtime/check.h"
+#include "runtime/input_error.h"
 #include "runtime/log.h"
 
 #include <chrono>
@@ -28,12 +29,6 @@ std::int64_t node_key(int tile, int position) {
     return (static_cast<std::int64_t>(tile) << 32) | static_cast<std::uint32_t>(position);
 }
 }  // namespace
-
-struct FrameRenderer::LocalBlock {
-    render::BlockData data;
-    std::mutex accel_mutex;
-    std::unique_ptr<render::BlockAccel> accel;  // guarded by accel_mutex; null until first use
-};
 
 struct FrameRenderer::Node {
     bool planned = false;
@@ -75,7 +70,24 @@ struct FrameRenderer::FrameState {
     bool window = false;      // pixels is the transport's one-sided window
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
     std::atomic<std::int64_t> render_cancelled{0}, steps_culled{0};
+    std::atomic<std::int64_t> loads_left{0};  // this frame's load tasks not yet finished
 };
+
+namespace {
+bool same_transfer_function(const render::TransferFunction& a, const render::TransferFunction& b) {
+    if (a.unit_distance != b.unit_distance || a.color.size() != b.color.size() ||
+        a.opacity.size() != b.opacity.size())
+        return false;
+    for (size_t i = 0; i < a.color.size(); ++i) {
+        const auto &p = a.color[i], &q = b.color[i];
+        if (p.x != q.x || p.r != q.r || p.g != q.g || p.b != q.b) return false;
+    }
+    for (size_t i = 0; i < a.opacity.size(); ++i) {
+        if (a.opacity[i].x != b.opacity[i].x || a.opacity[i].alpha != b.opacity[i].alpha) return false;
+    }
+    return true;
+}
+}  // namespace
 
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                              std::vector<render::BlockData> local_blocks, Transport& transport,
@@ -89,21 +101,52 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
       output_rank_(output_rank) {
     TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
                   "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
-    // Exchange value ranges: (id, min, max) triples of the local blocks.
-    std::vector<std::byte> mine;
-    for (render::BlockData& block : local_blocks) {
+    for (const render::BlockData& block : local_blocks) {
         TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
                       "block {} handed to rank {} but owned by {}", block.extent.id,
                       transport_.rank(), owners_[static_cast<size_t>(block.extent.id)]);
+    }
+    cache_ = std::make_unique<BlockCache>(std::move(local_blocks));
+    exchange_ranges();
+}
+
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             const render::VolumeSource& source, std::int64_t max_block_memory,
+                             Transport& transport, runtime::Scheduler& scheduler,
+                             const render::EmbreeDevice& device, int output_rank)
+    : layout_(std::move(layout)),
+      owners_(std::move(owners)),
+      transport_(transport),
+      scheduler_(scheduler),
+      device_(device),
+      output_rank_(output_rank) {
+    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
+                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    std::vector<std::int32_t> mine;
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        if (owners_[static_cast<size_t>(id)] == transport_.rank()) mine.push_back(id);
+    }
+    if (max_block_memory > 0 && scheduler_.num_io_workers() == 0) {
+        // A load waiting for room would hold a render worker, and with every worker waiting no
+        // render could finish to make room.
+        throw InputError(fmt::format("runtime.max_block_memory = {} bytes needs runtime.io_threads >= 1: loads "
+                                     "that wait for memory must not occupy the render threads",
+                                     max_block_memory));
+    }
+    cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
+    exchange_ranges();
+}
+
+void FrameRenderer::exchange_ranges() {
+    // (id, min, max) triples of the local blocks, gathered by every rank.
+    std::vector<std::byte> mine;
+    for (const auto& [id, range] : cache_->ranges(scheduler_)) {
         struct {
             std::int32_t id;
             float min, max;
-        } entry{block.extent.id, block.range.min, block.range.max};
+        } entry{id, range.min, range.max};
         const auto* p = reinterpret_cast<const std::byte*>(&entry);
         mine.insert(mine.end(), p, p + sizeof(entry));
-        auto local = std::make_unique<LocalBlock>();
-        local->data = std::move(block);
-        local_.emplace(local->data.extent.id, std::move(local));
     }
     ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
     std::vector<int> seen(static_cast<size_t>(layout_.num_blocks()), 0);
@@ -125,7 +168,10 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
 }
 
-FrameRenderer::~FrameRenderer() { transport_.clear_handler(); }
+FrameRenderer::~FrameRenderer() {
+    stop_prefetch();
+    transport_.clear_handler();
+}
 
 int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
     render::TransferLut lut(settings.transfer_function, settings.step_world);
@@ -146,30 +192,11 @@ std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame)
 }
 
 void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
-    const render::TransferFunction& tf = settings.transfer_function;
-    auto same_tf = [&] {
-        if (lut_step_ != settings.step_world || lut_tf_.unit_distance != tf.unit_distance ||
-            lut_tf_.color.size() != tf.color.size() || lut_tf_.opacity.size() != tf.opacity.size())
-            return false;
-        for (size_t i = 0; i < tf.color.size(); ++i) {
-            const auto &a = lut_tf_.color[i], &b = tf.color[i];
-            if (a.x != b.x || a.r != b.r || a.g != b.g || a.b != b.b) return false;
-        }
-        for (size_t i = 0; i < tf.opacity.size(); ++i) {
-            if (lut_tf_.opacity[i].x != tf.opacity[i].x ||
-                lut_tf_.opacity[i].alpha != tf.opacity[i].alpha)
-                return false;
-        }
-        return true;
-    };
-    if (same_tf()) return;
-    lut_ = render::TransferLut(tf, settings.step_world);
-    lut_tf_ = tf;
+    if (lut_step_ == settings.step_world && same_transfer_function(lut_tf_, settings.transfer_function)) return;
+    lut_ = render::TransferLut(settings.transfer_function, settings.step_world);
+    lut_tf_ = settings.transfer_function;
     lut_step_ = settings.step_world;
-    for (auto& [id, block] : local_) {
-        std::lock_guard lock(block->accel_mutex);
-        block->accel.reset();  // rebuilt on first use with the new classification
-    }
+    cache_->reset_accels();  // rebuilt on first use with the new classification
 }
 
 void FrameRenderer::plan_frame(FrameState& s) {
@@ -225,8 +252,15 @@ void FrameRenderer::plan_frame(FrameState& s) {
     s.planned = true;
 }
 
-FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings) {
+FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings,
+                                        const FrameSettings* next) {
     const auto start = std::chrono::steady_clock::now();
+    stop_prefetch();  // the previous frame's prefetch: no load may run beside begin_use()
+    if (next) {
+        next_settings_ = *next;
+    } else {
+        next_settings_.reset();
+    }
     prepare_blocks(settings);
     std::shared_ptr<FrameState> state = frame_state(frame);
     TESSERA_CHECK(state != nullptr, "frame {} rendered twice", frame);
@@ -267,8 +301,34 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         state->closed = true;
     };
     try {
+        // Block uses: resident blocks are pinned for the frame; the others get a load task that
+        // precedes their render tasks, submitted nearest-first like the renders.
+        std::map<std::int32_t, int> uses;
+        std::vector<std::int32_t> use_order;
         for (const auto& [key, block] : renders) {
-            spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block);
+            if (uses[block]++ == 0) use_order.push_back(block);
+        }
+        std::map<std::int32_t, runtime::TaskRef> loads;
+        const render::Index3 camera = camera_block(layout_, settings.camera.position);
+        std::vector<std::int32_t> misses;
+        for (std::int32_t block : use_order) {
+            if (!cache_->begin_use(block, uses[block])) misses.push_back(block);
+        }
+        state->loads_left = static_cast<std::int64_t>(misses.size());
+        FrameState* sp = state.get();
+        for (std::int32_t block : misses) {
+            TaskInfo info{TaskKind::Load, frame, -1, block, manhattan_distance(layout_, camera, block),
+                          settings.priority};
+            loads[block] = scheduler_.spawn(state->group, info, [this, sp, block] {
+                cache_->load(block, [this, sp] { return sp->group.has_failed() || transport_.job_failed(); });
+                if (--sp->loads_left == 0) start_prefetch();
+            });
+        }
+        if (misses.empty()) start_prefetch();
+        for (const auto& [key, block] : renders) {
+            auto it = loads.find(block);
+            spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block,
+                         it == loads.end() ? nullptr : &it->second);
         }
         for (Message& m : early_tiles) add_tile(*state, std::move(m));
         std::unique_lock lock(state->mutex);
@@ -288,9 +348,11 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     try {
         state->group.wait();
     } catch (...) {
+        cache_->end_frame();
         erase();
         throw;
     }
+    cache_->end_frame();
     erase();
 
     FrameResult result;
@@ -307,6 +369,15 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     st.composite_steps = state->composite_steps.load();
     st.render_cancelled = state->render_cancelled.load();
     st.steps_culled = state->steps_culled.load();
+    const CacheStats cs = cache_->take_stats();
+    st.cache_hits = cs.hits;
+    st.cache_misses = cs.misses;
+    st.blocks_loaded = cs.loads;
+    st.blocks_prefetched = cs.prefetches;
+    st.evictions = cs.evictions;
+    st.bytes_read = cs.bytes_read;
+    st.resident_bytes = cs.resident_bytes;
+    st.peak_resident_bytes = cs.peak_resident_bytes;
     for (const auto& order : state->orders) {
         st.tiles += !order.empty();
         st.visible_pairs += static_cast<std::int64_t>(order.size());
@@ -315,31 +386,32 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     return result;
 }
 
-void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std::int32_t block) {
+void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std::int32_t block,
+                                 const runtime::TaskRef* load) {
     FrameState* s = &state;
-    LocalBlock* local = local_.at(block).get();
     const render::Index3 camera = camera_block(layout_, s->settings.camera.position);
     TaskInfo info{TaskKind::Render, s->frame, tile, block,
                   manhattan_distance(layout_, camera, block), s->settings.priority};
-    runtime::TaskRef task = scheduler_.create(s->group, info, [this, s, local, tile, position] {
+    runtime::TaskRef task = scheduler_.create(s->group, info, [this, s, block, tile, position] {
+        // The block stays resident until this use ends, whatever the march throws.
+        struct UseGuard {
+            BlockCache& cache;
+            std::int32_t id;
+            ~UseGuard() { cache.end_use(id); }
+        } guard{*cache_, block};
         const FrameSettings& fs = s->settings;
-        const render::BlockAccel* accel = nullptr;
-        if (fs.skip_empty_space) {
-            std::lock_guard lock(local->accel_mutex);
-            if (!local->accel) {
-                local->accel = std::make_unique<render::BlockAccel>(device_, local->data, lut_);
-            }
-            accel = local->accel.get();
-        }
-        const Rect rect = render::intersect(s->footprints[static_cast<size_t>(local->data.extent.id)],
+        const render::BlockData& data = cache_->data(block);
+        const render::BlockAccel* accel = fs.skip_empty_space ? cache_->accel(block, device_, lut_) : nullptr;
+        const Rect rect = render::intersect(s->footprints[static_cast<size_t>(block)],
                                             s->tiles[static_cast<size_t>(tile)]);
         render::MarchStats stats;
         render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
-        PartialImage image = render::march_block(local->data, accel, *s->view, rect, lut_, params, stats);
+        PartialImage image = render::march_block(data, accel, *s->view, rect, lut_, params, stats);
         s->samples += stats.samples;
         ++s->render_tasks;
         add_own_image(*s, tile, position, std::move(image));
     });
+    if (load) scheduler_.precede(*load, task);
     bool cancelled = false;
     {
         std::lock_guard lock(s->mutex);
@@ -347,8 +419,57 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
         node.render = task;
         cancelled = node.cancelled;  // culled between planning and now
     }
-    if (cancelled && scheduler_.cancel(task)) ++s->render_cancelled;
+    if (cancelled && scheduler_.cancel(task)) {
+        ++s->render_cancelled;
+        cache_->end_use(block);  // the task will not run, so its guard will not
+    }
     scheduler_.submit(task);  // a cancelled task is skipped, but must be submitted to finish
+}
+
+void FrameRenderer::start_prefetch() {
+    if (!cache_->offline() || !next_settings_ || prefetch_stop_.load()) return;
+    const FrameSettings& next = *next_settings_;
+    // The next frame's blocks: local, visible, not empty (under the next transfer function if it
+    // is the current one; otherwise every block counts, which at worst reads a few extra).
+    const bool same_tf = lut_step_ == next.step_world && same_transfer_function(lut_tf_, next.transfer_function);
+    const render::CameraView view(next.camera, next.width, next.height);
+    const render::Index3 camera = camera_block(layout_, next.camera.position);
+    std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (distance, block)
+    std::vector<bool> keep(static_cast<size_t>(layout_.num_blocks()), false);
+    for (std::int32_t id : cache_->ids()) {
+        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+        if (next.skip_empty_blocks && same_tf && lut_.is_transparent(r.min, r.max)) continue;
+        if (view.footprint(layout_.extent(id).world).empty()) continue;
+        keep[static_cast<size_t>(id)] = true;
+        if (!cache_->is_resident(id)) wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
+    }
+    std::stable_sort(wanted.begin(), wanted.end());
+    auto shared_keep = std::make_shared<const std::vector<bool>>(std::move(keep));
+    std::lock_guard lock(prefetch_mutex_);
+    for (const auto& [distance, id] : wanted) {
+        TaskInfo info{TaskKind::Prefetch, -1, -1, id, distance, true};
+        prefetch_tasks_.push_back(scheduler_.spawn(prefetch_group_, info, [this, id = id, shared_keep] {
+            if (prefetch_stop_.load()) return;
+            try {
+                cache_->prefetch(id, *shared_keep);
+            } catch (const std::exception& e) {
+                // The frame that needs the block reads it again and reports the error there.
+                logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
+            }
+        }));
+    }
+}
+
+void FrameRenderer::stop_prefetch() {
+    prefetch_stop_ = true;
+    std::vector<runtime::TaskRef> tasks;
+    {
+        std::lock_guard lock(prefetch_mutex_);
+        tasks.swap(prefetch_tasks_);
+    }
+    for (const runtime::TaskRef& t : tasks) scheduler_.cancel(t);
+    prefetch_group_.wait();
+    prefetch_stop_ = false;
 }
 
 void FrameRenderer::add_own_image(FrameState& s, int tile, int position, PartialImage&& image) {
@@ -485,7 +606,10 @@ void FrameRenderer::cancel_local(FrameState& s, int tile, int first, int last) {
         node.cancelled = true;
         node.held.clear();
         --s.nodes_left;
-        if (!node.render.empty() && scheduler_.cancel(node.render)) ++s.render_cancelled;
+        if (!node.render.empty() && scheduler_.cancel(node.render)) {
+            ++s.render_cancelled;
+            cache_->end_use(order[static_cast<size_t>(p)]);  // its task will not run
+        }
     }
     s.cv.notify_all();
 }

@@ -11,10 +11,16 @@
 // position, step) and applied in step order, so results are bit-identical run to run whatever the
 // arrival order (see docs/compositing.md for why steps are held, not folded out of order).
 //
+// Offline, a rank's blocks are loaded on demand (composite/block_cache.h): a block that is not
+// resident gets a load task (I/O lane, same camera priority) that precedes its render tasks, so
+// loads, renders and composites of all tiles interleave with no load phase. Once a frame's last
+// load is done, the blocks the next frame will need are prefetched while the disk would idle.
+//
 // Threading: render_frame() is called by one application thread per rank (not a worker of the
 // scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
 // thread.
 
+#include "composite/block_cache.h"
 #include "composite/transport.h"
 #include "render/block.h"
 #include "render/block_layout.h"
@@ -28,6 +34,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <vector>
 
 namespace tessera::composite {
@@ -58,6 +65,15 @@ struct FrameStats {
     std::int64_t steps_culled = 0;      // compositing steps skipped by opacity culling (this rank)
     std::int64_t tiles = 0;           // tiles with at least one visible block (whole frame)
     std::int64_t visible_pairs = 0;   // (tile, block) pairs in all visibility orders
+    // Block residency (this rank; offline mode, else hits only): composite/block_cache.h.
+    std::int64_t cache_hits = 0;
+    std::int64_t cache_misses = 0;
+    std::int64_t blocks_loaded = 0;     // reads by this frame's load tasks
+    std::int64_t blocks_prefetched = 0; // reads by prefetch since the previous frame
+    std::int64_t evictions = 0;
+    std::int64_t bytes_read = 0;
+    std::int64_t resident_bytes = 0;      // after the frame
+    std::int64_t peak_resident_bytes = 0; // since the renderer was made
 };
 
 struct FrameResult {
@@ -77,14 +93,27 @@ public:
                   std::vector<render::BlockData> local_blocks, Transport& transport,
                   runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
                   int output_rank = 0);
+    // Offline: this rank's blocks (owners[id] == rank) are read from `source` on demand, at most
+    // `max_block_memory` bytes of them resident at a time (0: no bound). Throws InputError if
+    // one block exceeds the bound. Without per-block ranges stored in the source, each block is
+    // read once here to learn its value range (what fits stays resident). `source` must outlive
+    // the renderer. Load tasks run on the scheduler's I/O workers if it has any; a bound needs at
+    // least one (InputError otherwise: a load waiting for room must not hold a render worker).
+    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                  const render::VolumeSource& source, std::int64_t max_block_memory,
+                  Transport& transport, runtime::Scheduler& scheduler,
+                  const render::EmbreeDevice& device, int output_rank = 0);
     ~FrameRenderer();
     FrameRenderer(const FrameRenderer&) = delete;
     FrameRenderer& operator=(const FrameRenderer&) = delete;
 
     // Renders frame number `frame` (strictly increasing from call to call; the same on all ranks)
     // and returns when this rank's part is done. Throws the first exception of this rank's tasks,
-    // or std::runtime_error when another rank failed the job. Not reentrant.
-    FrameResult render_frame(int frame, const FrameSettings& settings);
+    // or std::runtime_error when another rank failed the job. Not reentrant. `next`, if given,
+    // is the next frame's settings: offline, its blocks are prefetched once this frame's loads
+    // are done.
+    FrameResult render_frame(int frame, const FrameSettings& settings,
+                             const FrameSettings* next = nullptr);
 
     const render::BlockLayout& layout() const { return layout_; }
     const std::vector<std::int32_t>& owners() const { return owners_; }
@@ -93,14 +122,17 @@ public:
 private:
     struct FrameState;
     struct Node;
-    struct LocalBlock;
 
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
     void plan_frame(FrameState& state);
     // These take the state by reference: it lives until its task group is drained, which
     // render_frame() waits for, and message handlers hold a shared_ptr while they run.
-    void spawn_render(FrameState& state, int tile, int position, std::int32_t block);
+    void spawn_render(FrameState& state, int tile, int position, std::int32_t block,
+                      const runtime::TaskRef* load);
+    void start_prefetch();
+    void stop_prefetch();
+    void exchange_ranges();
     void add_own_image(FrameState& state, int tile, int position, render::PartialImage&& image);
     void add_step(FrameState& state, Message&& message);
     void add_tile(FrameState& state, Message&& message);
@@ -117,7 +149,7 @@ private:
     render::BlockLayout layout_;
     std::vector<std::int32_t> owners_;
     std::vector<render::ValueRange> ranges_;  // every block's, from all ranks
-    std::map<std::int32_t, std::unique_ptr<LocalBlock>> local_;
+    std::unique_ptr<BlockCache> cache_;       // this rank's blocks
     Transport& transport_;
     runtime::Scheduler& scheduler_;
     const render::EmbreeDevice& device_;
@@ -130,6 +162,14 @@ private:
     render::TransferLut lut_;
     render::TransferFunction lut_tf_;
     double lut_step_ = -1;
+
+    // Prefetch for the next frame (offline): started by the last load task of a frame, stopped
+    // at the start of the next render_frame.
+    std::optional<FrameSettings> next_settings_;
+    runtime::TaskGroup prefetch_group_;
+    std::mutex prefetch_mutex_;
+    std::vector<runtime::TaskRef> prefetch_tasks_;  // guarded by prefetch_mutex_
+    std::atomic<bool> prefetch_stop_{false};
 
     std::mutex frames_mutex_;
     std::map<int, std::shared_ptr<FrameState>> frames_;  // guarded by frames_mutex_

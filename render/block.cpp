@@ -10,28 +10,42 @@
 
 namespace tessera::render {
 
-VoxelStorage::VoxelStorage(std::size_t bytes) : size_(bytes) {
-    constexpr std::size_t kHuge = std::size_t(2) << 20;
+namespace {
+constexpr std::size_t kHuge = std::size_t(2) << 20;
+
+// VoxelStorage's allocation for `bytes` of voxels: padded, and rounded to its alignment.
+std::size_t storage_allocation(std::size_t bytes) {
+    const std::size_t total = bytes + kSimdPaddingBytes;
+    const std::size_t alignment = total >= kHuge ? kHuge : 64;
+    return (total + alignment - 1) / alignment * alignment;
+}
+}  // namespace
+
+VoxelStorage::VoxelStorage(std::size_t bytes, bool zero) : size_(bytes) {
     const std::size_t total = bytes + kSimdPaddingBytes;
     const bool huge = total >= kHuge;
     const std::size_t alignment = huge ? kHuge : 64;
-    const std::size_t rounded = (total + alignment - 1) / alignment * alignment;
+    const std::size_t rounded = storage_allocation(bytes);
     data_ = static_cast<std::byte*>(std::aligned_alloc(alignment, rounded));
     if (!data_) throw std::bad_alloc();
     // Advise before the first touch, so the pages are huge from the start.
     if (huge) ::madvise(data_, rounded, MADV_HUGEPAGE);
-    std::memset(data_, 0, total);
+    if (zero) {
+        std::memset(data_, 0, total);
+    } else {
+        std::memset(data_ + bytes, 0, kSimdPaddingBytes);
+    }
 }
 
 VoxelStorage::~VoxelStorage() { std::free(data_); }
 
-BlockData allocate_block(const BlockExtent& extent, ScalarType type) {
+BlockData allocate_block(const BlockExtent& extent, ScalarType type, bool zero) {
     BlockData block;
     block.extent = extent;
     block.type = type;
     Index3 d = extent.voxel_dims();
     auto bytes = static_cast<size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
-    block.storage = std::make_shared<VoxelStorage>(bytes);
+    block.storage = std::make_shared<VoxelStorage>(bytes, zero);
     block.data = block.storage->data();
     block.padded = true;
     return block;
@@ -89,6 +103,23 @@ void compute_ranges(BlockData& block) {
 }
 
 }  // namespace
+
+Index3 macro_grid_of(const BlockExtent& e) {
+    Index3 grid;
+    for (int a = 0; a < 3; ++a) grid[a] = (e.cell_hi[a] - e.cell_lo[a] + kMacroCellSize - 1) / kMacroCellSize;
+    return grid;
+}
+
+std::int64_t block_memory_bytes(const BlockExtent& extent, ScalarType type) {
+    const Index3 d = extent.voxel_dims();
+    const auto voxel_bytes = static_cast<std::size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
+    std::int64_t macro = 1;
+    for (int a = 0; a < 3; ++a) {
+        macro *= (extent.cell_hi[a] - extent.cell_lo[a] + kMacroCellSize - 1) / kMacroCellSize;
+    }
+    return static_cast<std::int64_t>(storage_allocation(voxel_bytes)) +
+           macro * static_cast<std::int64_t>(sizeof(ValueRange));
+}
 
 void compute_value_ranges(BlockData& block) {
     switch (block.type) {

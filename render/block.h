@@ -20,10 +20,11 @@ inline constexpr std::int64_t kMacroCellSize = 8;
 
 // Owned, zero-initialized voxel memory: 2 MiB aligned and advised for transparent huge pages
 // when large (rays cross many pages: 4 KiB pages make a large block TLB-bound), followed by
-// kSimdPaddingBytes of readable padding. size() excludes the padding.
+// kSimdPaddingBytes of readable padding. size() excludes the padding. With zero = false only the
+// padding is zeroed (for a reader that fills every voxel at once).
 class VoxelStorage {
 public:
-    explicit VoxelStorage(std::size_t bytes);
+    explicit VoxelStorage(std::size_t bytes, bool zero = true);
     ~VoxelStorage();
     VoxelStorage(const VoxelStorage&) = delete;
     VoxelStorage& operator=(const VoxelStorage&) = delete;
@@ -60,10 +61,17 @@ struct BlockData {
     std::vector<ValueRange> macro_ranges;
 };
 
-// Allocates owned storage for `extent`'s voxels (zero-filled), with SIMD padding.
-BlockData allocate_block(const BlockExtent& extent, ScalarType type);
+// Allocates owned storage for `extent`'s voxels (zero-filled unless zero = false), with SIMD padding.
+BlockData allocate_block(const BlockExtent& extent, ScalarType type, bool zero = true);
+
+// The macro grid of `extent` (macro-cells per axis, as compute_value_ranges sets it).
+Index3 macro_grid_of(const BlockExtent& extent);
 
 // Computes `range` and `macro_ranges` from the voxels. Call after the voxels are filled.
 void compute_value_ranges(BlockData& block);
+
+// Heap bytes a loaded block of `extent` holds: its voxel allocation (rounded as VoxelStorage
+// rounds it) plus its macro-cell ranges. What a memory bound on loaded blocks counts.
+std::int64_t block_memory_bytes(const BlockExtent& extent, ScalarType type);
 
 }  // namespace tessera::render

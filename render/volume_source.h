@@ -6,6 +6,7 @@
 #include "render/volume.h"
 
 #include <memory>
+#include <optional>
 #include <string>
 
 namespace tessera::render {
@@ -18,6 +19,11 @@ public:
     // Thread-safe: render workers and I/O tasks may load different blocks concurrently.
     // Throws InputError naming the file for unreadable or short data.
     virtual BlockData load_block(const BlockExtent& extent) const = 0;
+    // The value range load_block(extent) would compute (BlockData::range), if the source knows it
+    // without reading the voxels (the bricked format stores it per block); nullopt otherwise.
+    virtual std::optional<ValueRange> stored_range(const BlockExtent& extent) const {
+        return std::nullopt;
+    }
     // A short human-readable name for logs ("procedural jet 256x256x256", a file path).
     virtual std::string name() const = 0;
 };

@@ -62,6 +62,7 @@ struct RunsLater {
 struct CurrentWorker {
     const void* impl = nullptr;
     Worker* worker = nullptr;
+    bool io = false;  // an I/O worker: its deque is never used
 };
 thread_local CurrentWorker t_current;
 
@@ -72,6 +73,8 @@ struct Scheduler::Impl {
     ~Impl();
 
     void run_worker(Worker& self);
+    void run_io_worker(Worker& self);
+    TaskState* pop_io();
     TaskState* find_work(Worker& self);
     TaskState* pop_injection();
     TaskState* pop_lane();
@@ -96,6 +99,13 @@ struct Scheduler::Impl {
     std::atomic<std::uint64_t> next_sequence{0};
 
     EpochNotifier notifier;  // idle workers sleep on it; every push notifies it
+
+    // The I/O lane, served only by io_workers, who sleep on io_notifier (a compute worker
+    // woken by a load's notify could not take it, and the wake-up would be lost).
+    std::vector<std::unique_ptr<Worker>> io_workers;
+    std::mutex io_mutex;
+    std::vector<LaneEntry> io_lane;  // guarded by io_mutex; a RunsLater heap
+    EpochNotifier io_notifier;
 };
 
 Scheduler::Impl::Impl(Config config_in) : config(config_in) {
@@ -105,18 +115,27 @@ Scheduler::Impl::Impl(Config config_in) : config(config_in) {
                                     "; expected 0 (one per hardware thread) or more");
     }
     if (n == 0) n = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+    if (config.num_io_workers < 0) {
+        throw std::invalid_argument("Scheduler::Config::num_io_workers = " +
+                                    std::to_string(config.num_io_workers) + "; expected 0 or more");
+    }
     for (int i = 0; i < n; ++i) workers.push_back(std::make_unique<Worker>(i));
+    for (int i = 0; i < config.num_io_workers; ++i) io_workers.push_back(std::make_unique<Worker>(n + i));
     try {
         for (auto& worker : workers) {
             Worker* w = worker.get();
             w->thread = std::thread([this, w] { run_worker(*w); });
         }
+        for (auto& worker : io_workers) {
+            Worker* w = worker.get();
+            w->thread = std::thread([this, w] { run_io_worker(*w); });
+        }
     } catch (...) {
         stop_and_join();  // the threads that did start
         throw;
     }
-    logger("runtime")->debug("scheduler started with {} workers (trace {})", n,
-                             config.trace ? "on" : "off");
+    logger("runtime")->debug("scheduler started with {} workers, {} I/O workers (trace {})", n,
+                             config.num_io_workers, config.trace ? "on" : "off");
 }
 
 Scheduler::Impl::~Impl() {
@@ -126,7 +145,11 @@ Scheduler::Impl::~Impl() {
 
 void Scheduler::Impl::stop_and_join() {
     notifier.stop();
+    io_notifier.stop();
     for (auto& worker : workers) {
+        if (worker->thread.joinable()) worker->thread.join();
+    }
+    for (auto& worker : io_workers) {
         if (worker->thread.joinable()) worker->thread.join();
     }
 }
@@ -142,6 +165,7 @@ void Scheduler::Impl::drop_queued() {
     }
     for (TaskState* task : injection) drop(task);
     for (const LaneEntry& entry : lane) drop(entry.task);
+    for (const LaneEntry& entry : io_lane) drop(entry.task);
     if (dropped > 0) {
         logger("runtime")->warn("scheduler destroyed with {} queued task(s); they were dropped",
                                 dropped);
@@ -158,6 +182,33 @@ void Scheduler::Impl::run_worker(Worker& self) {
         }
     }
     t_current = CurrentWorker{};
+}
+
+void Scheduler::Impl::run_io_worker(Worker& self) {
+    t_current = CurrentWorker{this, &self, true};
+    while (!io_notifier.is_stopped()) {
+        if (TaskState* task = pop_io()) {
+            execute(self, task);
+            continue;
+        }
+        // The epoch protocol, as in wait_for_work(); no spinning: loads are not latency-bound.
+        const std::uint64_t seen = io_notifier.prepare_wait();
+        if (TaskState* task = pop_io()) {
+            execute(self, task);
+            continue;
+        }
+        io_notifier.wait(seen);
+    }
+    t_current = CurrentWorker{};
+}
+
+TaskState* Scheduler::Impl::pop_io() {
+    std::lock_guard<std::mutex> lock(io_mutex);
+    if (io_lane.empty()) return nullptr;
+    std::pop_heap(io_lane.begin(), io_lane.end(), RunsLater{});
+    TaskState* task = io_lane.back().task;
+    io_lane.pop_back();
+    return task;
 }
 
 TaskState* Scheduler::Impl::find_work(Worker& self) {
@@ -221,16 +272,26 @@ void Scheduler::Impl::make_ready(std::shared_ptr<TaskState> task) {
     // task stays Cancelled and is still queued, so that a worker finishes it.
     task->status.compare_exchange_strong(expected, TaskStatus::Queued, std::memory_order_relaxed);
     const bool has_priority = task->info.has_priority;
-    const LaneEntry entry{task->info.priority, task->sequence, task.get()};
+    const bool to_io = is_io_kind(task->info.kind) && !io_workers.empty();
+    const LaneEntry entry{has_priority ? task->info.priority : 0, task->sequence, task.get()};
     TaskState* raw = task.get();
     raw->queued_self = std::move(task);
     // From here on a worker may run and free the task: touch only `entry` and `raw` as a value.
+    if (to_io) {
+        {
+            std::lock_guard<std::mutex> lock(io_mutex);
+            io_lane.push_back(entry);
+            std::push_heap(io_lane.begin(), io_lane.end(), RunsLater{});
+        }
+        io_notifier.notify();
+        return;
+    }
     if (has_priority) {
         std::lock_guard<std::mutex> lock(lane_mutex);
         lane.push_back(entry);
         std::push_heap(lane.begin(), lane.end(), RunsLater{});
         lane_size.store(lane.size(), std::memory_order_relaxed);  // hint (see pop_injection)
-    } else if (t_current.impl == this) {
+    } else if (t_current.impl == this && !t_current.io) {
         t_current.worker->deque.push(raw);
     } else {
         std::lock_guard<std::mutex> lock(injection_mutex);
@@ -297,6 +358,8 @@ Scheduler::Scheduler(Config config) : impl_(std::make_unique<Impl>(config)) {}
 Scheduler::~Scheduler() = default;
 
 int Scheduler::num_workers() const { return static_cast<int>(impl_->workers.size()); }
+
+int Scheduler::num_io_workers() const { return static_cast<int>(impl_->io_workers.size()); }
 
 TaskRef Scheduler::create(TaskGroup& group, TaskInfo info, std::function<void()> fn) {
     TESSERA_CHECK(fn != nullptr, "Scheduler::create() needs a function (task kind {})",
@@ -374,10 +437,12 @@ int Scheduler::current_worker() const {
 
 std::vector<TraceEvent> Scheduler::take_trace() {
     std::vector<TraceEvent> events;
-    for (auto& worker : impl_->workers) {
-        std::lock_guard<std::mutex> lock(worker->trace_mutex);
-        events.insert(events.end(), worker->trace.begin(), worker->trace.end());
-        worker->trace.clear();
+    for (auto* pool : {&impl_->workers, &impl_->io_workers}) {
+        for (auto& worker : *pool) {
+            std::lock_guard<std::mutex> lock(worker->trace_mutex);
+            events.insert(events.end(), worker->trace.begin(), worker->trace.end());
+            worker->trace.clear();
+        }
     }
     std::sort(events.begin(), events.end(), [](const TraceEvent& a, const TraceEvent& b) {
         return std::tie(a.start_ns, a.worker, a.end_ns) < std::tie(b.start_ns, b.worker, b.end_ns);

@@ -12,6 +12,11 @@
 //   4. stealing from the other workers' deques (FIFO end), random victim order,
 //   5. sleep until something is submitted or the scheduler shuts down.
 //
+// Optional I/O workers (Config::num_io_workers) run only Load and Prefetch tasks, from an I/O lane
+// of their own (lowest priority key first, FIFO among equal keys), and sleep on their own
+// notifier: a blocking read then never occupies a compute worker, and compute workers never pick
+// up a load. Without I/O workers, loads are ordinary tasks.
+//
 // Example:
 //   Scheduler sched({.num_workers = 2});
 //   TaskGroup group;
@@ -100,6 +105,9 @@ public:
         int num_workers = 0;
         // Record a TraceEvent per task (two clock reads and a push into a per-worker vector).
         bool trace = true;
+        // Threads that run only Load and Prefetch tasks (blocking reads); 0: they run on the
+        // compute workers. In traces they are workers num_workers .. num_workers + this - 1.
+        int num_io_workers = 0;
     };
 
     // Starts the workers. Throws std::invalid_argument for num_workers < 0.
@@ -110,7 +118,9 @@ public:
     Scheduler(const Scheduler&) = delete;
     Scheduler& operator=(const Scheduler&) = delete;
 
+    // Compute workers (I/O workers not included).
     int num_workers() const;
+    int num_io_workers() const;
 
     // Creates a task of `group` that runs `fn` once submitted and all its predecessors are done.
     // The task is not runnable until submit(). Any thread may call this.
@@ -121,9 +131,10 @@ public:
     // predecessor counts as done. Any thread may call this.
     void precede(const TaskRef& before, const TaskRef& after);
 
-    // Makes a created task runnable (once its predecessors are done). Tasks with
-    // info.has_priority go to the priority lane, others to the calling worker's deque or, from a
-    // non-worker thread, the injection queue. Submitting twice is a bug (checked).
+    // Makes a created task runnable (once its predecessors are done). Load/Prefetch go to the I/O
+    // lane when there are I/O workers; other tasks with info.has_priority go to the priority
+    // lane, the rest to the calling compute worker's deque or, from any other thread, the
+    // injection queue. Submitting twice is a bug (checked).
     void submit(const TaskRef& task);
 
     // create() + submit().
@@ -134,7 +145,8 @@ public:
     // one) cancelled it, false if it already started or finished. Any thread may call this.
     bool cancel(const TaskRef& task);
 
-    // Index of the calling worker of this scheduler in [0, num_workers()), or -1.
+    // Index of the calling worker of this scheduler in [0, num_workers()) for compute workers,
+    // [num_workers(), num_workers() + num_io_workers()) for I/O workers, or -1.
     int current_worker() const;
 
     // Moves out the trace events recorded so far (all workers), sorted by start time. Call while

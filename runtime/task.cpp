@@ -27,6 +27,8 @@ std::string_view to_string(TaskKind kind) {
             return "send";
         case TaskKind::Receive:
             return "receive";
+        case TaskKind::Prefetch:
+            return "prefetch";
     }
     return "unknown";
 }

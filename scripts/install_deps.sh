@@ -4,7 +4,8 @@
 set -euo pipefail
 packages=(cmake ninja-build g++ pkg-config python3
   libopenmpi-dev openmpi-bin libembree-dev libopenimageio-dev openimageio-tools libopencv-core-dev
-  libcli11-dev libspdlog-dev catch2 libtomlplusplus-dev nlohmann-json3-dev)
+  libcli11-dev libspdlog-dev catch2 libtomlplusplus-dev nlohmann-json3-dev
+  libnifti2-dev libhdf5-dev zlib1g-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -5,6 +5,7 @@ if(NOT TESSERA_ONLY_RUNTIME)
   add_subdirectory(render)
   add_subdirectory(composite)
   add_subdirectory(cli)
+  add_subdirectory(tools)
 endif()
 
 if(TESSERA_BUILD_BENCHMARKS AND NOT TESSERA_ONLY_RUNTIME)

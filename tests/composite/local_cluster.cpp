@@ -13,6 +13,11 @@ namespace tessera::test {
 
 ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
                        const composite::FrameSettings& settings, int frames) {
+    return run_cluster(source, cluster, std::vector<composite::FrameSettings>(static_cast<size_t>(frames), settings));
+}
+
+ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
+                       const std::vector<composite::FrameSettings>& frames) {
     static render::EmbreeDevice device;
     render::BlockLayout layout(source.desc(), cluster.block_size);
     std::vector<std::int32_t> owners =
@@ -20,22 +25,33 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
     composite::InProcessHub hub(cluster.num_ranks);
     ClusterRun run;
     run.stats.resize(static_cast<size_t>(cluster.num_ranks));
+    run.frames.resize(frames.size());
+    run.frame_stats.assign(frames.size(), std::vector<composite::FrameStats>(static_cast<size_t>(cluster.num_ranks)));
     std::vector<std::exception_ptr> errors(static_cast<size_t>(cluster.num_ranks));
     std::vector<std::thread> ranks;
     for (int r = 0; r < cluster.num_ranks; ++r) {
         ranks.emplace_back([&, r] {
             try {
-                runtime::Scheduler scheduler({cluster.threads, true});
-                std::vector<render::BlockData> blocks;
-                for (const render::BlockExtent& e : layout.extents()) {
-                    if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
+                std::unique_ptr<composite::FrameRenderer> renderer;
+                if (cluster.offline) {
+                    renderer = std::make_unique<composite::FrameRenderer>(
+                        layout, owners, source, cluster.max_block_memory, hub.endpoint(r), scheduler, device, 0);
+                } else {
+                    std::vector<render::BlockData> blocks;
+                    for (const render::BlockExtent& e : layout.extents()) {
+                        if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                    }
+                    renderer = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
+                                                                          hub.endpoint(r), scheduler, device, 0);
                 }
-                composite::FrameRenderer renderer(layout, owners, std::move(blocks),
-                                                  hub.endpoint(r), scheduler, device, 0);
-                for (int f = 0; f < frames; ++f) {
-                    composite::FrameResult result = renderer.render_frame(f, settings);
+                for (size_t f = 0; f < frames.size(); ++f) {
+                    const composite::FrameSettings* next = f + 1 < frames.size() ? &frames[f + 1] : nullptr;
+                    composite::FrameResult result = renderer->render_frame(static_cast<int>(f), frames[f], next);
+                    if (r == 0) run.frames[f] = result.rgba;
                     if (r == 0) run.rgba = std::move(result.rgba);
                     run.stats[static_cast<size_t>(r)] = result.stats;
+                    run.frame_stats[f][static_cast<size_t>(r)] = result.stats;
                 }
             } catch (...) {
                 errors[static_cast<size_t>(r)] = std::current_exception();

@@ -13,8 +13,10 @@
 namespace tessera::test {
 
 struct ClusterRun {
-    std::vector<float> rgba;  // rank 0's premultiplied frame
-    std::vector<composite::FrameStats> stats;  // per rank
+    std::vector<float> rgba;  // rank 0's premultiplied frame (the last one)
+    std::vector<composite::FrameStats> stats;  // per rank (the last frame)
+    std::vector<std::vector<float>> frames;    // rank 0's frames, in order
+    std::vector<std::vector<composite::FrameStats>> frame_stats;  // [frame][rank]
 };
 
 struct ClusterConfig {
@@ -22,11 +24,20 @@ struct ClusterConfig {
     int threads = 1;
     render::Index3 block_size{1 << 20, 1 << 20, 1 << 20};
     composite::Distribution distribution = composite::Distribution::Contiguous;
+    // Offline: blocks loaded on demand from the source (composite/block_cache.h).
+    bool offline = false;
+    std::int64_t max_block_memory = 0;
+    int io_threads = 0;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.
 ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
                        const composite::FrameSettings& settings, int frames = 1);
+
+// Renders one frame per element of `frames` (each rank is told the next frame's settings, so the
+// offline renderer prefetches).
+ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
+                       const std::vector<composite::FrameSettings>& frames);
 
 // 8-bit RGB of a premultiplied frame over a black background (what the PNG output holds).
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba);

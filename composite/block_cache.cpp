@@ -1,0 +1,254 @@
+#include "composite/block_cache.h"
+
+#include "runtime/check.h"
+#include "runtime/input_error.h"
+
+#include <chrono>
+#include <limits>
+#include <stdexcept>
+
+namespace tessera::composite {
+
+struct BlockCache::Entry {
+    render::BlockExtent extent;
+    std::int64_t bytes = 0;       // when resident (render::block_memory_bytes)
+    bool permanent = false;       // in-situ: never evicted, not counted
+    bool resident = false;        // guarded by mutex_
+    bool loading = false;         // guarded by mutex_
+    int uses = 0;                 // guarded by mutex_: pending render uses of this frame
+    std::uint64_t last_used = 0;  // guarded by mutex_
+    // Written under mutex_ when made resident or evicted; read without it while a use pins it.
+    render::BlockData data;
+    std::mutex accel_mutex;
+    std::unique_ptr<render::BlockAccel> accel;  // guarded by accel_mutex
+};
+
+BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
+    for (render::BlockData& b : blocks) {
+        auto e = std::make_unique<Entry>();
+        e->extent = b.extent;
+        e->permanent = true;
+        e->resident = true;
+        e->data = std::move(b);
+        TESSERA_CHECK(entries_.count(e->extent.id) == 0, "block {} handed over twice", e->extent.id);
+        entries_.emplace(e->extent.id, std::move(e));
+    }
+}
+
+BlockCache::BlockCache(const render::VolumeSource& source, const render::BlockLayout& layout,
+                       const std::vector<std::int32_t>& ids, std::int64_t max_bytes,
+                       const std::string& bound_key)
+    : source_(&source), max_bytes_(max_bytes) {
+    for (std::int32_t id : ids) {
+        auto e = std::make_unique<Entry>();
+        e->extent = layout.extent(id);
+        e->bytes = render::block_memory_bytes(e->extent, layout.volume().type);
+        if (max_bytes_ > 0 && e->bytes > max_bytes_) {
+            const render::Index3 d = e->extent.voxel_dims();
+            throw InputError(fmt::format(
+                "{} = {} bytes is less than one block: block {} ({}x{}x{} voxels with ghosts) takes {} "
+                "bytes; raise the bound or lower decomposition.block_size",
+                bound_key, max_bytes_, id, d[0], d[1], d[2], e->bytes));
+        }
+        entries_.emplace(id, std::move(e));
+    }
+}
+
+BlockCache::~BlockCache() = default;
+
+std::vector<std::int32_t> BlockCache::ids() const {
+    std::vector<std::int32_t> out;
+    for (const auto& [id, e] : entries_) out.push_back(id);
+    return out;
+}
+
+BlockCache::Entry& BlockCache::entry(std::int32_t id) {
+    auto it = entries_.find(id);
+    TESSERA_CHECK(it != entries_.end(), "block {} is not one of this rank's", id);
+    return *it->second;
+}
+
+const BlockCache::Entry& BlockCache::entry(std::int32_t id) const {
+    auto it = entries_.find(id);
+    TESSERA_CHECK(it != entries_.end(), "block {} is not one of this rank's", id);
+    return *it->second;
+}
+
+const render::BlockExtent& BlockCache::extent(std::int32_t id) const { return entry(id).extent; }
+
+std::map<std::int32_t, render::ValueRange> BlockCache::ranges(runtime::Scheduler& scheduler) {
+    std::map<std::int32_t, render::ValueRange> out;
+    std::vector<Entry*> unknown;
+    for (auto& [id, e] : entries_) {
+        if (e->permanent) {
+            out[id] = e->data.range;
+        } else if (auto r = source_->stored_range(e->extent)) {
+            out[id] = *r;
+        } else {
+            unknown.push_back(e.get());
+        }
+    }
+    if (unknown.empty()) return out;
+    // No stored ranges (raw, NRRD, NIfTI, HDF5): read each block once. Keep what fits, so that
+    // without a bound this is the in-situ load and the first frame reads nothing again.
+    std::mutex out_mutex;
+    runtime::TaskGroup group;
+    for (Entry* e : unknown) {
+        runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, e->extent.id, 0, false};
+        scheduler.spawn(group, info, [this, e, &out, &out_mutex] {
+            render::BlockData data = source_->load_block(e->extent);
+            {
+                std::lock_guard lock(out_mutex);
+                out[e->extent.id] = data.range;
+            }
+            std::lock_guard lock(mutex_);
+            stats_.bytes_read += static_cast<std::int64_t>(data.storage ? data.storage->size() : 0);
+            if (max_bytes_ == 0 || resident_bytes_ + e->bytes <= max_bytes_) make_resident(*e, std::move(data));
+        });
+    }
+    group.wait();
+    return out;
+}
+
+void BlockCache::make_resident(Entry& e, render::BlockData&& data) {
+    e.data = std::move(data);
+    e.resident = true;
+    e.last_used = ++clock_;
+    resident_bytes_ += e.bytes;
+    stats_.peak_resident_bytes = std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
+}
+
+bool BlockCache::begin_use(std::int32_t id, int uses) {
+    std::lock_guard lock(mutex_);
+    Entry& e = entry(id);
+    e.uses += uses;
+    e.last_used = ++clock_;
+    if (e.permanent) return true;
+    if (e.resident) {
+        ++stats_.hits;
+        return true;
+    }
+    ++stats_.misses;
+    return false;
+}
+
+bool BlockCache::evict_one(const std::vector<bool>* keep) {
+    Entry* victim = nullptr;
+    for (auto& [id, e] : entries_) {
+        if (e->permanent || !e->resident || e->uses > 0 || e->loading) continue;
+        if (keep && (*keep)[static_cast<size_t>(id)]) continue;
+        if (!victim || e->last_used < victim->last_used) victim = e.get();
+    }
+    if (!victim) return false;
+    {
+        std::lock_guard accel_lock(victim->accel_mutex);
+        victim->accel.reset();
+    }
+    victim->data = render::BlockData{};
+    victim->resident = false;
+    resident_bytes_ -= victim->bytes;
+    ++stats_.evictions;
+    return true;
+}
+
+void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
+    std::unique_lock lock(mutex_);
+    Entry& e = entry(id);
+    TESSERA_CHECK(!e.permanent, "load() of in-situ block {}", id);
+    if (e.resident) return;
+    if (e.uses == 0) return;  // every render of it was cancelled (opacity culling)
+    while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+        if (evict_one(nullptr)) continue;
+        if (abandon && abandon()) throw std::runtime_error(fmt::format("load of block {} abandoned", id));
+        // Every resident block is still needed: wait for a render task to finish with one.
+        room_cv_.wait_for(lock, std::chrono::milliseconds(20));
+        if (e.uses == 0) return;
+    }
+    read_into(e, lock);
+    ++stats_.loads;
+}
+
+void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
+    reserved_bytes_ += e.bytes;
+    e.loading = true;
+    lock.unlock();
+    render::BlockData data;
+    try {
+        data = source_->load_block(e.extent);
+    } catch (...) {
+        lock.lock();
+        reserved_bytes_ -= e.bytes;
+        e.loading = false;
+        room_cv_.notify_all();
+        throw;
+    }
+    lock.lock();
+    reserved_bytes_ -= e.bytes;
+    e.loading = false;
+    stats_.bytes_read += static_cast<std::int64_t>(data.storage->size());
+    make_resident(e, std::move(data));
+}
+
+void BlockCache::end_use(std::int32_t id) {
+    std::lock_guard lock(mutex_);
+    Entry& e = entry(id);
+    TESSERA_CHECK(e.uses > 0, "end_use() of block {} without a pending use", id);
+    e.last_used = ++clock_;
+    if (--e.uses == 0) room_cv_.notify_all();
+}
+
+void BlockCache::end_frame() {
+    std::lock_guard lock(mutex_);
+    for (auto& [id, e] : entries_) e->uses = 0;
+    room_cv_.notify_all();
+}
+
+bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
+    std::unique_lock lock(mutex_);
+    Entry& e = entry(id);
+    if (e.permanent || e.resident || e.loading) return false;
+    while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+        if (!evict_one(&keep)) return false;  // no room without hurting this or the next frame
+    }
+    read_into(e, lock);
+    ++stats_.prefetches;
+    return true;
+}
+
+bool BlockCache::is_resident(std::int32_t id) const {
+    std::lock_guard lock(mutex_);
+    return entry(id).resident;
+}
+
+const render::BlockData& BlockCache::data(std::int32_t id) const {
+    const Entry& e = entry(id);
+    TESSERA_DCHECK(e.resident, "data() of block {} that is not resident", id);
+    return e.data;
+}
+
+const render::BlockAccel* BlockCache::accel(std::int32_t id, const render::EmbreeDevice& device,
+                                            const render::TransferLut& lut) {
+    Entry& e = entry(id);
+    std::lock_guard lock(e.accel_mutex);
+    if (!e.accel) e.accel = std::make_unique<render::BlockAccel>(device, e.data, lut);
+    return e.accel.get();
+}
+
+void BlockCache::reset_accels() {
+    for (auto& [id, e] : entries_) {
+        std::lock_guard lock(e->accel_mutex);
+        e->accel.reset();
+    }
+}
+
+CacheStats BlockCache::take_stats() {
+    std::lock_guard lock(mutex_);
+    CacheStats out = stats_;
+    out.resident_bytes = resident_bytes_;
+    const std::int64_t peak = stats_.peak_resident_bytes;
+    stats_ = CacheStats{};
+    stats_.peak_resident_bytes = peak;
+    return out;
+}
+
+}  // namespace tessera::composite

@@ -1,0 +1,121 @@
+#pragma once
+// Where one rank's blocks are. In-situ, every block is resident for good (the application's or
+// loaded up front). Offline, blocks are loaded on demand from a VolumeSource, by the frame's load
+// tasks, under a memory bound: a load first evicts the least recently used resident block that no
+// pending render task of the frame needs, and waits while every resident block is still needed.
+//
+// The frame protocol (FrameRenderer, one frame at a time):
+//   begin_frame(); then for each block the frame renders: begin_use(id, uses) -> resident?
+//   load tasks call load(id) for the misses; render tasks call data(id) / accel(id), then
+//   end_use(id) (or the canceller does, for a render task cancelled before it ran);
+//   end_frame() once the frame's tasks are drained. prefetch() may run between the last load of a
+//   frame and the next begin_frame(), never concurrently with load().
+//
+// Thread-safety: every member may be called from any thread; data()/accel() of a block only while
+// one of its uses is pending (it cannot be evicted then).
+
+#include "render/block.h"
+#include "render/block_layout.h"
+#include "render/embree_block_accel.h"
+#include "render/transfer_function.h"
+#include "render/volume_source.h"
+#include "runtime/scheduler.h"
+
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+namespace tessera::composite {
+
+// Counts since the last take_stats() (i.e. per frame, as FrameRenderer uses it).
+struct CacheStats {
+    std::int64_t hits = 0;           // blocks a frame needed that were resident at its start
+    std::int64_t misses = 0;         // blocks a frame needed that had to be loaded
+    std::int64_t loads = 0;          // reads done by load() (a miss whose uses were all cancelled is not read)
+    std::int64_t prefetches = 0;     // reads done by prefetch()
+    std::int64_t evictions = 0;
+    std::int64_t bytes_read = 0;     // voxel bytes loaded (loads and prefetches)
+    std::int64_t resident_bytes = 0;       // now (a snapshot)
+    std::int64_t peak_resident_bytes = 0;  // since the cache was made
+};
+
+class BlockCache {
+public:
+    // In-situ: `blocks` are resident for good and not counted against any bound.
+    explicit BlockCache(std::vector<render::BlockData> blocks);
+
+    // Offline: the blocks `ids` of `layout`, read from `source` on demand. `max_bytes` bounds the
+    // resident blocks' memory (render::block_memory_bytes); 0 means no bound. Throws InputError
+    // naming `bound_key` if one block alone exceeds the bound. `source` must outlive the cache.
+    BlockCache(const render::VolumeSource& source, const render::BlockLayout& layout,
+               const std::vector<std::int32_t>& ids, std::int64_t max_bytes,
+               const std::string& bound_key = "runtime.max_block_memory");
+
+    ~BlockCache();
+    BlockCache(const BlockCache&) = delete;
+    BlockCache& operator=(const BlockCache&) = delete;
+
+    bool offline() const { return source_ != nullptr; }
+    std::int64_t max_bytes() const { return max_bytes_; }
+    // This rank's block ids, ascending.
+    std::vector<std::int32_t> ids() const;
+    const render::BlockExtent& extent(std::int32_t id) const;
+
+    // The value range of every block (BlockData::range): from the data in-situ; offline from the
+    // source's stored ranges, or else by reading each block once on `scheduler`'s load tasks
+    // (blocks that fit under the bound stay resident). Collective only in the caller's sense.
+    std::map<std::int32_t, render::ValueRange> ranges(runtime::Scheduler& scheduler);
+
+    // See the protocol above. begin_use returns true if the block is resident (a hit), which then
+    // stays resident until its uses end; false if load(id) must run first (a miss).
+    bool begin_use(std::int32_t id, int uses);
+    // Reads a missed block, first making room. Skips the read if every use was cancelled.
+    // While it waits for room it polls `abandon` and throws std::runtime_error once it returns
+    // true. Rethrows the source's errors (InputError naming the file).
+    void load(std::int32_t id, const std::function<bool()>& abandon);
+    void end_use(std::int32_t id);
+    // Forgets uses still pending (a failed frame's), so that every block is evictable again.
+    void end_frame();
+    // Reads `id` if it is not resident and there is room without evicting a block in use or a
+    // block with keep[id] set (keep is indexed by block id). Returns true if it read the block.
+    bool prefetch(std::int32_t id, const std::vector<bool>& keep);
+    bool is_resident(std::int32_t id) const;
+
+    const render::BlockData& data(std::int32_t id) const;
+    // The block's Embree hull under `lut`, built on first use; reset_accels() after a transfer
+    // function change.
+    const render::BlockAccel* accel(std::int32_t id, const render::EmbreeDevice& device,
+                                    const render::TransferLut& lut);
+    void reset_accels();
+
+    // The counts since the last call, and the current/peak residency.
+    CacheStats take_stats();
+
+private:
+    struct Entry;
+    Entry& entry(std::int32_t id);
+    const Entry& entry(std::int32_t id) const;
+    // Evicts the least recently used evictable block (skipping keep[id] if keep is given).
+    // Caller holds mutex_. Returns false if there is none.
+    bool evict_one(const std::vector<bool>* keep);
+    void make_resident(Entry& e, render::BlockData&& data);  // caller holds mutex_
+    // Reads e's block with `lock` (on mutex_) released during the read, room already made.
+    void read_into(Entry& e, std::unique_lock<std::mutex>& lock);
+
+    const render::VolumeSource* source_ = nullptr;
+    std::int64_t max_bytes_ = 0;
+    std::map<std::int32_t, std::unique_ptr<Entry>> entries_;  // the key set is fixed
+
+    mutable std::mutex mutex_;
+    std::condition_variable room_cv_;  // notified when a block becomes evictable or leaves
+    std::int64_t resident_bytes_ = 0;  // guarded by mutex_ (offline blocks only)
+    std::int64_t reserved_bytes_ = 0;  // guarded by mutex_: loads in progress
+    std::uint64_t clock_ = 0;          // guarded by mutex_: LRU time
+    CacheStats stats_;                 // guarded by mutex_
+};
+
+}  // namespace tessera::composite

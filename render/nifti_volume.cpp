@@ -1,0 +1,182 @@
+#include "render/nifti_volume.h"
+
+#include "render/detail/voxel_file.h"
+#include "runtime/input_error.h"
+
+#include <nifti2_io.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdlib>
+#include <memory>
+#include <mutex>
+#include <optional>
+
+#include <fmt/format.h>
+
+namespace tessera::render {
+namespace {
+
+using detail::FileScalar;
+
+// nifti_image::byteorder of big-endian data (nifti2_io.h defines MSB_FIRST only for itself).
+constexpr int kMsbFirst = 2;
+
+struct NiftiImageFree {
+    void operator()(nifti_image* nim) const { nifti_image_free(nim); }
+};
+using NiftiImagePtr = std::unique_ptr<nifti_image, NiftiImageFree>;
+
+// nifticlib keeps global options (the debug level), so header reads are serialized.
+std::mutex& nifti_mutex() {
+    static std::mutex mutex;
+    return mutex;
+}
+
+template <typename T>
+double native(T value, bool swap) {
+    if (swap) {
+        auto* bytes = reinterpret_cast<std::uint8_t*>(&value);
+        std::reverse(bytes, bytes + sizeof(T));
+    }
+    return static_cast<double>(value);
+}
+
+// pixdim[1..3] as stored in the header: nifti_image has them with 0 and non-finite values
+// replaced by 1, which would hide a broken header.
+std::array<double, 3> stored_pixdim(const std::string& path) {
+    int version = 0;
+    std::unique_ptr<void, void (*)(void*)> raw(nifti_read_header(path.c_str(), &version, 0),
+                                               std::free);
+    std::array<double, 3> pixdim{0, 0, 0};
+    if (raw && version == 1) {
+        const auto* h = static_cast<const nifti_1_header*>(raw.get());
+        for (std::size_t a = 0; a < 3; ++a)
+            pixdim[a] = native(h->pixdim[a + 1], h->sizeof_hdr != 348);
+    } else if (raw && version == 2) {
+        const auto* h = static_cast<const nifti_2_header*>(raw.get());
+        for (std::size_t a = 0; a < 3; ++a)
+            pixdim[a] = native(h->pixdim[a + 1], h->sizeof_hdr != 540);
+    }
+    return pixdim;
+}
+
+struct Header {
+    NiftiImagePtr image;
+    std::array<double, 3> pixdim;
+};
+
+Header read_header(const std::string& path) {
+    std::lock_guard<std::mutex> lock(nifti_mutex());
+    // Level 0 keeps nifticlib from printing to stderr (library code never does); the errors it
+    // would print are reported below as an InputError instead.
+    nifti_set_debug_level(0);
+    NiftiImagePtr nim(nifti_image_read(path.c_str(), 0));
+    if (!nim) {
+        throw InputError(
+            fmt::format("{}: not a readable NIfTI-1 or NIfTI-2 file (nifticlib cannot parse its "
+                        "header); expected a .nii or .nii.gz file",
+                        path));
+    }
+    return {std::move(nim), stored_pixdim(path)};
+}
+
+std::optional<FileScalar> file_scalar(int datatype) {
+    switch (datatype) {
+        case DT_INT8: return FileScalar::Int8;
+        case DT_UINT8: return FileScalar::UInt8;
+        case DT_INT16: return FileScalar::Int16;
+        case DT_UINT16: return FileScalar::UInt16;
+        case DT_INT32: return FileScalar::Int32;
+        case DT_UINT32: return FileScalar::UInt32;
+        case DT_FLOAT32: return FileScalar::Float32;
+        case DT_FLOAT64: return FileScalar::Float64;
+        default: return std::nullopt;
+    }
+}
+
+void check_dims(const nifti_image& nim, const std::string& path) {
+    const auto* d = nim.dim;
+    const bool ok = d[0] == 3 || (d[0] == 4 && d[4] == 1);
+    if (!ok) {
+        std::string dims = fmt::format("{}", d[0]);
+        for (std::int64_t i = 1; i <= d[0] && i < 8; ++i) dims += fmt::format(", {}", d[i]);
+        throw InputError(
+            fmt::format("{}: dim = [{}]; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1): "
+                        "2D images, time series and vector or multi-component images are not read",
+                        path, dims));
+    }
+}
+
+Vec3 spacing_of(const std::array<double, 3>& pixdim, const std::string& path) {
+    Vec3 spacing;
+    for (int a = 0; a < 3; ++a) {
+        double p = pixdim[static_cast<std::size_t>(a)];
+        if (!std::isfinite(p) || p == 0) {
+            throw InputError(fmt::format(
+                "{}: pixdim[{}] = {}; expected a finite, non-zero voxel spacing", path, a + 1, p));
+        }
+        spacing[a] = std::abs(p);
+    }
+    return spacing;
+}
+
+}  // namespace
+
+NiftiVolume::NiftiVolume(std::string path) : path_(std::move(path)) {
+    // Our own open first, for the same missing-file and directory messages as every reader.
+    detail::open_for_reading(path_);
+    Header header = read_header(path_);
+    const NiftiImagePtr& nim = header.image;
+    if (nim->nifti_type == NIFTI_FTYPE_ANALYZE || nim->nifti_type == NIFTI_FTYPE_ASCII) {
+        throw InputError(
+            fmt::format("{}: is an {} file; expected NIfTI-1 or NIfTI-2", path_,
+                        nim->nifti_type == NIFTI_FTYPE_ANALYZE ? "ANALYZE 7.5" : "ASCII NIfTI"));
+    }
+    check_dims(*nim, path_);
+    auto type = file_scalar(nim->datatype);
+    if (!type) {
+        throw InputError(fmt::format(
+            "{}: datatype = {} ({}); expected uint8, int8, uint16, int16, uint32, int32, float32 "
+            "or float64 (complex, RGB, 64-bit integer and 128-bit float images are not read)",
+            path_, nim->datatype, nifti_datatype_string(nim->datatype)));
+    }
+    // nifticlib reads a non-finite scl_slope or scl_inter as 0: a NaN slope means no scaling, as
+    // in nibabel.
+    const double slope = nim->scl_slope;
+    const double inter = nim->scl_inter;
+    is_scaled_ = slope != 0 && !(slope == 1 && inter == 0);
+
+    desc_.dims = {nim->dim[1], nim->dim[2], nim->dim[3]};
+    desc_.spacing = spacing_of(header.pixdim, path_);
+    desc_.type = is_scaled_ ? ScalarType::Float32 : detail::load_type(*type);
+    validate(desc_, path_);
+
+    // The voxels are in iname (the .nii itself, or the .img of a pair) from iname_offset on.
+    const std::string image = nim->iname ? nim->iname : path_;
+    const std::string source =
+        image == path_ ? path_ : fmt::format("{} (image of {})", image, path_);
+    detail::VoxelLayout layout{desc_.dims, *type, nim->byteorder == kMsbFirst, 0, std::nullopt};
+    if (is_scaled_) layout.scale = detail::LinearScale{slope, inter};
+    detail::UniqueFd fd = detail::open_for_reading(image);
+    if (nifti_is_gzfile(image.c_str())) {
+        const std::int64_t bytes = detail::data_bytes(desc_.dims, *type, source);
+        detail::UniqueFd inflated =
+            detail::inflate_to_temp_file(fd.get(), 0, nim->iname_offset, bytes, source);
+        file_ = std::make_unique<detail::VoxelFile>(std::move(inflated), source + " (inflated)",
+                                                    layout, "skipped bytes");
+    } else {
+        layout.offset = nim->iname_offset;
+        file_ = std::make_unique<detail::VoxelFile>(std::move(fd), source, layout,
+                                                    "bytes before the voxels (vox_offset)");
+    }
+}
+
+NiftiVolume::~NiftiVolume() = default;
+
+BlockData NiftiVolume::load_block(const BlockExtent& extent) const {
+    return file_->load_block(extent);
+}
+
+}  // namespace tessera::render

@@ -1,0 +1,226 @@
+// Offline mode (FrameRenderer with a VolumeSource, composite/block_cache.h): frames equal the
+// in-situ frames exactly, for every memory bound, rank and thread count; the bound holds; blocks
+// are reused between frames and prefetched; a read error fails the frame with its message.
+
+#include "local_cluster.h"
+
+#include "render/bricked_volume.h"
+#include "render/procedural_volume.h"
+#include "runtime/input_error.h"
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <cstdio>
+#include <filesystem>
+#include <stdexcept>
+
+using namespace tessera;
+using namespace tessera::composite;
+using render::Vec3;
+using test::ClusterRun;
+
+namespace {
+
+render::TransferFunction jet_tf() {
+    render::TransferFunction tf;
+    tf.color = {{0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+    tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
+    return tf;
+}
+
+FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle) {
+    FrameSettings s;
+    const Vec3 centre = desc.world_extent() * 0.5;
+    const double radius = render::length(desc.world_extent()) * 0.5;
+    const Vec3 dir{std::cos(angle), std::sin(angle), 0.4};
+    s.camera = {centre + render::normalize(dir) * (radius * 2.6), centre, {0, 0, 1}, 30};
+    s.width = 96;
+    s.height = 72;
+    s.tile_width = 32;
+    s.tile_height = 24;
+    s.transfer_function = jet_tf();
+    s.step_world = 0.5;
+    s.termination_alpha = 0.99f;  // every optimization on: offline must not change the picture
+    return s;
+}
+
+// The largest block's memory (interior blocks carry ghosts on every side).
+std::int64_t largest_block(const render::VolumeDesc& desc, render::Index3 bs) {
+    std::int64_t most = 0;
+    render::BlockLayout layout(desc, bs);
+    for (const render::BlockExtent& e : layout.extents()) most = std::max(most, render::block_memory_bytes(e, desc.type));
+    return most;
+}
+
+std::vector<FrameSettings> orbit(const render::VolumeDesc& desc, int frames) {
+    std::vector<FrameSettings> out;
+    for (int f = 0; f < frames; ++f) out.push_back(orbit_frame(desc, 2 * 3.14159265358979 * f / frames));
+    return out;
+}
+
+// Counts load_block() calls and can fail one block's reads.
+class CountingSource : public render::VolumeSource {
+public:
+    explicit CountingSource(const render::VolumeSource& inner) : inner_(inner) {}
+    const render::VolumeDesc& desc() const override { return inner_.desc(); }
+    render::BlockData load_block(const render::BlockExtent& e) const override {
+        ++loads;
+        if (e.id == fail_block) throw InputError("test.raw: short read at byte 42 (block " + std::to_string(e.id) + ")");
+        return inner_.load_block(e);
+    }
+    std::optional<render::ValueRange> stored_range(const render::BlockExtent& e) const override {
+        return inner_.stored_range(e);
+    }
+    std::string name() const override { return "counting " + inner_.name(); }
+    mutable std::atomic<int> loads{0};
+    std::int32_t fail_block = -1;
+
+private:
+    const render::VolumeSource& inner_;
+};
+
+}  // namespace
+
+TEST_CASE("offline frames equal in-situ frames exactly for every memory bound, rank and thread count", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    const std::vector<FrameSettings> frames = orbit(volume.desc(), 4);
+    const int ranks = GENERATE(1, 3);
+    const int threads = GENERATE(1, 2);
+    CAPTURE(ranks, threads);
+    ClusterRun insitu = test::run_cluster(volume, {ranks, threads, bs}, frames);
+    const std::int64_t block = largest_block(volume.desc(), bs);
+    for (std::int64_t bound : {std::int64_t(0), 64 * block, 6 * block, block}) {
+        for (int io : {0, 2}) {
+            if (bound > 0 && io == 0) continue;  // a bound needs I/O threads (tested below)
+            CAPTURE(bound / block, io);
+            test::ClusterConfig c{ranks, threads, bs};
+            c.offline = true;
+            c.max_block_memory = bound;
+            c.io_threads = io;
+            ClusterRun offline = test::run_cluster(volume, c, frames);
+            for (size_t f = 0; f < frames.size(); ++f) {
+                CAPTURE(f);
+                REQUIRE(offline.frames[f] == insitu.frames[f]);
+                for (const FrameStats& st : offline.frame_stats[f]) {
+                    if (bound > 0) CHECK(st.peak_resident_bytes <= bound);
+                }
+            }
+        }
+    }
+}
+
+TEST_CASE("a bricked copy renders offline exactly like the in-situ original and reads no empty block", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    const std::string path = (std::filesystem::temp_directory_path() / "tessera_offline_test.tsb").string();
+    {
+        render::BrickedWriter writer(path, volume.desc(), bs);
+        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        writer.commit();
+    }
+    render::BrickedVolume bricked(path);
+    CountingSource counting(bricked);
+    const std::vector<FrameSettings> frames = orbit(volume.desc(), 1);
+    ClusterRun insitu = test::run_cluster(volume, {2, 2, bs}, frames);
+    test::ClusterConfig c{2, 2, bs};
+    c.offline = true;
+    c.io_threads = 1;
+    ClusterRun offline = test::run_cluster(counting, c, frames);
+    REQUIRE(offline.frames[0] == insitu.frames[0]);
+    // Ranges come from the header: only blocks the frame renders are read, never an empty one.
+    std::int64_t misses = 0;
+    for (const FrameStats& st : offline.frame_stats[0]) misses += st.cache_misses;
+    render::TransferLut lut(frames[0].transfer_function, frames[0].step_world);
+    render::BlockLayout layout(volume.desc(), bs);
+    int empty = 0;
+    for (const render::BlockExtent& e : layout.extents()) {
+        auto r = bricked.stored_range(e);
+        REQUIRE(r);
+        empty += lut.is_transparent(r->min, r->max);
+    }
+    REQUIRE(empty > 0);
+    CHECK(counting.loads.load() == misses);
+    CHECK(misses <= layout.num_blocks() - empty);
+    std::remove(path.c_str());
+}
+
+TEST_CASE("blocks stay resident between frames when they fit, and are evicted and reloaded when not", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    const std::vector<FrameSettings> frames = orbit(volume.desc(), 6);
+    test::ClusterConfig c{1, 2, bs};
+    c.offline = true;
+    c.io_threads = 1;
+    // No bound: the range pass loads every block once and nothing is read again.
+    CountingSource all(volume);
+    ClusterRun unbounded = test::run_cluster(all, c, frames);
+    const int blocks = render::BlockLayout(volume.desc(), bs).num_blocks();
+    CHECK(all.loads.load() == blocks);
+    for (const auto& per_rank : unbounded.frame_stats) CHECK(per_rank[0].cache_misses == 0);
+    // A bound of a few blocks: misses, evictions, and (from frame 1 on) prefetches within it.
+    c.max_block_memory = 8 * largest_block(volume.desc(), bs);
+    CountingSource some(volume);
+    ClusterRun bounded = test::run_cluster(some, c, frames);
+    std::int64_t misses = 0, evictions = 0, hits = 0;
+    for (const auto& per_rank : bounded.frame_stats) {
+        misses += per_rank[0].cache_misses;
+        evictions += per_rank[0].evictions;
+        hits += per_rank[0].cache_hits;
+        CHECK(per_rank[0].peak_resident_bytes <= c.max_block_memory);
+    }
+    CHECK(misses > 0);
+    CHECK(evictions > 0);
+    CHECK(hits > 0);
+    for (size_t f = 0; f < frames.size(); ++f) REQUIRE(bounded.frames[f] == unbounded.frames[f]);
+}
+
+TEST_CASE("a bound smaller than one block is an input error naming the key and both sizes", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    test::ClusterConfig c{1, 1, {32, 32, 32}};
+    c.offline = true;
+    c.io_threads = 1;
+    c.max_block_memory = 1000;
+    try {
+        test::run_cluster(volume, c, orbit(volume.desc(), 1));
+        FAIL("no exception");
+    } catch (const InputError& e) {
+        const std::string what = e.what();
+        CAPTURE(what);
+        CHECK(what.find("runtime.max_block_memory = 1000 bytes") != std::string::npos);
+        CHECK(what.find("is less than one block: block 0") != std::string::npos);
+    }
+}
+
+TEST_CASE("a memory bound without I/O threads is refused naming both settings", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    test::ClusterConfig c{1, 2, {16, 16, 16}};
+    c.offline = true;
+    c.max_block_memory = 1 << 24;
+    c.io_threads = 0;
+    CHECK_THROWS_WITH(test::run_cluster(volume, c, orbit(volume.desc(), 1)),
+                      Catch::Contains("runtime.max_block_memory = 16777216 bytes needs runtime.io_threads >= 1"));
+}
+
+TEST_CASE("a block that cannot be read fails the offline frame with the reader's message", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const std::string path = (std::filesystem::temp_directory_path() / "tessera_offline_fail.tsb").string();
+    {
+        render::BrickedWriter writer(path, volume.desc(), {16, 16, 16});
+        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        writer.commit();
+    }
+    render::BrickedVolume bricked(path);
+    CountingSource failing(bricked);
+    // A block in the middle of the plume: visible and not empty.
+    render::BlockLayout layout(volume.desc(), {16, 16, 16});
+    failing.fail_block = layout.id_of({2, 2, 2});
+    const int ranks = GENERATE(1, 2);
+    test::ClusterConfig c{ranks, 2, {16, 16, 16}};
+    c.offline = true;
+    c.io_threads = 1;
+    CHECK_THROWS_WITH(test::run_cluster(failing, c, orbit(volume.desc(), 2)),
+                      Catch::Contains("short read") || Catch::Contains("failed"));
+    std::remove(path.c_str());
+}
