@@ -1,6 +1,6 @@
 #pragma once
 // `tessera convert IN OUT.tsb [--block-size N | X,Y,Z] [...]`: writes a volume as Tessera's
-// bricked format (render/bricked_volume.h): blocks contiguous with their ghost voxels, one read
+// bricked format (or, for OUT.raw, as a plain raw copy: x fastest, little-endian, no header) (render/bricked_volume.h): blocks contiguous with their ghost voxels, one read
 // per block, per-block value ranges in the header. IN is a volume file (raw, NRRD, NIfTI, HDF5,
 // bricked) or a TOML config whose [volume] section (and decomposition.block_size) names it,
 // procedural volumes included. Runs on one rank; reads and writes blocks in parallel.

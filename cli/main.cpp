@@ -82,7 +82,9 @@ int main(int argc, char** argv) {
     convert_cmd->add_option("input", convert.input,
                             "Volume file (.raw, .nrrd, .nhdr, .nii, .nii.gz, .h5, .tsb) or a TOML config")
         ->required();
-    convert_cmd->add_option("output", convert.output, "Output bricked volume (.tsb)")->required();
+    convert_cmd->add_option("output", convert.output,
+                            "Output: a bricked volume (.tsb), or a raw copy (.raw, x fastest, little-endian)")
+        ->required();
     convert_cmd->add_option("--block-size", convert.block_size,
                             "Cells per block: N or X,Y,Z (default: the config's decomposition.block_size, or 64)")
         ->delimiter(',');

@@ -67,3 +67,47 @@ tessera_cli_test(renders_exr 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.exr)
 add_test(NAME cli.orbit_writes_a_numbered_sequence
   COMMAND bash -c "rm -f orbit_0*.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 3 -o orbit_%02d.png && test -s orbit_00.png && test -s orbit_01.png && test -s orbit_02.png && ! ls orbit_*.tmp* 2>/dev/null")
 set_tests_properties(cli.orbit_writes_a_numbered_sequence PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+
+# Offline mode and the volume formats: raw, bricked, NRRD, NIfTI and HDF5 copies of the procedural
+# volume and of the brain render the same frames, exactly, in-situ and offline, at np 1 and 2.
+foreach(_volume jet brain)
+  add_test(NAME mpi.formats_offline_equals_in_situ_${_volume}
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/formats.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_work} ${_volume})
+  set_tests_properties(mpi.formats_offline_equals_in_situ_${_volume} PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE)
+endforeach()
+
+# Every bad-file case of every format: exit code 2 and a message naming the file and the problem,
+# in-situ and offline (bad_files.sh makes the damaged file). Patterns are extended regular
+# expressions; "." stands for the messages' semicolons, which CMake lists cannot hold.
+set(_bad_files
+  "raw_directory|d_12x10x8_uint16.raw: is a directory"
+  "nrrd_truncated|v.nrrd: file size is 2040 bytes. expected 2050"
+  "nrrd_dims_mismatch|v.nrrd: file size is 2050 bytes. expected 2290 = .* 12x10x9 voxels"
+  "nrrd_unsupported_type|v.nrrd:3: type = \"int64\". expected int8, uint8"
+  "nrrd_unsupported_encoding|v.nrrd:8: encoding = \"bzip2\". expected raw or gzip"
+  "nrrd_gzip_truncated|v.gz.nrrd: the gzip stream is truncated"
+  "nrrd_detached_missing_data|v.nhdr:9: data file: .*v.raw: cannot open"
+  "nrrd_directory|d.nrrd: is a directory"
+  "nifti_truncated|v.nii: file size is 2262 bytes. expected 2272"
+  "nifti_dims_mismatch|v.nii: file size is 2272 bytes. expected 2512 = .* 12x10x9 voxels"
+  "nifti_unsupported_type|v.nii: datatype = 128 \\(RGB24\\). expected uint8"
+  "nifti_gz_truncated|v.nii.gz: the gzip stream is truncated"
+  "nifti_directory|d.nii: is a directory"
+  "hdf5_truncated|v.h5: HDF5 cannot open the file \\(truncated file"
+  "hdf5_missing_dataset|v.h5: has no object \"/density\""
+  "hdf5_not_3d|v.h5: dataset \"/plane\": shape is \\[10, 12\\] \\(2 dimensions\\). expected 3"
+  "hdf5_unsupported_type|v.h5: dataset \"/int64\": type is 8-byte integer"
+  "hdf5_group|v.h5: dataset \"/\": is a group"
+  "hdf5_directory|d.h5: is a directory"
+  "bricked_truncated|v.tsb: truncated or corrupt: block 17"
+  "bricked_foreign|v.tsb: not a Tessera bricked volume"
+  "bricked_directory|d.tsb: is a directory")
+foreach(_entry ${_bad_files})
+  string(FIND "${_entry}" "|" _bar)
+  string(SUBSTRING "${_entry}" 0 ${_bar} _case)
+  math(EXPR _start "${_bar} + 1")
+  string(SUBSTRING "${_entry}" ${_start} -1 _pattern)
+  add_test(NAME cli.bad_file_${_case}
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_files.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_work} ${_case} "${_pattern}")
+  set_tests_properties(cli.bad_file_${_case} PROPERTIES TIMEOUT 60)
+endforeach()

@@ -128,3 +128,53 @@ TEST_CASE("the shipped configs parse", "[cli][config]") {
         CHECK_FALSE(c.transfer_function.opacity.empty());
     }
 }
+
+TEST_CASE("offline keys: volume.mode, runtime.max_block_memory with units, runtime.io_threads", "[cli][config]") {
+    std::string path = write_config("offline", kMinimal);
+    Config c = load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"256 MiB\"",
+                                  "runtime.io_threads=3"});
+    CHECK(c.volume.offline);
+    CHECK(c.max_block_memory == 256LL << 20);
+    CHECK(c.io_threads == 3);
+    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000"}).max_block_memory == 1000);
+    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"1.5 GiB\""}).max_block_memory ==
+          (3LL << 29));
+    CHECK_FALSE(load_config(path, {}).volume.offline);
+    CHECK(load_config(path, {}).io_threads == 2);
+    CHECK_THAT(error_of(path, {"volume.mode=\"lazy\""}),
+               Catch::Contains("volume.mode = \"lazy\"; expected \"in-situ\"") && Catch::Contains("\"offline\""));
+    CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"256 MB\""}),
+               Catch::Contains("runtime.max_block_memory = \"256 MB\"; expected bytes") && Catch::Contains("MiB"));
+    CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=-5"}),
+               Catch::Contains("runtime.max_block_memory = -5; expected bytes >= 0"));
+    CHECK_THAT(error_of(path, {"runtime.max_block_memory=\"1 GiB\""}),
+               Catch::Contains("--set runtime.max_block_memory=\"1 GiB\"") &&
+                   Catch::Contains("bounds the blocks of volume.mode = \"offline\""));
+    CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000000", "runtime.io_threads=0"}),
+               Catch::Contains("needs runtime.io_threads >= 1"));
+    CHECK_THAT(error_of(path, {"runtime.io_threads=65"}), Catch::Contains("runtime.io_threads = 65; expected an integer in [0, 64]"));
+}
+
+TEST_CASE("volume.format comes from the name or the key, and headers are the only source of dims", "[cli][config]") {
+    const char* rest = R"(
+[transfer_function]
+points = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]
+)";
+    std::string unknown = write_config("format_unknown", std::string("[volume]\npath = \"volume.dat\"\n") + rest);
+    CHECK_THAT(error_of(unknown), Catch::Contains("volume.path = ") && Catch::Contains("volume.dat") &&
+                                      Catch::Contains("the format is not clear from the name") &&
+                                      Catch::Contains("set volume.format"));
+    CHECK_THAT(error_of(unknown, {"volume.format=\"tiff\""}),
+               Catch::Contains("volume.format = \"tiff\"; expected \"raw\", \"nrrd\", \"nifti\", \"hdf5\" or \"bricked\""));
+    // A header format with dims in the config: refused, the header says them.
+    std::string nrrd = write_config("format_nrrd", std::string("[volume]\npath = \"x.nrrd\"\ndims = [4, 4, 4]\n") + rest);
+    CHECK_THAT(error_of(nrrd), Catch::Contains("volume.dims is read from the nrrd file's header; remove it"));
+    std::string h5 = write_config("format_h5", std::string("[volume]\npath = \"x.h5\"\n") + rest);
+    CHECK_THAT(error_of(h5), Catch::Contains("is an HDF5 file: set volume.dataset"));
+    std::string raw = write_config("format_raw", std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\ndataset = \"/v\"\n") + rest);
+    CHECK_THAT(error_of(raw), Catch::Contains("volume.dataset = \"/v\" applies to HDF5 files only"));
+    CHECK_THAT(error_of(write_config("format_proc", kMinimal), {"volume.format=\"raw\""}),
+               Catch::Contains("volume.format applies to volume files only"));
+    CHECK(load_config(write_config("format_raw_ok", std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\n") + rest), {})
+              .volume.format == VolumeFormat::Raw);
+}
