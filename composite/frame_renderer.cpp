@@ -460,6 +460,14 @@ void FrameRenderer::start_prefetch() {
     }
 }
 
+void FrameRenderer::wait_for_prefetch() {
+    try {
+        prefetch_group_.wait();
+    } catch (...) {
+        // Prefetch tasks catch their own errors; nothing else can fail here.
+    }
+}
+
 void FrameRenderer::stop_prefetch() {
     prefetch_stop_ = true;
     std::vector<runtime::TaskRef> tasks;

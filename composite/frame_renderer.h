@@ -115,6 +115,11 @@ public:
     FrameResult render_frame(int frame, const FrameSettings& settings,
                              const FrameSettings* next = nullptr);
 
+    // Offline: blocks until the prefetch for the next frame (started by the previous
+    // render_frame with `next`) has read what it will read. Optional: the next render_frame
+    // takes over whatever is still queued as its own loads. Call from render_frame's thread.
+    void wait_for_prefetch();
+
     const render::BlockLayout& layout() const { return layout_; }
     const std::vector<std::int32_t>& owners() const { return owners_; }
     int num_empty_blocks(const FrameSettings& settings) const;

@@ -1,6 +1,7 @@
 #include "render/block.h"
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -12,32 +13,58 @@ namespace tessera::render {
 
 namespace {
 constexpr std::size_t kHuge = std::size_t(2) << 20;
+constexpr std::size_t kPage = 4096;
+// From this size on, voxels get their own mapping: unmapped (returned to the system) when the
+// block is freed, so that an out-of-core cache that loads and evicts blocks keeps its resident
+// set at what it holds, instead of a heap's high-water mark.
+constexpr std::size_t kMapped = std::size_t(64) << 10;
 
-// VoxelStorage's allocation for `bytes` of voxels: padded, and rounded to its alignment.
+std::size_t round_up(std::size_t v, std::size_t to) { return (v + to - 1) / to * to; }
+
+// VoxelStorage's allocation for `bytes` of voxels: padded, rounded to pages when mapped.
 std::size_t storage_allocation(std::size_t bytes) {
     const std::size_t total = bytes + kSimdPaddingBytes;
-    const std::size_t alignment = total >= kHuge ? kHuge : 64;
-    return (total + alignment - 1) / alignment * alignment;
+    return total >= kMapped ? round_up(total, kPage) : round_up(total, 64);
 }
 }  // namespace
 
 VoxelStorage::VoxelStorage(std::size_t bytes, bool zero) : size_(bytes) {
     const std::size_t total = bytes + kSimdPaddingBytes;
-    const bool huge = total >= kHuge;
-    const std::size_t alignment = huge ? kHuge : 64;
-    const std::size_t rounded = storage_allocation(bytes);
-    data_ = static_cast<std::byte*>(std::aligned_alloc(alignment, rounded));
-    if (!data_) throw std::bad_alloc();
-    // Advise before the first touch, so the pages are huge from the start.
-    if (huge) ::madvise(data_, rounded, MADV_HUGEPAGE);
-    if (zero) {
-        std::memset(data_, 0, total);
-    } else {
-        std::memset(data_ + bytes, 0, kSimdPaddingBytes);
+    allocated_ = storage_allocation(bytes);
+    if (total < kMapped) {
+        data_ = static_cast<std::byte*>(std::aligned_alloc(64, allocated_));
+        if (!data_) throw std::bad_alloc();
+        if (zero) {
+            std::memset(data_, 0, total);
+        } else {
+            std::memset(data_ + bytes, 0, kSimdPaddingBytes);
+        }
+        return;
     }
+    // Map 2 MiB more than needed, keep a 2 MiB aligned window (fresh pages are zero, so there is
+    // nothing to clear), and advise huge pages for the whole 2 MiB chunks before the first touch:
+    // rays cross many pages, and 4 KiB pages make a large block TLB-bound. The tail stays on
+    // small pages, so the resident size is the allocation, not the next 2 MiB multiple.
+    const std::size_t span = allocated_ + kHuge;
+    void* p = ::mmap(nullptr, span, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw std::bad_alloc();
+    auto* base = static_cast<std::byte*>(p);
+    auto* aligned = reinterpret_cast<std::byte*>(round_up(reinterpret_cast<std::uintptr_t>(base), kHuge));
+    if (aligned > base) ::munmap(base, static_cast<std::size_t>(aligned - base));
+    const std::size_t tail = static_cast<std::size_t>(base + span - (aligned + allocated_));
+    if (tail > 0) ::munmap(aligned + allocated_, tail);
+    data_ = aligned;
+    mapped_ = true;
+    if (allocated_ >= kHuge) ::madvise(data_, allocated_ / kHuge * kHuge, MADV_HUGEPAGE);
 }
 
-VoxelStorage::~VoxelStorage() { std::free(data_); }
+VoxelStorage::~VoxelStorage() {
+    if (mapped_) {
+        ::munmap(data_, allocated_);
+    } else {
+        std::free(data_);
+    }
+}
 
 BlockData allocate_block(const BlockExtent& extent, ScalarType type, bool zero) {
     BlockData block;

@@ -18,10 +18,10 @@ inline constexpr std::size_t kSimdPaddingBytes = 16;
 // Cells per macro-cell edge for empty-space skipping inside a block.
 inline constexpr std::int64_t kMacroCellSize = 8;
 
-// Owned, zero-initialized voxel memory: 2 MiB aligned and advised for transparent huge pages
-// when large (rays cross many pages: 4 KiB pages make a large block TLB-bound), followed by
-// kSimdPaddingBytes of readable padding. size() excludes the padding. With zero = false only the
-// padding is zeroed (for a reader that fills every voxel at once).
+// Owned, zero-initialized voxel memory followed by kSimdPaddingBytes of readable padding. From
+// 64 KiB on it is its own mapping, 2 MiB aligned with huge pages advised for its whole 2 MiB
+// chunks, and unmapped when freed (block.cpp says why). size() excludes the padding. With
+// zero = false only the padding is zeroed (for a reader that fills every voxel at once).
 class VoxelStorage {
 public:
     explicit VoxelStorage(std::size_t bytes, bool zero = true);
@@ -35,6 +35,8 @@ public:
 private:
     std::byte* data_ = nullptr;
     std::size_t size_ = 0;
+    std::size_t allocated_ = 0;
+    bool mapped_ = false;  // its own mmap (large blocks) rather than the heap
 };
 
 struct ValueRange {

@@ -176,6 +176,43 @@ TEST_CASE("blocks stay resident between frames when they fit, and are evicted an
     for (size_t f = 0; f < frames.size(); ++f) REQUIRE(bounded.frames[f] == unbounded.frames[f]);
 }
 
+TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done", "[composite][offline]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    const std::string path = (std::filesystem::temp_directory_path() / "tessera_prefetch_test.tsb").string();
+    {
+        render::BrickedWriter writer(path, volume.desc(), bs);
+        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        writer.commit();
+    }
+    render::BrickedVolume bricked(path);
+    CountingSource counting(bricked);
+    // Two close-up views of different parts of the plume: frame 1 needs blocks frame 0 did not.
+    FrameSettings a = orbit_frame(volume.desc(), 0.3), b = orbit_frame(volume.desc(), 2.5);
+    for (FrameSettings* s : {&a, &b}) s->camera.fov_deg = 12;
+    a.camera.look_at = {32, 32, 20};
+    b.camera.look_at = {32, 32, 60};
+    render::BlockLayout layout(volume.desc(), bs);
+    std::vector<std::int32_t> owners(static_cast<size_t>(layout.num_blocks()), 0);
+    composite::InProcessHub hub(1);
+    runtime::Scheduler scheduler({2, true, 1});
+    static render::EmbreeDevice device;
+    FrameRenderer renderer(layout, owners, counting, 0, hub.endpoint(0), scheduler, device, 0);
+    FrameResult first = renderer.render_frame(0, a, &b);
+    renderer.wait_for_prefetch();
+    FrameResult second = renderer.render_frame(1, b);
+    const std::int64_t prefetched = first.stats.blocks_prefetched + second.stats.blocks_prefetched;
+    CAPTURE(first.stats.cache_misses, second.stats.cache_hits, second.stats.cache_misses, prefetched);
+    CHECK(prefetched > 0);
+    CHECK(second.stats.cache_misses == 0);  // everything frame 1 needed was read ahead
+    CHECK(counting.loads.load() == first.stats.cache_misses + prefetched);
+    // And the frames are the in-situ frames.
+    ClusterRun insitu = test::run_cluster(volume, {1, 1, bs}, std::vector<FrameSettings>{a, b});
+    CHECK(first.rgba == insitu.frames[0]);
+    CHECK(second.rgba == insitu.frames[1]);
+    std::remove(path.c_str());
+}
+
 TEST_CASE("a bound smaller than one block is an input error naming the key and both sizes", "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     test::ClusterConfig c{1, 1, {32, 32, 32}};
