@@ -111,3 +111,19 @@ foreach(_entry ${_bad_files})
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bad_files.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_work} ${_case} "${_pattern}")
   set_tests_properties(cli.bad_file_${_case} PROPERTIES TIMEOUT 60)
 endforeach()
+
+# tessera convert: the shipped offline brain config renders its converted copy; bad arguments.
+add_test(NAME cli.brain_offline_config_renders
+  COMMAND bash -c "$<TARGET_FILE:tessera> convert ${PROJECT_SOURCE_DIR}/configs/brain.toml brain.tsb && $<TARGET_FILE:tessera> render ${PROJECT_SOURCE_DIR}/configs/brain_offline.toml --set volume.path=\\\"${_work}/brain.tsb\\\" --set image.width=320 --set image.height=180 -o brain_offline.png --stats brain_offline.json && grep -q cache_misses brain_offline.json && test -s brain_offline.png")
+set_tests_properties(cli.brain_offline_config_renders PROPERTIES TIMEOUT 120 WORKING_DIRECTORY ${_work})
+tessera_cli_test(convert_bad_output 2 "out.vtk: tessera convert writes a bricked volume \\(\\*.tsb\\) or a raw copy"
+  convert ${_cfg}/tiny.toml out.vtk)
+tessera_cli_test(convert_raw_needs_dims 2 "expect.sh: the name does not say dims and type.*--dims X,Y,Z and --type"
+  convert ${_expect} data.tsb --format raw)
+tessera_cli_test(convert_dims_count 2 "--dims has 2 values. expected X,Y,Z"
+  convert ${_cfg}/short_9x9x9_uint8.raw data.tsb --dims 9,9 --type uint8)
+tessera_cli_test(convert_missing_input 2 "nope.nrrd: input volume not found" convert nope.nrrd out.tsb)
+tessera_cli_test(convert_hdf5_needs_dataset 2 "expect.sh: HDF5 input needs --dataset"
+  convert ${_expect} out.tsb --format hdf5)
+tessera_cli_test(convert_bad_block_size 2 "--block-size 0x16x16: expected at least 1 cell per axis"
+  convert ${_cfg}/tiny.toml out.tsb --block-size 0,16,16)
