@@ -52,7 +52,39 @@ if(NOT TESSERA_ONLY_RUNTIME)
   endif()
   add_subdirectory(render)
   add_subdirectory(composite)
+  # Tessera::tessera, what applications link (the in-situ API and everything under it).
+  add_library(tessera_lib INTERFACE)
+  target_link_libraries(tessera_lib INTERFACE tessera_insitu)
+  set_target_properties(tessera_lib PROPERTIES EXPORT_NAME tessera)
   add_subdirectory(cli)
+endif()
+
+# The installed library: headers under include/tessera (included as "composite/in_situ.h"), the
+# static libraries, and a CMake package: find_package(Tessera) + Tessera::tessera (docs/api.md).
+if(NOT TESSERA_ONLY_RUNTIME)
+  include(GNUInstallDirs)
+  include(CMakePackageConfigHelpers)
+  install(TARGETS tessera_lib tessera_insitu tessera_mpi tessera_composite tessera_render tessera_runtime
+                  tessera_warnings
+          EXPORT TesseraTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  foreach(_module runtime render composite)
+    install(DIRECTORY ${_module} DESTINATION include/tessera FILES_MATCHING PATTERN "*.h")
+  endforeach()
+  install(EXPORT TesseraTargets NAMESPACE Tessera:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/Tessera)
+  file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/TesseraConfig.cmake @ONLY CONTENT [[
+# Tessera's CMake package: find_package(Tessera) then target_link_libraries(app PRIVATE Tessera::tessera).
+include(CMakeFindDependencyMacro)
+find_dependency(Threads)
+find_dependency(spdlog CONFIG)
+find_dependency(MPI COMPONENTS CXX)
+find_dependency(embree 3)
+find_dependency(ZLIB)
+include("${CMAKE_CURRENT_LIST_DIR}/TesseraTargets.cmake")
+]])
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/TesseraConfigVersion.cmake
+                                   COMPATIBILITY SameMinorVersion)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/TesseraConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/TesseraConfigVersion.cmake
+          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/Tessera)
 endif()
 
 if(TESSERA_BUILD_TESTS)

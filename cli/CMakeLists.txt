@@ -15,5 +15,6 @@ target_link_libraries(tessera_image_writer PRIVATE OpenImageIO::OpenImageIO tess
 set_target_properties(tessera_image_writer PROPERTIES PREFIX "lib"
   LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR} CXX_VISIBILITY_PRESET hidden)
 add_dependencies(tessera tessera_image_writer)
+add_subdirectory(gray_scott)
 install(TARGETS tessera RUNTIME DESTINATION bin)
 install(TARGETS tessera_image_writer LIBRARY DESTINATION lib/tessera)

@@ -16,3 +16,8 @@ target_link_libraries(tessera_composite PUBLIC tessera_render tessera_runtime PR
 add_library(tessera_mpi STATIC mpi_transport.cpp)
 target_link_libraries(tessera_mpi PUBLIC tessera_composite MPI::MPI_CXX PRIVATE tessera_warnings)
 set_source_files_properties(blend.cpp blend_avx2.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+
+# The in-situ API (composite/in_situ.h) for applications: renders an application's blocks over
+# MPI. Installed with the rest of the library as Tessera::tessera (see the top-level CMakeLists).
+add_library(tessera_insitu STATIC in_situ.cpp)
+target_link_libraries(tessera_insitu PUBLIC tessera_mpi PRIVATE tessera_warnings)

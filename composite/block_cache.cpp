@@ -123,8 +123,7 @@ bool BlockCache::begin_use(std::int32_t id, int uses) {
     Entry& e = entry(id);
     e.uses += uses;
     e.last_used = ++clock_;
-    if (e.permanent) return true;
-    if (e.resident) {
+    if (e.permanent || e.resident) {
         ++stats_.hits;
         return true;
     }
@@ -132,7 +131,7 @@ bool BlockCache::begin_use(std::int32_t id, int uses) {
     return false;
 }
 
-bool BlockCache::evict_one(const std::vector<bool>* keep) {
+bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out) {
     Entry* victim = nullptr;
     for (auto& [id, e] : entries_) {
         if (e->permanent || !e->resident || e->uses > 0 || e->loading) continue;
@@ -140,11 +139,14 @@ bool BlockCache::evict_one(const std::vector<bool>* keep) {
         if (!victim || e->last_used < victim->last_used) victim = e.get();
     }
     if (!victim) return false;
+    Evicted freed;
     {
         std::lock_guard accel_lock(victim->accel_mutex);
-        victim->accel.reset();
+        freed.accel = std::move(victim->accel);
     }
+    freed.data = std::move(victim->data);
     victim->data = render::BlockData{};
+    out.push_back(std::move(freed));
     victim->resident = false;
     resident_bytes_ -= victim->bytes;
     ++stats_.evictions;
@@ -152,13 +154,14 @@ bool BlockCache::evict_one(const std::vector<bool>* keep) {
 }
 
 void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
+    std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
     std::unique_lock lock(mutex_);
     Entry& e = entry(id);
     TESSERA_CHECK(!e.permanent, "load() of in-situ block {}", id);
     if (e.resident) return;
     if (e.uses == 0) return;  // every render of it was cancelled (opacity culling)
     while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
-        if (evict_one(nullptr)) continue;
+        if (evict_one(nullptr, freed)) continue;
         if (abandon && abandon()) throw std::runtime_error(fmt::format("load of block {} abandoned", id));
         // Every resident block is still needed: wait for a render task to finish with one.
         room_cv_.wait_for(lock, std::chrono::milliseconds(20));
@@ -170,6 +173,7 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
 
 void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
     reserved_bytes_ += e.bytes;
+    stats_.peak_resident_bytes = std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
     e.loading = true;
     lock.unlock();
     render::BlockData data;
@@ -187,6 +191,7 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
     e.loading = false;
     stats_.bytes_read += static_cast<std::int64_t>(data.storage->size());
     make_resident(e, std::move(data));
+    if (e.uses == 0) room_cv_.notify_all();  // its renders were all cancelled meanwhile: evictable
 }
 
 void BlockCache::end_use(std::int32_t id) {
@@ -204,11 +209,12 @@ void BlockCache::end_frame() {
 }
 
 bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
+    std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
     std::unique_lock lock(mutex_);
     Entry& e = entry(id);
     if (e.permanent || e.resident || e.loading) return false;
     while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
-        if (!evict_one(&keep)) return false;  // no room without hurting this or the next frame
+        if (!evict_one(&keep, freed)) return false;  // no room without hurting this or the next frame
     }
     read_into(e, lock);
     ++stats_.prefetches;

@@ -99,9 +99,15 @@ private:
     struct Entry;
     Entry& entry(std::int32_t id);
     const Entry& entry(std::int32_t id) const;
-    // Evicts the least recently used evictable block (skipping keep[id] if keep is given).
-    // Caller holds mutex_. Returns false if there is none.
-    bool evict_one(const std::vector<bool>* keep);
+    // What an eviction frees: voxels and hull, destroyed by the caller after it unlocks (an
+    // munmap of megabytes must not stall every end_use of the frame).
+    struct Evicted {
+        render::BlockData data;
+        std::unique_ptr<render::BlockAccel> accel;
+    };
+    // Evicts the least recently used evictable block (skipping keep[id] if keep is given) into
+    // `out`. Caller holds mutex_. Returns false if there is none.
+    bool evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out);
     void make_resident(Entry& e, render::BlockData&& data);  // caller holds mutex_
     // Reads e's block with `lock` (on mutex_) released during the read, room already made.
     void read_into(Entry& e, std::unique_lock<std::mutex>& lock);

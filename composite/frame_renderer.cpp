@@ -92,13 +92,14 @@ bool same_transfer_function(const render::TransferFunction& a, const render::Tra
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                              std::vector<render::BlockData> local_blocks, Transport& transport,
                              runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                             int output_rank)
+                             int output_rank, int first_frame)
     : layout_(std::move(layout)),
       owners_(std::move(owners)),
       transport_(transport),
       scheduler_(scheduler),
       device_(device),
-      output_rank_(output_rank) {
+      output_rank_(output_rank),
+      finished_below_(first_frame) {
     TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
                   "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
     for (const render::BlockData& block : local_blocks) {
@@ -113,13 +114,14 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                              const render::VolumeSource& source, std::int64_t max_block_memory,
                              Transport& transport, runtime::Scheduler& scheduler,
-                             const render::EmbreeDevice& device, int output_rank)
+                             const render::EmbreeDevice& device, int output_rank, int first_frame)
     : layout_(std::move(layout)),
       owners_(std::move(owners)),
       transport_(transport),
       scheduler_(scheduler),
       device_(device),
-      output_rank_(output_rank) {
+      output_rank_(output_rank),
+      finished_below_(first_frame) {
     TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
                   "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
     std::vector<std::int32_t> mine;
@@ -455,6 +457,8 @@ void FrameRenderer::start_prefetch() {
             } catch (const std::exception& e) {
                 // The frame that needs the block reads it again and reports the error there.
                 logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
+            } catch (...) {
+                logger("composite")->debug("prefetch of block {} failed", id);
             }
         }));
     }
@@ -476,7 +480,7 @@ void FrameRenderer::stop_prefetch() {
         tasks.swap(prefetch_tasks_);
     }
     for (const runtime::TaskRef& t : tasks) scheduler_.cancel(t);
-    prefetch_group_.wait();
+    wait_for_prefetch();  // prefetch tasks catch their errors; this never throws
     prefetch_stop_ = false;
 }
 

@@ -92,7 +92,11 @@ public:
     FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                   std::vector<render::BlockData> local_blocks, Transport& transport,
                   runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                  int output_rank = 0);
+                  int output_rank = 0, int first_frame = 0);
+    // `first_frame`: the first frame number this renderer will render. A renderer made on a
+    // transport after another (one per time step) starts where the previous one stopped, so
+    // that late packets of the earlier frames are recognised and dropped.
+    //
     // Offline: this rank's blocks (owners[id] == rank) are read from `source` on demand, at most
     // `max_block_memory` bytes of them resident at a time (0: no bound). Throws InputError if
     // one block exceeds the bound. Without per-block ranges stored in the source, each block is
@@ -102,7 +106,7 @@ public:
     FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                   const render::VolumeSource& source, std::int64_t max_block_memory,
                   Transport& transport, runtime::Scheduler& scheduler,
-                  const render::EmbreeDevice& device, int output_rank = 0);
+                  const render::EmbreeDevice& device, int output_rank = 0, int first_frame = 0);
     ~FrameRenderer();
     FrameRenderer(const FrameRenderer&) = delete;
     FrameRenderer& operator=(const FrameRenderer&) = delete;

@@ -38,7 +38,9 @@ public:
     virtual void set_handler(Handler handler) = 0;
 
     // Detaches the handler: returns once no handler call is in progress; later messages are
-    // dropped. The receiver calls it before it is destroyed.
+    // kept for the next set_handler() (a new receiver on the same transport, e.g. the next time
+    // step's FrameRenderer), or freed with the transport. The receiver calls it before it is
+    // destroyed.
     virtual void clear_handler() = 0;
 
     // Sends `message` to rank `dest` (!= rank()). Non-blocking: returns once the transport owns it.

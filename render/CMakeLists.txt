@@ -30,7 +30,11 @@ find_path(TESSERA_NIFTI_INCLUDE_DIR nifti2_io.h PATH_SUFFIXES nifti REQUIRED)
 find_library(TESSERA_NIFTI2_LIBRARY nifti2 REQUIRED)
 find_library(TESSERA_ZNZ_LIBRARY znz REQUIRED)
 target_include_directories(tessera_render PRIVATE ${TESSERA_NIFTI_INCLUDE_DIR})
-target_link_libraries(tessera_render PRIVATE ${TESSERA_NIFTI2_LIBRARY} ${TESSERA_ZNZ_LIBRARY} ZLIB::ZLIB HDF5::HDF5)
+# HDF5 by its library paths, not the HDF5::HDF5 target: the installed package would otherwise need
+# find_dependency(HDF5 COMPONENTS C), which fails in an application project without C enabled.
+target_include_directories(tessera_render PRIVATE ${HDF5_C_INCLUDE_DIRS})
+target_compile_definitions(tessera_render PRIVATE ${HDF5_C_DEFINITIONS})
+target_link_libraries(tessera_render PRIVATE ${TESSERA_NIFTI2_LIBRARY} ${TESSERA_ZNZ_LIBRARY} ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 # No FMA contraction: both kernels must classify every sample bit-identically.
 set_source_files_properties(ray_kernel_avx2.cpp ray_kernel_scalar.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 # GCC 12's AVX-512 headers trip -Wmaybe-uninitialized on _mm512_undefined_*() (a known false positive).

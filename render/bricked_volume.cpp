@@ -167,10 +167,11 @@ BrickedVolume::BrickedVolume(std::string path)
                 throw InputError(fmt::format("{}: block {} holds {} bytes; its extent with ghosts needs {}",
                                              path_, id, e.bytes, expected));
             }
-            const std::int64_t end = e.offset + e.bytes + macro_bytes_of(layout_.extent(id));
-            if (e.offset < table_end || end > file_bytes) {
-                throw InputError(fmt::format("{}: truncated or corrupt: block {} at bytes [{}, {}) but the "
-                                             "file has {} bytes", path_, id, e.offset, end, file_bytes));
+            const std::int64_t tail = e.bytes + macro_bytes_of(layout_.extent(id));
+            // Compared as offset > size - tail, so that a corrupt huge offset cannot overflow.
+            if (e.offset < table_end || e.offset > file_bytes - tail) {
+                throw InputError(fmt::format("{}: truncated or corrupt: block {} at byte {} needs {} bytes but the "
+                                             "file has {} bytes", path_, id, e.offset, tail, file_bytes));
             }
             if (!(e.range.min <= e.range.max)) {
                 throw InputError(fmt::format("{}: block {} value range [{}, {}] is not ordered", path_, id,

@@ -6,7 +6,8 @@ add_library(tessera_runtime STATIC
   scheduler.cpp
   task.cpp
 )
-target_include_directories(tessera_runtime PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(tessera_runtime PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+                                                  $<INSTALL_INTERFACE:include/tessera>)
 target_link_libraries(tessera_runtime
   PUBLIC spdlog::spdlog Threads::Threads
   PRIVATE tessera_warnings

@@ -14,3 +14,11 @@ if(TESSERA_BUILD_BENCHMARKS AND NOT TESSERA_ONLY_RUNTIME)
   add_compile_definitions(TESSERA_COMMIT="${_commit}")
   add_subdirectory(bench)
 endif()
+
+if(NOT TESSERA_ONLY_RUNTIME)
+  # The installed package works from an outside project (find_package(Tessera)).
+  add_test(NAME package.outside_project_builds_and_runs
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/package/outside_project.sh ${PROJECT_BINARY_DIR}
+            ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/package_work)
+  set_tests_properties(package.outside_project_builds_and_runs PROPERTIES TIMEOUT 400 RUN_SERIAL TRUE)
+endif()

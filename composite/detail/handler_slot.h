@@ -1,7 +1,9 @@
 #pragma once
 // The receiving end shared by the transports: holds the message handler, keeps messages that
-// arrive before it is set (delivered by set()), and lets the receiver detach it (clear()) while
-// no call is in progress, after which messages are dropped. Thread-safe.
+// arrive while none is set (delivered by the next set()), and lets the receiver detach it
+// (clear()) once no call is in progress. A handler may be set again after clear(): an
+// application that makes a new FrameRenderer per time step gets the messages that arrived in
+// between. Thread-safe.
 
 #include "composite/message.h"
 
@@ -22,6 +24,7 @@ public:
         {
             std::lock_guard lock(mutex_);
             handler_ = std::move(handler);
+            accepting_ = true;
             early.swap(early_);
             ++delivering_;
         }
@@ -29,13 +32,11 @@ public:
         done_one();
     }
 
-    // Calls the handler (outside the lock), keeps the message if none is set yet, or drops it
-    // after clear().
+    // Calls the handler (outside the lock), or keeps the message while none is set.
     void deliver(Message&& message) {
         {
             std::lock_guard lock(mutex_);
-            if (cleared_) return;
-            if (!handler_) {
+            if (!accepting_) {
                 early_.push_back(std::move(message));
                 return;
             }
@@ -45,11 +46,13 @@ public:
         done_one();
     }
 
-    // Returns once no handler call is in progress; later messages are dropped.
+    // Returns once no handler call is in progress; later messages are kept for the next set()
+    // (or freed with the transport).
     void clear() {
         std::unique_lock lock(mutex_);
-        cleared_ = true;
+        accepting_ = false;
         idle_.wait(lock, [&] { return delivering_ == 0; });
+        handler_ = nullptr;  // no call in progress, and none can start
     }
 
 private:
@@ -61,9 +64,9 @@ private:
 
     std::mutex mutex_;
     std::condition_variable idle_;
-    Handler handler_;            // set once; read outside the lock only while delivering_ > 0
+    Handler handler_;            // read outside the lock only while delivering_ > 0
     std::vector<Message> early_;
-    bool cleared_ = false;
+    bool accepting_ = false;     // a handler is set and not being cleared
     int delivering_ = 0;
 };
 

@@ -99,7 +99,7 @@ set(_bad_files
   "hdf5_unsupported_type|v.h5: dataset \"/int64\": type is 8-byte integer"
   "hdf5_group|v.h5: dataset \"/\": is a group"
   "hdf5_directory|d.h5: is a directory"
-  "bricked_truncated|v.tsb: truncated or corrupt: block 17"
+  "bricked_truncated|v.tsb: truncated or corrupt: block 17 at byte"
   "bricked_foreign|v.tsb: not a Tessera bricked volume"
   "bricked_directory|d.tsb: is a directory")
 foreach(_entry ${_bad_files})
@@ -127,3 +127,9 @@ tessera_cli_test(convert_hdf5_needs_dataset 2 "expect.sh: HDF5 input needs --dat
   convert ${_expect} out.tsb --format hdf5)
 tessera_cli_test(convert_bad_block_size 2 "--block-size 0x16x16: expected at least 1 cell per axis"
   convert ${_cfg}/tiny.toml out.tsb --block-size 0,16,16)
+
+# The in-situ example: frames at np 1, 2 (2 blocks per rank), 4 within one level, render_async =
+# render, and the API's frame from memory = the CLI's frame from the same field on disk.
+add_test(NAME mpi.gray_scott_in_situ_example
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/gray_scott.sh $<TARGET_FILE:gray_scott> ${_bin} ${_work})
+set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
