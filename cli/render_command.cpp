@@ -10,7 +10,6 @@
 #include "runtime/log.h"
 
 #include <nlohmann/json.hpp>
-#include <sched.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -25,11 +24,6 @@
 namespace tessera::cli {
 namespace {
 
-int cores_of_this_rank() {
-    cpu_set_t set;
-    if (sched_getaffinity(0, sizeof(set), &set) == 0) return std::max(1, CPU_COUNT(&set));
-    return std::max(1u, std::thread::hardware_concurrency());
-}
 
 std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
     if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
@@ -118,7 +112,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
     if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
 
-    const int threads = config.threads > 0 ? config.threads : cores_of_this_rank();
+    const int threads = config.threads > 0 ? config.threads : runtime::available_cores();
     const bool offline = config.volume.offline;
     auto source = open_volume(config);
     render::BlockLayout layout(config.volume.desc, config.block_size, "decomposition.block_size");

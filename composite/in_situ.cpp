@@ -5,7 +5,6 @@
 #include "runtime/check.h"
 #include "runtime/input_error.h"
 
-#include <sched.h>
 
 #include <algorithm>
 #include <cmath>
@@ -15,11 +14,6 @@
 namespace tessera::composite {
 namespace {
 
-int cores_of_this_rank() {
-    cpu_set_t set;
-    if (sched_getaffinity(0, sizeof(set), &set) == 0) return std::max(1, CPU_COUNT(&set));
-    return std::max(1u, std::thread::hardware_concurrency());
-}
 
 bool contains(const AppBlock& b, const render::BlockExtent& e) {
     for (int a = 0; a < 3; ++a) {
@@ -41,7 +35,7 @@ InSituRenderer::InSituRenderer(long long comm_f, const render::VolumeDesc& volum
     if (options_.threads < 0) {
         throw InputError(fmt::format("InSituOptions::threads = {}; expected 0 (all cores) or more", options_.threads));
     }
-    const int threads = options_.threads > 0 ? options_.threads : cores_of_this_rank();
+    const int threads = options_.threads > 0 ? options_.threads : runtime::available_cores();
     scheduler_ = std::make_unique<runtime::Scheduler>(runtime::Scheduler::Config{threads, true, 0});
     // The window holds the largest frame seen so far; a larger image later falls back to
     // two-sided tiles for that frame (the transport checks), so size it for 1920x1080.

@@ -5,6 +5,8 @@
 
 #include "runtime/scheduler.h"
 
+#include <sched.h>
+
 #include <algorithm>
 #include <chrono>
 #include <deque>
@@ -352,6 +354,12 @@ void Scheduler::Impl::release_successors(TaskState& task) {
 }
 
 // ---- Scheduler ------------------------------------------------------------------------------
+
+int available_cores() {
+    cpu_set_t set;
+    if (sched_getaffinity(0, sizeof(set), &set) == 0) return std::max(1, CPU_COUNT(&set));
+    return std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+}
 
 Scheduler::Scheduler(Config config) : impl_(std::make_unique<Impl>(config)) {}
 

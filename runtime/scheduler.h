@@ -41,7 +41,11 @@
 namespace tessera::runtime {
 
 class Scheduler;
-struct TaskState;  // defined in runtime/detail/task_state.h
+struct TaskState;
+
+// Cores this process may run on (its CPU affinity mask; under mpirun with binding, the rank's
+// cores), at least 1: what num_workers = 0 means for callers that size a scheduler per rank.
+int available_cores();  // defined in runtime/detail/task_state.h
 
 // A handle to a task. Cheap to copy; keeps the task's bookkeeping alive (not its result: tasks
 // return nothing). Default-constructed handles are empty.

@@ -260,12 +260,30 @@ int main(int argc, char** argv) {
                 if (times) times->push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
             }
         };
-        std::vector<double> without;
-        if (o.measure_idle) run_steps(o.steps, &without);  // before Tessera exists
-
-        // Tessera's blocks: the slab's planes split into blocks_per_rank blocks of bz cells.
         const int bz = o.n / ranks / o.blocks_per_rank;
         const tessera::render::VolumeDesc desc{{o.n, o.n, o.n}, {1, 1, 1}, tessera::render::ScalarType::Float32};
+        if (o.measure_idle) {
+            // Step times without Tessera, with a renderer made and idle (its workers and MPI
+            // progress thread exist but no frame renders), and without again; after a warm-up.
+            run_steps(o.steps / 4, nullptr);
+            std::vector<double> before, idle, after;
+            run_steps(o.steps, &before);
+            {
+                InSituRenderer idle_renderer(MPI_Comm_c2f(MPI_COMM_WORLD), desc, {o.n, o.n, bz});
+                run_steps(o.steps, &idle);
+            }
+            run_steps(o.steps, &after);
+            const double a = median(before), b = median(idle), c = median(after);
+            if (rank == 0) {
+                std::printf("gray_scott: %d ranks, %d^3, %d steps each: median step %.3f ms without Tessera, "
+                            "%.3f ms with Tessera initialized and idle, %.3f ms without again: ratio %.3f\n",
+                            ranks, o.n, o.steps, a * 1e3, b * 1e3, c * 1e3, b / (0.5 * (a + c)));
+            }
+            MPI_Finalize();
+            return 0;
+        }
+
+        // Tessera's blocks: the slab's planes split into blocks_per_rank blocks of bz cells.
         InSituRenderer renderer(MPI_Comm_c2f(MPI_COMM_WORLD), desc, {o.n, o.n, bz});
         FrameSettings fs = renderer.default_settings();
         fs.transfer_function = v_transfer_function();
@@ -288,16 +306,7 @@ int main(int argc, char** argv) {
             }
             renderer.set_blocks(std::move(blocks));  // the fields swap every step: hand over again
         };
-        if (o.measure_idle) {
-            std::vector<double> with;
-            run_steps(o.steps, &with);  // Tessera initialized and idle
-            const double a = median(without), b = median(with);
-            if (rank == 0) {
-                std::printf("gray_scott: %d ranks, %d^3, %d steps each: median step %.3f ms without Tessera, "
-                            "%.3f ms with Tessera initialized and idle: ratio %.3f\n",
-                            ranks, o.n, o.steps, a * 1e3, b * 1e3, b / a);
-            }
-        } else {
+        {
             std::future<FrameResult> pending;
             int pending_frame = -1;
             auto finish = [&] {

@@ -12,3 +12,12 @@ target_link_libraries(test_composite PRIVATE tessera_composite Catch2::Catch2Wit
 target_compile_definitions(test_composite PRIVATE
   TESSERA_BRAIN_RAW="${PROJECT_SOURCE_DIR}/data/ch2better_301x370x316_uint8.raw")
 catch_discover_tests(test_composite PROPERTIES TIMEOUT 300)
+
+# The in-situ API under mpirun (its own main initializes MPI).
+add_executable(test_in_situ in_situ_test.cpp)
+target_link_libraries(test_in_situ PRIVATE tessera_insitu MPI::MPI_CXX Catch2::Catch2 tessera_warnings)
+foreach(_np 1 2 3)
+  add_test(NAME mpi.in_situ_api_np${_np}
+    COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np ${_np} $<TARGET_FILE:test_in_situ>")
+  set_tests_properties(mpi.in_situ_api_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+endforeach()
