@@ -88,6 +88,19 @@ int fault_frame_for(int rank) {
     return std::atoi(f);
 }
 
+// True if stderr is a terminal (where the progress bar goes).
+bool progress_on_terminal() { return ::isatty(STDERR_FILENO) == 1; }
+
+// "\r[#########.........] 12/36 frames, 4.1 s, ETA 8.2 s", redrawn in place; a newline after the last.
+void draw_progress(int done, int total, double elapsed) {
+    constexpr int kWidth = 30;
+    const int filled = done * kWidth / total;
+    const double eta = done > 0 ? elapsed / done * (total - done) : 0;
+    std::fprintf(stderr, "\r[%s%s] %d/%d frames, %.1f s, ETA %.1f s%s", std::string(filled, '#').c_str(),
+                 std::string(kWidth - filled, '.').c_str(), done, total, elapsed, eta, done == total ? "\n" : "");
+    std::fflush(stderr);
+}
+
 struct RankTotals {
     double load_seconds = 0;
     double wait_seconds = 0;
@@ -193,7 +206,11 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             if (!options.trace.empty()) trace.push_back(e);
         }
         if (rank == 0) {
-            log->info("frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}",
+            // On a terminal, an orbit shows a progress bar instead of a line per frame (the lines
+            // are still there at --log-level debug); logs to a file or pipe keep every line.
+            const bool bar = frames > 1 && progress_on_terminal();
+            log->log(bar ? spdlog::level::debug : spdlog::level::info,
+                     "frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}",
                       f + 1, frames, result.stats.seconds, result.stats.samples,
                       result.stats.render_tasks, result.stats.render_cancelled,
                       offline ? fmt::format("; blocks: {} hits, {} misses, {} prefetched, {} evicted, {} MiB resident",
@@ -201,6 +218,11 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
                                             result.stats.blocks_prefetched, result.stats.evictions,
                                             result.stats.resident_bytes >> 20)
                               : std::string());
+            if (bar) {
+                const double elapsed =
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+                draw_progress(f + 1, frames, elapsed);
+            }
             if (!options.output.empty() && (f == 0 || frame_path(options.output, 1) != options.output)) {
                 write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
                             config.background);
