@@ -119,6 +119,48 @@ TEST_CASE("a frame of handed-over memory equals the frame of Tessera's own block
     }
 }
 
+TEST_CASE("renderers on sub-communicators render independently and give the frame of the whole", "[composite][in_situ]") {
+    int world_rank = 0, world_size = 1;
+    MPI_Comm_rank(MPI_COMM_WORLD, &world_rank);
+    MPI_Comm_size(MPI_COMM_WORLD, &world_size);
+    // Two groups (even and odd world ranks), each rendering the whole volume on its own.
+    MPI_Comm sub;
+    MPI_Comm_split(MPI_COMM_WORLD, world_rank % 2, world_rank, &sub);
+    const std::vector<std::uint8_t> memory = whole_volume();
+    std::vector<float> sub_frame;
+    {
+        InSituRenderer r(MPI_Comm_c2f(sub), kVolume, {16, 16, 16}, {1});
+        std::vector<AppBlock> blocks;
+        for (std::int32_t id = 0; id < r.layout().num_blocks(); ++id) {
+            if (id % r.num_ranks() == r.rank()) blocks.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+        }
+        r.set_blocks(blocks);
+        FrameResult f = r.render(scene(r));
+        if (r.is_output_rank()) sub_frame = f.rgba;
+    }
+    MPI_Comm_free(&sub);
+    // The same frame on one rank of the world communicator's renderer.
+    InSituRenderer whole(0, kVolume, {16, 16, 16}, {1});
+    std::vector<AppBlock> mine;
+    for (std::int32_t id = 0; id < whole.layout().num_blocks(); ++id) {
+        if (id % whole.num_ranks() == whole.rank()) mine.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+    }
+    whole.set_blocks(mine);
+    FrameResult w = whole.render(scene(whole));
+    // World rank 0 is the output rank of both the world and the even group; world rank 1 that
+    // of the odd group: send its frame to 0 to compare.
+    if (world_size > 1) {
+        if (world_rank == 1) {
+            MPI_Send(sub_frame.data(), static_cast<int>(sub_frame.size()), MPI_FLOAT, 0, 77, MPI_COMM_WORLD);
+        } else if (world_rank == 0) {
+            std::vector<float> odd(w.rgba.size());
+            MPI_Recv(odd.data(), static_cast<int>(odd.size()), MPI_FLOAT, 1, 77, MPI_COMM_WORLD, MPI_STATUS_IGNORE);
+            CHECK(odd == w.rgba);
+        }
+    }
+    if (world_rank == 0) CHECK(sub_frame == w.rgba);
+}
+
 int main(int argc, char** argv) {
     int provided = 0;
     MPI_Init_thread(&argc, &argv, MPI_THREAD_MULTIPLE, &provided);
