@@ -480,6 +480,17 @@ void read_composite(Config& c, Reader& r, const toml::table& root) {
         }
         c.one_sided_tiles = *v == "one-sided";
     }
+    if (auto v = s.string("scheme")) {
+        if (*v == "bsp-binary-swap") {
+            s.fail("scheme", "= \"bsp-binary-swap\" is not implemented yet (issue 6); use \"task\" or "
+                             "\"bsp-direct-send\"");
+        }
+        if (*v != "task" && *v != "bsp-direct-send") {
+            s.fail("scheme", fmt::format("= \"{}\"; expected \"task\" (the task-based pipeline) or \"bsp-direct-send\" "
+                                         "(the bulk-synchronous baseline)", *v));
+        }
+        c.scheme = *v;
+    }
 }
 
 void read_optimize(Config& c, Reader& r, const toml::table& root) {
@@ -657,7 +668,7 @@ std::string to_json(const Config& c) {
                            {"distribution", composite::to_string(c.distribution)}}},
         {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha},
                     {"opacity_threshold", c.opacity_threshold}}},
-        {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}}},
+        {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}, {"scheme", c.scheme}}},
         {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd},
                       {"opacity_culling", c.opacity_culling}, {"priority", c.priority}}},
         {"runtime", {{"threads", c.threads}, {"io_threads", c.io_threads},

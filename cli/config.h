@@ -11,7 +11,7 @@
 //   [image]             width, height, background
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
 //   [render]            step (voxels), termination_alpha, opacity_threshold
-//   [composite]         tile_transfer
+//   [composite]         tile_transfer, scheme
 //   [optimize]          empty_blocks, empty_space, simd, opacity_culling, priority
 //   [runtime]           threads (0 = all cores of the rank), io_threads, max_block_memory
 
@@ -66,6 +66,7 @@ struct Config {
     double termination_alpha = 0.99;
 
     bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
+    std::string scheme = "task";  // composite.scheme = "task" | "bsp-direct-send"
 
     bool empty_blocks = true;
     bool empty_space = true;

@@ -3,6 +3,7 @@
 #include "cli/config.h"
 #include "cli/image_output.h"
 #include "cli/trace_output.h"
+#include "composite/bsp_renderer.h"
 #include "composite/frame_renderer.h"
 #include "render/procedural_volume.h"
 #include "render/raw_volume.h"
@@ -153,6 +154,13 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     RankTotals totals;
     render::EmbreeDevice device;
     std::unique_ptr<composite::FrameRenderer> renderer_ptr;
+    std::unique_ptr<composite::BspRenderer> bsp;  // composite.scheme = "bsp-direct-send"
+    const bool task_scheme = config.scheme == "task";
+    if (!task_scheme && offline) {
+        throw InputError(fmt::format("{}: composite.scheme = \"{}\" renders in-situ blocks only; set "
+                                     "volume.mode = \"in-situ\" or composite.scheme = \"task\"",
+                                     options.config, config.scheme));
+    }
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
         renderer_ptr = std::make_unique<composite::FrameRenderer>(
@@ -161,10 +169,14 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     } else {
         std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
         totals.blocks = static_cast<std::int64_t>(blocks.size());
-        renderer_ptr = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
-                                                                  transport, scheduler, device);
+        if (task_scheme) {
+            renderer_ptr = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
+                                                                      transport, scheduler, device);
+        } else {
+            bsp = std::make_unique<composite::BspRenderer>(layout, owners, std::move(blocks), transport,
+                                                           scheduler, device);
+        }
     }
-    composite::FrameRenderer& renderer = *renderer_ptr;
     totals.load_seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
 
@@ -183,7 +195,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.priority = config.priority;
     settings.opacity_threshold = static_cast<float>(config.opacity_threshold);
     const int frames = config.orbit ? config.orbit->frames : 1;
-    const int empty_blocks = renderer.num_empty_blocks(settings);
+    const int empty_blocks = bsp ? bsp->num_empty_blocks(settings) : renderer_ptr->num_empty_blocks(settings);
 
     std::vector<composite::FrameStats> stats;
     const int fault_frame = fault_frame_for(rank);
@@ -197,7 +209,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
         settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
         composite::FrameSettings next = settings;
         if (f + 1 < frames) next.camera = render::orbit_camera(config.camera, *config.orbit, f + 1);
-        composite::FrameResult result = renderer.render_frame(f, settings, f + 1 < frames ? &next : nullptr);
+        composite::FrameResult result = bsp ? bsp->render_frame(f, settings)
+                                            : renderer_ptr->render_frame(f, settings, f + 1 < frames ? &next : nullptr);
         stats.push_back(result.stats);
         // Drain the trace every frame: without --trace a long orbit then holds none of it.
         for (runtime::TraceEvent& e : scheduler.take_trace()) {

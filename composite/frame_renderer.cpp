@@ -73,21 +73,7 @@ struct FrameRenderer::FrameState {
     std::atomic<std::int64_t> loads_left{0};  // this frame's load tasks not yet finished
 };
 
-namespace {
-bool same_transfer_function(const render::TransferFunction& a, const render::TransferFunction& b) {
-    if (a.unit_distance != b.unit_distance || a.color.size() != b.color.size() ||
-        a.opacity.size() != b.opacity.size())
-        return false;
-    for (size_t i = 0; i < a.color.size(); ++i) {
-        const auto &p = a.color[i], &q = b.color[i];
-        if (p.x != q.x || p.r != q.r || p.g != q.g || p.b != q.b) return false;
-    }
-    for (size_t i = 0; i < a.opacity.size(); ++i) {
-        if (a.opacity[i].x != b.opacity[i].x || a.opacity[i].alpha != b.opacity[i].alpha) return false;
-    }
-    return true;
-}
-}  // namespace
+using render::same_transfer_function;
 
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                              std::vector<render::BlockData> local_blocks, Transport& transport,

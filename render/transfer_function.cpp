@@ -125,4 +125,18 @@ bool TransferLut::is_transparent(float lo, float hi) const {
     return opaque_prefix_[static_cast<size_t>(i1) + 1] == opaque_prefix_[static_cast<size_t>(i0)];
 }
 
+bool same_transfer_function(const TransferFunction& a, const TransferFunction& b) {
+    if (a.unit_distance != b.unit_distance || a.color.size() != b.color.size() ||
+        a.opacity.size() != b.opacity.size())
+        return false;
+    for (size_t i = 0; i < a.color.size(); ++i) {
+        const auto &p = a.color[i], &q = b.color[i];
+        if (p.x != q.x || p.r != q.r || p.g != q.g || p.b != q.b) return false;
+    }
+    for (size_t i = 0; i < a.opacity.size(); ++i) {
+        if (a.opacity[i].x != b.opacity[i].x || a.opacity[i].alpha != b.opacity[i].alpha) return false;
+    }
+    return true;
+}
+
 }  // namespace tessera::render

@@ -42,6 +42,9 @@ struct TransferFunction {
 // offending list and index (e.g. "opacity[3] = 1.4; expected a value in [0, 1]").
 void validate(const TransferFunction& tf, const std::string& source);
 
+// True if both have the same points and unit distance (what a lookup table depends on).
+bool same_transfer_function(const TransferFunction& a, const TransferFunction& b);
+
 // The transfer function sampled for one ray step: premultiplied, opacity-corrected RGBA at
 // kLutSize values evenly spaced over [domain_lo, domain_hi], looked up by nearest entry (values
 // outside the domain take the end entries, matching the TF's clamping).

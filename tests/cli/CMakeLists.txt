@@ -133,3 +133,13 @@ tessera_cli_test(convert_bad_block_size 2 "--block-size 0x16x16: expected at lea
 add_test(NAME mpi.gray_scott_in_situ_example
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/gray_scott.sh $<TARGET_FILE:gray_scott> ${_bin} ${_work})
 set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+
+# The bulk-synchronous baseline under mpirun: the same picture at every rank count, and exactly
+# the task scheme's picture (culling off in both).
+add_test(NAME mpi.bsp_direct_send_same_image
+  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_bsp 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-direct-send\\\" --set optimize.opacity_culling=false && source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 3 ${_bin} render ${_cfg}/mpi_jet.toml -o ${_work}/mpi_bsp/task_np3.png --set optimize.opacity_culling=false && idiff -fail 0 -warn 0 ${_work}/mpi_bsp/np3x1.png ${_work}/mpi_bsp/task_np3.png")
+set_tests_properties(mpi.bsp_direct_send_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
+tessera_cli_test(bsp_binary_swap_not_yet 2 "composite.scheme = \"bsp-binary-swap\" is not implemented yet"
+  render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-binary-swap\")
+tessera_cli_test(bsp_offline_refused 2 "composite.scheme = \"bsp-direct-send\" renders in-situ blocks only"
+  render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-direct-send\" --set volume.mode=\"offline\")

@@ -1,5 +1,6 @@
 add_executable(test_composite
   blend_test.cpp
+  bsp_renderer_test.cpp
   distribution_test.cpp
   frame_renderer_test.cpp
   local_cluster.cpp

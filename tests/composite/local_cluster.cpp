@@ -1,6 +1,7 @@
 #include "local_cluster.h"
 
 #include "composite/blend.h"
+#include "composite/bsp_renderer.h"
 #include "render/embree_block_accel.h"
 #include "runtime/scheduler.h"
 
@@ -34,7 +35,15 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
             try {
                 runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
                 std::unique_ptr<composite::FrameRenderer> renderer;
-                if (cluster.offline) {
+                std::unique_ptr<composite::BspRenderer> bsp;
+                if (cluster.bsp) {
+                    std::vector<render::BlockData> blocks;
+                    for (const render::BlockExtent& e : layout.extents()) {
+                        if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                    }
+                    bsp = std::make_unique<composite::BspRenderer>(layout, owners, std::move(blocks), hub.endpoint(r),
+                                                                   scheduler, device, 0);
+                } else if (cluster.offline) {
                     renderer = std::make_unique<composite::FrameRenderer>(
                         layout, owners, source, cluster.max_block_memory, hub.endpoint(r), scheduler, device, 0);
                 } else {
@@ -47,7 +56,8 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                 }
                 for (size_t f = 0; f < frames.size(); ++f) {
                     const composite::FrameSettings* next = f + 1 < frames.size() ? &frames[f + 1] : nullptr;
-                    composite::FrameResult result = renderer->render_frame(static_cast<int>(f), frames[f], next);
+                    composite::FrameResult result = bsp ? bsp->render_frame(static_cast<int>(f), frames[f])
+                                                        : renderer->render_frame(static_cast<int>(f), frames[f], next);
                     if (r == 0) run.frames[f] = result.rgba;
                     if (r == 0) run.rgba = std::move(result.rgba);
                     run.stats[static_cast<size_t>(r)] = result.stats;

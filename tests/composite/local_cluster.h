@@ -28,6 +28,8 @@ struct ClusterConfig {
     bool offline = false;
     std::int64_t max_block_memory = 0;
     int io_threads = 0;
+    // The bulk-synchronous baseline (composite/bsp_renderer.h) instead of the task scheme.
+    bool bsp = false;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

@@ -1,0 +1,249 @@
+#include "composite/bsp_renderer.h"
+
+#include "composite/blend.h"
+#include "composite/plan.h"
+#include "composite/visibility.h"
+#include "render/block_renderer.h"
+#include "runtime/check.h"
+
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <stdexcept>
+
+namespace tessera::composite {
+
+using render::PartialImage;
+using render::Rect;
+
+// What has arrived for one frame, from any rank, possibly before this rank started it.
+struct BspRenderer::Inbox {
+    std::map<std::pair<int, int>, PartialImage> images;  // (tile, position) -> image (compositors)
+    std::vector<Message> tiles;                          // finished tiles (output rank)
+    std::int64_t placed = 0;                             // TilePlaced notices (output rank)
+};
+
+PartialImage composite_plan(std::vector<PartialImage>& images) {
+    const int n = static_cast<int>(images.size());
+    TESSERA_CHECK(n > 0, "composite_plan() of no images");
+    for (int p = n - 1; p >= 0; --p) {
+        const PlanNode node = plan_node(n, p);
+        for (int s = 1; s <= node.num_receives; ++s) blend_under(images[static_cast<size_t>(p)], images[static_cast<size_t>(step_sender(p, s))]);
+    }
+    return std::move(images[0]);
+}
+
+BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                         std::vector<render::BlockData> local_blocks, Transport& transport,
+                         runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank)
+    : layout_(std::move(layout)),
+      owners_(std::move(owners)),
+      transport_(transport),
+      scheduler_(scheduler),
+      device_(device),
+      output_rank_(output_rank) {
+    std::vector<std::byte> mine;
+    for (render::BlockData& b : local_blocks) {
+        struct {
+            std::int32_t id;
+            float min, max;
+        } entry{b.extent.id, b.range.min, b.range.max};
+        const auto* p = reinterpret_cast<const std::byte*>(&entry);
+        mine.insert(mine.end(), p, p + sizeof(entry));
+        local_.emplace(b.extent.id, std::move(b));
+    }
+    ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
+    for (const std::vector<std::byte>& bytes : transport_.all_gather(mine)) {
+        for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
+            std::int32_t id;
+            std::memcpy(&id, bytes.data() + off, 4);
+            TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "bad block id {}", id);
+            std::memcpy(&ranges_[static_cast<size_t>(id)], bytes.data() + off + 4, 8);
+        }
+    }
+    transport_.set_handler([this](Message&& m) { on_message(std::move(m)); });
+}
+
+BspRenderer::~BspRenderer() { transport_.clear_handler(); }
+
+int BspRenderer::num_empty_blocks(const FrameSettings& settings) const {
+    render::TransferLut lut(settings.transfer_function, settings.step_world);
+    int empty = 0;
+    for (const render::ValueRange& r : ranges_) empty += lut.is_transparent(r.min, r.max);
+    return empty;
+}
+
+BspRenderer::Inbox& BspRenderer::inbox(int frame) {
+    auto& slot = inboxes_[frame];
+    if (!slot) slot = std::make_unique<Inbox>();
+    return *slot;
+}
+
+void BspRenderer::on_message(Message&& m) {
+    std::lock_guard lock(mutex_);
+    Inbox& box = inbox(m.frame);
+    if (m.kind == MessageKind::Composite) {
+        box.images[{m.tile, m.position}] = std::move(m.image);
+    } else if (m.kind == MessageKind::Tile) {
+        box.tiles.push_back(std::move(m));
+    } else if (m.kind == MessageKind::TilePlaced) {
+        ++box.placed;
+    }
+    cv_.notify_all();
+}
+
+FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
+    const auto start = std::chrono::steady_clock::now();
+    const int rank = transport_.rank(), ranks = transport_.num_ranks();
+    if (lut_step_ != fs.step_world || !render::same_transfer_function(lut_tf_, fs.transfer_function)) {
+        lut_ = render::TransferLut(fs.transfer_function, fs.step_world);
+        lut_tf_ = fs.transfer_function;
+        lut_step_ = fs.step_world;
+        accels_.clear();
+    }
+    const render::CameraView view(fs.camera, fs.width, fs.height);
+    const std::vector<Rect> tiles = make_tiles(fs.width, fs.height, fs.tile_width, fs.tile_height);
+    std::vector<Rect> footprints(static_cast<size_t>(layout_.num_blocks()));
+    std::vector<std::int32_t> candidates;
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+        if (fs.skip_empty_blocks && lut_.is_transparent(r.min, r.max)) continue;
+        footprints[static_cast<size_t>(id)] = view.footprint(layout_.extent(id).world);
+        candidates.push_back(id);
+    }
+    const auto orders = visibility_orders(layout_, footprints, candidates, tiles, fs.tile_width,
+                                          fs.tile_height, fs.camera.position);
+    float* pixels = nullptr;
+    bool window = false;
+    if (rank == output_rank_) {
+        pixels = transport_.open_frame_buffer(frame, fs.width, fs.height);
+        window = pixels != nullptr;
+        if (!window) {
+            frame_pixels_.assign(static_cast<size_t>(fs.width) * fs.height * 4, 0.0f);
+            pixels = frame_pixels_.data();
+        }
+    }
+    FrameResult result;
+    std::atomic<std::int64_t> samples{0}, renders{0}, steps{0};
+
+    // Phase 1: render everything this rank owns, then wait.
+    std::map<std::pair<int, int>, PartialImage> rendered;
+    std::mutex rendered_mutex;
+    {
+        runtime::TaskGroup group;
+        for (size_t t = 0; t < tiles.size(); ++t) {
+            for (size_t p = 0; p < orders[t].size(); ++p) {
+                const std::int32_t block = orders[t][p];
+                if (owners_[static_cast<size_t>(block)] != rank) continue;
+                std::unique_ptr<render::BlockAccel>& accel = accels_[block];
+                if (fs.skip_empty_space && !accel) accel = std::make_unique<render::BlockAccel>(device_, local_.at(block), lut_);
+                runtime::TaskInfo info{runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
+                scheduler_.spawn(group, info, [&, t, p, block, a = accel.get()] {
+                    render::MarchStats st;
+                    render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
+                    PartialImage image = render::march_block(local_.at(block), fs.skip_empty_space ? a : nullptr, view,
+                                                             render::intersect(footprints[static_cast<size_t>(block)], tiles[t]),
+                                                             lut_, params, st);
+                    samples += st.samples;
+                    ++renders;
+                    std::lock_guard lock(rendered_mutex);
+                    rendered[{static_cast<int>(t), static_cast<int>(p)}] = std::move(image);
+                });
+            }
+        }
+        group.wait();
+    }
+    // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
+    std::int64_t expected = 0;
+    for (size_t t = 0; t < tiles.size(); ++t) {
+        if (static_cast<int>(t) % ranks == rank) expected += static_cast<std::int64_t>(orders[t].size());
+    }
+    for (auto& [key, image] : rendered) {
+        const int dest = key.first % ranks;
+        Message m;
+        m.kind = MessageKind::Composite;
+        m.frame = frame;
+        m.tile = key.first;
+        m.position = key.second;
+        m.source_rank = rank;
+        m.image = std::move(image);
+        if (dest == rank) {
+            on_message(std::move(m));
+        } else {
+            transport_.send(dest, std::move(m));
+        }
+    }
+    auto wait_until = [&](auto&& done) {
+        std::unique_lock lock(mutex_);
+        while (!done(inbox(frame))) {
+            if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
+            cv_.wait_for(lock, std::chrono::milliseconds(50));
+        }
+    };
+    wait_until([&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
+    // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for all.
+    std::map<std::pair<int, int>, PartialImage> mine;
+    {
+        std::lock_guard lock(mutex_);
+        mine.swap(inbox(frame).images);
+    }
+    {
+        runtime::TaskGroup group;
+        for (size_t t = 0; t < tiles.size(); ++t) {
+            if (static_cast<int>(t) % ranks != rank || orders[t].empty()) continue;
+            runtime::TaskInfo info{runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+            std::vector<PartialImage> images(orders[t].size());
+            for (size_t p = 0; p < images.size(); ++p) images[p] = std::move(mine.at({static_cast<int>(t), static_cast<int>(p)}));
+            scheduler_.spawn(group, info, [&, t, images = std::move(images)]() mutable {
+                steps += static_cast<std::int64_t>(images.size()) - 1;
+                Message m;
+                m.kind = MessageKind::Tile;
+                m.frame = frame;
+                m.tile = static_cast<int>(t);
+                m.source_rank = rank;
+                m.image = composite_plan(images);
+                if (rank == output_rank_) {
+                    on_message(std::move(m));
+                } else {
+                    transport_.send(output_rank_, std::move(m));
+                }
+            });
+        }
+        group.wait();
+    }
+    if (rank == output_rank_) {
+        std::int64_t tiles_expected = 0;
+        for (const auto& order : orders) tiles_expected += !order.empty();
+        std::int64_t copied = 0;
+        wait_until([&](Inbox& box) {
+            for (Message& m : box.tiles) {
+                const PartialImage& img = m.image;
+                for (int y = img.rect.y0; y < img.rect.y1; ++y) {
+                    std::memcpy(pixels + (static_cast<size_t>(y) * fs.width + img.rect.x0) * 4, img.row(y),
+                                static_cast<size_t>(img.rect.width()) * 4 * sizeof(float));
+                }
+                ++copied;
+            }
+            box.tiles.clear();
+            return copied + box.placed >= tiles_expected;
+        });
+        const size_t floats = static_cast<size_t>(fs.width) * fs.height * 4;
+        result.rgba.assign(pixels, pixels + floats);
+        if (window) transport_.close_frame_buffer(frame);
+    }
+    {
+        std::lock_guard lock(mutex_);
+        inboxes_.erase(frame);
+    }
+    result.stats.samples = samples.load();
+    result.stats.render_tasks = renders.load();
+    result.stats.composite_steps = steps.load();
+    for (const auto& order : orders) {
+        result.stats.tiles += !order.empty();
+        result.stats.visible_pairs += static_cast<std::int64_t>(order.size());
+    }
+    result.stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+}
+
+}  // namespace tessera::composite
