@@ -481,13 +481,9 @@ void read_composite(Config& c, Reader& r, const toml::table& root) {
         c.one_sided_tiles = *v == "one-sided";
     }
     if (auto v = s.string("scheme")) {
-        if (*v == "bsp-binary-swap") {
-            s.fail("scheme", "= \"bsp-binary-swap\" is not implemented yet (issue 6); use \"task\" or "
-                             "\"bsp-direct-send\"");
-        }
-        if (*v != "task" && *v != "bsp-direct-send") {
-            s.fail("scheme", fmt::format("= \"{}\"; expected \"task\" (the task-based pipeline) or \"bsp-direct-send\" "
-                                         "(the bulk-synchronous baseline)", *v));
+        if (*v != "task" && *v != "bsp-direct-send" && *v != "bsp-binary-swap") {
+            s.fail("scheme", fmt::format("= \"{}\"; expected \"task\" (the task-based pipeline), \"bsp-direct-send\" or "
+                                         "\"bsp-binary-swap\" (the bulk-synchronous baselines)", *v));
         }
         c.scheme = *v;
     }

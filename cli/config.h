@@ -66,7 +66,7 @@ struct Config {
     double termination_alpha = 0.99;
 
     bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
-    std::string scheme = "task";  // composite.scheme = "task" | "bsp-direct-send"
+    std::string scheme = "task";  // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
 
     bool empty_blocks = true;
     bool empty_space = true;

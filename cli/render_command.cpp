@@ -173,8 +173,9 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             renderer_ptr = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
                                                                       transport, scheduler, device);
         } else {
-            bsp = std::make_unique<composite::BspRenderer>(layout, owners, std::move(blocks), transport,
-                                                           scheduler, device);
+            bsp = std::make_unique<composite::BspRenderer>(
+                layout, owners, std::move(blocks), transport, scheduler, device,
+                config.scheme == "bsp-binary-swap" ? composite::BspScheme::BinarySwap : composite::BspScheme::DirectSend);
         }
     }
     totals.load_seconds =

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cstring>
 #include <stdexcept>
+#include <tuple>
 
 namespace tessera::composite {
 
@@ -19,9 +20,80 @@ using render::Rect;
 // What has arrived for one frame, from any rank, possibly before this rank started it.
 struct BspRenderer::Inbox {
     std::map<std::pair<int, int>, PartialImage> images;  // (tile, position) -> image (compositors)
+    std::map<std::tuple<int, int, int>, std::vector<PartialImage>> pieces;  // (tile, to, round): swap
+    std::int64_t num_pieces = 0;
     std::vector<Message> tiles;                          // finished tiles (output rank)
     std::int64_t placed = 0;                             // TilePlaced notices (output rank)
 };
+
+namespace {
+
+// The pixels of `image` inside `region` (an empty rect if none).
+PartialImage crop(const PartialImage& image, const Rect& region) {
+    const Rect r = render::intersect(image.rect, region);
+    PartialImage out(r);
+    for (int y = r.y0; y < r.y1; ++y) {
+        std::memcpy(out.row(y), image.row(y) + (r.x0 - image.rect.x0) * 4, static_cast<size_t>(r.width()) * 4 * sizeof(float));
+    }
+    return out;
+}
+
+// Halves of `r` along its longer side (the second may be empty for a 1-pixel side).
+std::pair<Rect, Rect> split(const Rect& r) {
+    if (r.width() >= r.height()) {
+        const int mid = r.x0 + r.width() / 2;
+        return {{r.x0, r.y0, mid, r.y1}, {mid, r.y0, r.x1, r.y1}};
+    }
+    const int mid = r.y0 + r.height() / 2;
+    return {{r.x0, r.y0, r.x1, mid}, {r.x0, mid, r.x1, r.y1}};
+}
+
+// The subtree [g, g + m) of the plan, merged at level ceil(log2 m): returns its participants
+// (in a fixed order, so that two full subtrees of one size pair up index by index) with regions.
+std::vector<std::pair<int, Rect>> build(int g, int m, const Rect& region, SwapSchedule& out) {
+    if (m == 1) return {{g, region}};
+    const int k = plan_height(m);
+    const int half = 1 << (k - 1);
+    std::vector<std::pair<int, Rect>> left = build(g, half, region, out);
+    std::vector<std::pair<int, Rect>> right = build(g + half, m - half, region, out);
+    auto& transfers = out.transfers[static_cast<size_t>(k - 1)];
+    auto& steps = out.steps[static_cast<size_t>(k - 1)];
+    if (m == 2 * half) {  // two full subtrees: swap halves pairwise
+        std::vector<std::pair<int, Rect>> active;
+        std::vector<std::pair<int, Rect>> right_active;
+        for (size_t i = 0; i < left.size(); ++i) {
+            const auto [l, lr] = left[i];
+            const int r = right[i].first;
+            const auto [a, b] = split(lr);
+            transfers.push_back({r, l, a});
+            transfers.push_back({l, r, b});
+            steps.push_back({l, SwapSchedule::Role::Front, a});
+            steps.push_back({r, SwapSchedule::Role::Back, b});
+            active.push_back({l, a});
+            right_active.push_back({r, b});
+        }
+        active.insert(active.end(), right_active.begin(), right_active.end());
+        return active;
+    }
+    // The right subtree is smaller: it sends each left participant the pixels of its region.
+    for (const auto& [r, rr] : right) {
+        for (const auto& [l, lr] : left) transfers.push_back({r, l, render::intersect(lr, rr)});
+        steps.push_back({r, SwapSchedule::Role::Retire, Rect{}});
+    }
+    for (const auto& [l, lr] : left) steps.push_back({l, SwapSchedule::Role::Merge, lr});
+    return left;
+}
+
+}  // namespace
+
+SwapSchedule swap_schedule(int n, Rect tile) {
+    SwapSchedule s;
+    s.rounds = plan_height(n);
+    s.transfers.resize(static_cast<size_t>(s.rounds));
+    s.steps.resize(static_cast<size_t>(s.rounds));
+    if (n > 0) s.final_regions = build(0, n, tile, s);
+    return s;
+}
 
 PartialImage composite_plan(std::vector<PartialImage>& images) {
     const int n = static_cast<int>(images.size());
@@ -35,8 +107,10 @@ PartialImage composite_plan(std::vector<PartialImage>& images) {
 
 BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                          std::vector<render::BlockData> local_blocks, Transport& transport,
-                         runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank)
-    : layout_(std::move(layout)),
+                         runtime::Scheduler& scheduler, const render::EmbreeDevice& device, BspScheme scheme,
+                         int output_rank)
+    : scheme_(scheme),
+      layout_(std::move(layout)),
       owners_(std::move(owners)),
       transport_(transport),
       scheduler_(scheduler),
@@ -66,6 +140,125 @@ BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> o
 
 BspRenderer::~BspRenderer() { transport_.clear_handler(); }
 
+void BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
+                              const std::vector<std::vector<std::int32_t>>& orders,
+                              std::map<std::pair<int, int>, PartialImage>& held, std::int64_t& steps) {
+    const int rank = transport_.rank();
+    std::vector<SwapSchedule> plans;
+    int rounds = 0;
+    for (size_t t = 0; t < tiles.size(); ++t) {
+        plans.push_back(swap_schedule(static_cast<int>(orders[t].size()), tiles[t]));
+        rounds = std::max(rounds, plans.back().rounds);
+    }
+    auto owner = [&](size_t t, int position) { return owners_[static_cast<size_t>(orders[t][static_cast<size_t>(position)])]; };
+    auto send = [&](int tile, int to, int round, PartialImage&& image, int dest, MessageKind kind) {
+        Message m;
+        m.kind = kind;
+        m.frame = frame;
+        m.tile = tile;
+        m.position = to;
+        m.step = round;
+        m.source_rank = rank;
+        m.image = std::move(image);
+        if (dest == rank) {
+            on_message(std::move(m));
+        } else {
+            transport_.send(dest, std::move(m));
+        }
+    };
+    for (int k = 1; k <= rounds; ++k) {
+        // Send every piece of this round first (from the images as they were after round k-1).
+        std::int64_t expected = 0;
+        for (size_t t = 0; t < tiles.size(); ++t) {
+            if (k > plans[t].rounds) continue;
+            for (const SwapSchedule::Transfer& x : plans[t].transfers[static_cast<size_t>(k - 1)]) {
+                if (owner(t, x.to) == rank) ++expected;
+                if (owner(t, x.from) != rank) continue;
+                send(static_cast<int>(t), x.to, k, crop(held[{static_cast<int>(t), x.from}], x.region), owner(t, x.to),
+                     MessageKind::Composite);
+            }
+        }
+        std::map<std::tuple<int, int, int>, std::vector<PartialImage>> got;
+        {
+            std::unique_lock lock(mutex_);
+            // Pieces of later rounds may already be here; count only this round's.
+            auto ready = [&] {
+                std::int64_t n = 0;
+                for (const auto& [key, v] : inbox(frame).pieces) n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
+                return n >= expected;
+            };
+            while (!ready()) {
+                if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
+                cv_.wait_for(lock, std::chrono::milliseconds(50));
+            }
+            auto& pieces = inbox(frame).pieces;
+            for (auto it = pieces.begin(); it != pieces.end();) {
+                if (std::get<2>(it->first) == k) {
+                    got.emplace(it->first, std::move(it->second));
+                    it = pieces.erase(it);
+                } else {
+                    ++it;
+                }
+            }
+        }
+        // Composite: every participant of mine does its step of this round (tiles in parallel).
+        // The entries of `held` and `got` that the tasks use are made first: the tasks then only
+        // look them up (std::map nodes are stable), each its own tile's.
+        std::vector<std::pair<size_t, std::vector<SwapSchedule::Step>>> work;
+        for (size_t t = 0; t < tiles.size(); ++t) {
+            if (k > plans[t].rounds) continue;
+            std::vector<SwapSchedule::Step> mine;
+            for (const SwapSchedule::Step& st : plans[t].steps[static_cast<size_t>(k - 1)]) {
+                if (owner(t, st.participant) != rank) continue;
+                mine.push_back(st);
+                held[{static_cast<int>(t), st.participant}];
+                got[{static_cast<int>(t), st.participant, k}];
+            }
+            if (!mine.empty()) work.emplace_back(t, std::move(mine));
+        }
+        runtime::TaskGroup group;
+        for (const auto& [t, mine] : work) {
+            runtime::TaskInfo info{runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+            scheduler_.spawn(group, info, [&, t = t, k, mine = mine] {
+                for (const SwapSchedule::Step& st : mine) {
+                    PartialImage& h = held.at({static_cast<int>(t), st.participant});
+                    std::vector<PartialImage>& in = got.at({static_cast<int>(t), st.participant, k});
+                    switch (st.role) {
+                        case SwapSchedule::Role::Front: {
+                            PartialImage front = crop(h, st.keep);
+                            for (const PartialImage& back : in) blend_under(front, back);
+                            h = std::move(front);
+                            break;
+                        }
+                        case SwapSchedule::Role::Back: {
+                            TESSERA_CHECK(in.size() == 1, "binary swap: {} front pieces", in.size());
+                            PartialImage front = std::move(in[0]);
+                            blend_under(front, crop(h, st.keep));
+                            h = std::move(front);
+                            break;
+                        }
+                        case SwapSchedule::Role::Merge:
+                            for (const PartialImage& back : in) blend_under(h, back);
+                            break;
+                        case SwapSchedule::Role::Retire:
+                            h = PartialImage{};
+                            break;
+                    }
+                }
+            });
+            steps += static_cast<std::int64_t>(mine.size());
+        }
+        group.wait();
+    }
+    // The final regions to the output rank.
+    for (size_t t = 0; t < tiles.size(); ++t) {
+        for (const auto& [q, region] : plans[t].final_regions) {
+            if (owner(t, q) != rank) continue;
+            send(static_cast<int>(t), q, 0, crop(held[{static_cast<int>(t), q}], region), output_rank_, MessageKind::Tile);
+        }
+    }
+}
+
 int BspRenderer::num_empty_blocks(const FrameSettings& settings) const {
     render::TransferLut lut(settings.transfer_function, settings.step_world);
     int empty = 0;
@@ -82,7 +275,10 @@ BspRenderer::Inbox& BspRenderer::inbox(int frame) {
 void BspRenderer::on_message(Message&& m) {
     std::lock_guard lock(mutex_);
     Inbox& box = inbox(m.frame);
-    if (m.kind == MessageKind::Composite) {
+    if (m.kind == MessageKind::Composite && m.step > 0) {
+        box.pieces[{m.tile, m.position, m.step}].push_back(std::move(m.image));
+        ++box.num_pieces;
+    } else if (m.kind == MessageKind::Composite) {
         box.images[{m.tile, m.position}] = std::move(m.image);
     } else if (m.kind == MessageKind::Tile) {
         box.tiles.push_back(std::move(m));
@@ -153,6 +349,22 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         }
         group.wait();
     }
+    auto wait_until = [&](auto&& done) {
+        std::unique_lock lock(mutex_);
+        while (!done(inbox(frame))) {
+            if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
+            cv_.wait_for(lock, std::chrono::milliseconds(50));
+        }
+    };
+    std::int64_t tiles_expected = 0;  // pieces of the frame the output rank receives
+    if (scheme_ == BspScheme::BinarySwap) {
+        std::int64_t swap_steps = 0;
+        binary_swap(frame, tiles, orders, rendered, swap_steps);
+        steps += swap_steps;
+        for (size_t t = 0; t < tiles.size(); ++t) {
+            tiles_expected += static_cast<std::int64_t>(swap_schedule(static_cast<int>(orders[t].size()), tiles[t]).final_regions.size());
+        }
+    } else {
     // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
     std::int64_t expected = 0;
     for (size_t t = 0; t < tiles.size(); ++t) {
@@ -173,13 +385,6 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
             transport_.send(dest, std::move(m));
         }
     }
-    auto wait_until = [&](auto&& done) {
-        std::unique_lock lock(mutex_);
-        while (!done(inbox(frame))) {
-            if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
-            cv_.wait_for(lock, std::chrono::milliseconds(50));
-        }
-    };
     wait_until([&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
     // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for all.
     std::map<std::pair<int, int>, PartialImage> mine;
@@ -211,9 +416,9 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         }
         group.wait();
     }
+    for (const auto& order : orders) tiles_expected += !order.empty();
+    }
     if (rank == output_rank_) {
-        std::int64_t tiles_expected = 0;
-        for (const auto& order : orders) tiles_expected += !order.empty();
         std::int64_t copied = 0;
         wait_until([&](Inbox& box) {
             for (Message& m : box.tiles) {

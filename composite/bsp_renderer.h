@@ -1,15 +1,22 @@
 #pragma once
-// The bulk-synchronous baseline that the task scheme is measured against
-// (composite.scheme = "bsp-direct-send"): the same visibility, order, plan, ray marcher and
-// blend kernel as FrameRenderer, but in phases separated by waits, as classic sort-last
-// compositors run:
-//   1. render: every (tile, block) pair of this rank, all of them, then wait;
-//   2. exchange: every partial image goes to its tile's compositor (tile t: rank t mod ranks),
-//      and each compositor waits until it has all images of its tiles;
-//   3. composite: each compositor evaluates the tile's binary plan (plan.h) over the images,
-//      children before parents, steps in order, so every pixel sees the same blends in the same
-//      order as in the task scheme (bit-identical frames with opacity culling off), and sends
-//      the tile to the output rank, which waits for all tiles.
+// The bulk-synchronous baselines that the task scheme is measured against (composite.scheme):
+// the same visibility, order, plan, ray marcher and blend kernel as FrameRenderer, but in
+// phases separated by waits, as classic sort-last compositors run. Both start by rendering every
+// (tile, block) pair of this rank, then wait.
+//   bsp-direct-send: every partial image goes to its tile's compositor (tile t: rank t mod
+//      ranks); each compositor waits for all images of its tiles, evaluates the tile's binary
+//      plan (plan.h) over them, children before parents, steps in order, and sends the tile to
+//      the output rank, which waits for all tiles.
+//   bsp-binary-swap: binary swap (Ma et al. 1994) over the same binary plan, per tile, in global
+//      rounds: in round k the two sibling subtrees of size 2^(k-1) that the plan merges at level
+//      k pair their participants (positions), each pair splits its region in halves and swaps
+//      them, and each side composites its half (front = the earlier subtree). A subtree that is
+//      not a full power of two (n not a power of two) has no equal partner: its participants
+//      send the pixels of each partner region to the partner that holds it, who composites
+//      them (the non-power-of-two remedy: a direct send at that level), and retire. At the end
+//      the participants' disjoint regions go to the output rank.
+// Both keep every pixel's blends in the plan's order, so frames are bit-identical to the task
+// scheme's with opacity culling off (blend_under of a pixel only one side covers copies it).
 // No opacity culling, no cancellation, no overlap of rendering with compositing: that overlap is
 // what the comparison measures. docs/compositing.md has the design.
 //
@@ -25,12 +32,15 @@
 
 namespace tessera::composite {
 
+enum class BspScheme { DirectSend, BinarySwap };
+
 class BspRenderer {
 public:
     // In-situ blocks, as FrameRenderer's first constructor; collective (exchanges the ranges).
     BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                 std::vector<render::BlockData> local_blocks, Transport& transport,
-                runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank = 0);
+                runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                BspScheme scheme = BspScheme::DirectSend, int output_rank = 0);
     ~BspRenderer();
     BspRenderer(const BspRenderer&) = delete;
     BspRenderer& operator=(const BspRenderer&) = delete;
@@ -46,6 +56,12 @@ private:
     Inbox& inbox(int frame);  // caller holds mutex_
     void on_message(Message&& m);
 
+    // Binary swap after the render phase: rounds, then the final regions to the output rank.
+    void binary_swap(int frame, const std::vector<render::Rect>& tiles,
+                     const std::vector<std::vector<std::int32_t>>& orders,
+                     std::map<std::pair<int, int>, render::PartialImage>& rendered, std::int64_t& steps);
+
+    BspScheme scheme_;
     render::BlockLayout layout_;
     std::vector<std::int32_t> owners_;
     std::vector<render::ValueRange> ranges_;
@@ -64,6 +80,27 @@ private:
     std::condition_variable cv_;
     std::map<int, std::unique_ptr<Inbox>> inboxes_;  // guarded by mutex_; by frame
 };
+
+// Binary swap's schedule for one tile of n positions (participants) and region `tile`:
+// per round, the transfers (from, to, region) and what each participant then does; and the
+// participants left at the end with their disjoint regions. Pure; tested on its own.
+struct SwapSchedule {
+    enum class Role { Front, Back, Merge, Retire };
+    struct Transfer {
+        int from = 0, to = 0;
+        render::Rect region;
+    };
+    struct Step {
+        int participant = 0;
+        Role role = Role::Merge;
+        render::Rect keep;  // Front/Back: the half kept
+    };
+    int rounds = 0;
+    std::vector<std::vector<Transfer>> transfers;  // [round - 1]
+    std::vector<std::vector<Step>> steps;          // [round - 1]
+    std::vector<std::pair<int, render::Rect>> final_regions;
+};
+SwapSchedule swap_schedule(int n, render::Rect tile);
 
 // Evaluates the binary plan over one tile's images (index = position in the visibility order):
 // position p blends the result of p + 2^(s-1) under itself for s = 1 .. its receives, children

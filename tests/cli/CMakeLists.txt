@@ -139,7 +139,10 @@ set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_S
 add_test(NAME mpi.bsp_direct_send_same_image
   COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_bsp 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-direct-send\\\" --set optimize.opacity_culling=false && source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 3 ${_bin} render ${_cfg}/mpi_jet.toml -o ${_work}/mpi_bsp/task_np3.png --set optimize.opacity_culling=false && idiff -fail 0 -warn 0 ${_work}/mpi_bsp/np3x1.png ${_work}/mpi_bsp/task_np3.png")
 set_tests_properties(mpi.bsp_direct_send_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
-tessera_cli_test(bsp_binary_swap_not_yet 2 "composite.scheme = \"bsp-binary-swap\" is not implemented yet"
-  render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-binary-swap\")
+tessera_cli_test(bad_scheme 2 "composite.scheme = \"radix-k\". expected \"task\""
+  render ${_cfg}/tiny.toml --set composite.scheme=\"radix-k\")
+add_test(NAME mpi.bsp_binary_swap_same_image
+  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_swap 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-binary-swap\\\" --set optimize.opacity_culling=false && idiff -fail 0 -warn 0 ${_work}/mpi_swap/np3x1.png ${_work}/mpi_bsp/task_np3.png")
+set_tests_properties(mpi.bsp_binary_swap_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE DEPENDS mpi.bsp_direct_send_same_image)
 tessera_cli_test(bsp_offline_refused 2 "composite.scheme = \"bsp-direct-send\" renders in-situ blocks only"
   render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-direct-send\" --set volume.mode=\"offline\")

@@ -4,6 +4,7 @@
 #include "local_cluster.h"
 
 #include "composite/bsp_renderer.h"
+#include "composite/plan.h"
 #include "render/procedural_volume.h"
 
 #include <catch2/catch.hpp>
@@ -37,23 +38,48 @@ std::vector<FrameSettings> two_views(const render::VolumeDesc& desc, int tile) {
 
 }  // namespace
 
-TEST_CASE("the bulk-synchronous baseline renders the task scheme's frames exactly", "[composite][bsp]") {
+TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactly", "[composite][bsp]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const bool swap = GENERATE(false, true);
     const int ranks = GENERATE(1, 2, 3, 4);
     const int threads = GENERATE(1, 2);
     const std::int64_t block = GENERATE(16, 37);
     const int tile = GENERATE(24, 120);
-    CAPTURE(ranks, threads, block, tile);
+    CAPTURE(swap, ranks, threads, block, tile);
     const auto frames = two_views(volume.desc(), tile);
     test::ClusterConfig task{ranks, threads, {block, block, block}};
     test::ClusterConfig bsp = task;
     bsp.bsp = true;
+    bsp.binary_swap = swap;
     const test::ClusterRun a = test::run_cluster(volume, task, frames);
     const test::ClusterRun b = test::run_cluster(volume, bsp, frames);
     for (size_t f = 0; f < frames.size(); ++f) REQUIRE(a.frames[f] == b.frames[f]);
     std::int64_t renders = 0;
     for (const FrameStats& st : b.stats) renders += st.render_tasks;
     CHECK(renders == b.stats[0].visible_pairs);  // every visible pair rendered once, nothing culled
+}
+
+TEST_CASE("a swap schedule's final regions partition the tile and every round pairs or merges", "[composite][bsp]") {
+    const render::Rect tile{10, 20, 74, 61};
+    for (int n = 1; n <= 40; ++n) {
+        CAPTURE(n);
+        const SwapSchedule s = swap_schedule(n, tile);
+        CHECK(s.rounds == plan_height(n));
+        // Final regions: disjoint, covering the tile exactly.
+        std::vector<int> cover(static_cast<size_t>(tile.area()), 0);
+        for (const auto& [q, r] : s.final_regions) {
+            REQUIRE(q >= 0);
+            REQUIRE(q < n);
+            for (int y = r.y0; y < r.y1; ++y)
+                for (int x = r.x0; x < r.x1; ++x) ++cover[static_cast<size_t>((y - tile.y0) * tile.width() + (x - tile.x0))];
+        }
+        for (int c : cover) REQUIRE(c == 1);
+        // A power of two keeps every participant; otherwise the largest power below n does.
+        int expect = 1;
+        while (expect * 2 <= n) expect *= 2;
+        if ((n & (n - 1)) == 0) CHECK(static_cast<int>(s.final_regions.size()) == n);
+        CHECK(static_cast<int>(s.final_regions.size()) >= expect);
+    }
 }
 
 TEST_CASE("composite_plan blends each position's subtree in plan order", "[composite][bsp]") {

@@ -41,8 +41,9 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                     for (const render::BlockExtent& e : layout.extents()) {
                         if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
                     }
-                    bsp = std::make_unique<composite::BspRenderer>(layout, owners, std::move(blocks), hub.endpoint(r),
-                                                                   scheduler, device, 0);
+                    bsp = std::make_unique<composite::BspRenderer>(
+                        layout, owners, std::move(blocks), hub.endpoint(r), scheduler, device,
+                        cluster.binary_swap ? composite::BspScheme::BinarySwap : composite::BspScheme::DirectSend, 0);
                 } else if (cluster.offline) {
                     renderer = std::make_unique<composite::FrameRenderer>(
                         layout, owners, source, cluster.max_block_memory, hub.endpoint(r), scheduler, device, 0);

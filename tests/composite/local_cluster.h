@@ -30,6 +30,7 @@ struct ClusterConfig {
     int io_threads = 0;
     // The bulk-synchronous baseline (composite/bsp_renderer.h) instead of the task scheme.
     bool bsp = false;
+    bool binary_swap = false;  // with bsp: binary swap instead of direct send
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.
