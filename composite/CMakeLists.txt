@@ -5,6 +5,7 @@ add_library(tessera_composite STATIC
   bsp_renderer.cpp
   distribution.cpp
   frame_renderer.cpp
+  frame_renderer_setup.cpp
   in_process_transport.cpp
   message.cpp
   opacity_culling.cpp

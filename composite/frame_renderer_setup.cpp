@@ -1,0 +1,178 @@
+// FrameRenderer's set-up and its blocks (composite/frame_renderer.h): the in-situ and offline
+// constructors, the exchange of value ranges, the transfer-function lookup table, and the
+// offline prefetch for the next frame. The frame's task graph is in frame_renderer.cpp.
+
+#include "composite/frame_renderer.h"
+
+#include "composite/visibility.h"
+#include "runtime/check.h"
+#include "runtime/input_error.h"
+#include "runtime/log.h"
+
+#include <algorithm>
+#include <cstring>
+
+namespace tessera::composite {
+
+using render::same_transfer_function;
+using runtime::TaskInfo;
+using runtime::TaskKind;
+
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             std::vector<render::BlockData> local_blocks, Transport& transport,
+                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                             int output_rank, int first_frame)
+    : layout_(std::move(layout)),
+      owners_(std::move(owners)),
+      transport_(transport),
+      scheduler_(scheduler),
+      device_(device),
+      output_rank_(output_rank),
+      finished_below_(first_frame) {
+    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
+                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    for (const render::BlockData& block : local_blocks) {
+        TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
+                      "block {} handed to rank {} but owned by {}", block.extent.id,
+                      transport_.rank(), owners_[static_cast<size_t>(block.extent.id)]);
+    }
+    cache_ = std::make_unique<BlockCache>(std::move(local_blocks));
+    exchange_ranges();
+}
+
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             const render::VolumeSource& source, std::int64_t max_block_memory,
+                             Transport& transport, runtime::Scheduler& scheduler,
+                             const render::EmbreeDevice& device, int output_rank, int first_frame)
+    : layout_(std::move(layout)),
+      owners_(std::move(owners)),
+      transport_(transport),
+      scheduler_(scheduler),
+      device_(device),
+      output_rank_(output_rank),
+      finished_below_(first_frame) {
+    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
+                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    std::vector<std::int32_t> mine;
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        if (owners_[static_cast<size_t>(id)] == transport_.rank()) mine.push_back(id);
+    }
+    if (max_block_memory > 0 && scheduler_.num_io_workers() == 0) {
+        // A load waiting for room would hold a render worker, and with every worker waiting no
+        // render could finish to make room.
+        throw InputError(fmt::format("runtime.max_block_memory = {} bytes needs runtime.io_threads >= 1: loads "
+                                     "that wait for memory must not occupy the render threads",
+                                     max_block_memory));
+    }
+    cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
+    exchange_ranges();
+}
+
+void FrameRenderer::exchange_ranges() {
+    // (id, min, max) triples of the local blocks, gathered by every rank.
+    std::vector<std::byte> mine;
+    for (const auto& [id, range] : cache_->ranges(scheduler_)) {
+        struct {
+            std::int32_t id;
+            float min, max;
+        } entry{id, range.min, range.max};
+        const auto* p = reinterpret_cast<const std::byte*>(&entry);
+        mine.insert(mine.end(), p, p + sizeof(entry));
+    }
+    ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
+    std::vector<int> seen(static_cast<size_t>(layout_.num_blocks()), 0);
+    for (const std::vector<std::byte>& bytes : transport_.all_gather(mine)) {
+        for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
+            std::int32_t id;
+            float range[2];
+            std::memcpy(&id, bytes.data() + off, 4);
+            std::memcpy(range, bytes.data() + off + 4, 8);
+            TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "bad block id {}", id);
+            ranges_[static_cast<size_t>(id)] = {range[0], range[1]};
+            ++seen[static_cast<size_t>(id)];
+        }
+    }
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id,
+                      seen[static_cast<size_t>(id)]);
+    }
+    transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
+}
+
+FrameRenderer::~FrameRenderer() {
+    stop_prefetch();
+    transport_.clear_handler();
+}
+
+int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
+    render::TransferLut lut(settings.transfer_function, settings.step_world);
+    int empty = 0;
+    for (const render::ValueRange& r : ranges_) empty += lut.is_transparent(r.min, r.max);
+    return empty;
+}
+
+void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
+    if (lut_step_ == settings.step_world && same_transfer_function(lut_tf_, settings.transfer_function)) return;
+    lut_ = render::TransferLut(settings.transfer_function, settings.step_world);
+    lut_tf_ = settings.transfer_function;
+    lut_step_ = settings.step_world;
+    cache_->reset_accels();  // rebuilt on first use with the new classification
+}
+
+void FrameRenderer::start_prefetch() {
+    if (!cache_->offline() || !next_settings_ || prefetch_stop_.load()) return;
+    const FrameSettings& next = *next_settings_;
+    // The next frame's blocks: local, visible, not empty (under the next transfer function if it
+    // is the current one; otherwise every block counts, which at worst reads a few extra).
+    const bool same_tf = lut_step_ == next.step_world && same_transfer_function(lut_tf_, next.transfer_function);
+    const render::CameraView view(next.camera, next.width, next.height);
+    const render::Index3 camera = camera_block(layout_, next.camera.position);
+    std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (distance, block)
+    std::vector<bool> keep(static_cast<size_t>(layout_.num_blocks()), false);
+    for (std::int32_t id : cache_->ids()) {
+        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+        if (next.skip_empty_blocks && same_tf && lut_.is_transparent(r.min, r.max)) continue;
+        if (view.footprint(layout_.extent(id).world).empty()) continue;
+        keep[static_cast<size_t>(id)] = true;
+        if (!cache_->is_resident(id)) wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
+    }
+    std::stable_sort(wanted.begin(), wanted.end());
+    auto shared_keep = std::make_shared<const std::vector<bool>>(std::move(keep));
+    std::lock_guard lock(prefetch_mutex_);
+    for (const auto& [distance, id] : wanted) {
+        TaskInfo info{TaskKind::Prefetch, -1, -1, id, distance, true};
+        prefetch_tasks_.push_back(scheduler_.spawn(prefetch_group_, info, [this, id = id, shared_keep] {
+            if (prefetch_stop_.load()) return;
+            try {
+                cache_->prefetch(id, *shared_keep);
+            } catch (const std::exception& e) {
+                // The frame that needs the block reads it again and reports the error there.
+                logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
+            } catch (...) {
+                logger("composite")->debug("prefetch of block {} failed", id);
+            }
+        }));
+    }
+}
+
+void FrameRenderer::wait_for_prefetch() {
+    try {
+        prefetch_group_.wait();
+    } catch (...) {
+        // Prefetch tasks catch their own errors; nothing else can fail here.
+    }
+}
+
+void FrameRenderer::stop_prefetch() {
+    prefetch_stop_ = true;
+    std::vector<runtime::TaskRef> tasks;
+    {
+        std::lock_guard lock(prefetch_mutex_);
+        tasks.swap(prefetch_tasks_);
+    }
+    for (const runtime::TaskRef& t : tasks) scheduler_.cancel(t);
+    wait_for_prefetch();  // prefetch tasks catch their errors; this never throws
+    prefetch_stop_ = false;
+}
+
+}  // namespace tessera::composite
