@@ -9,12 +9,7 @@
 #include "runtime/log.h"
 #include "runtime/scheduler.h"
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <atomic>
-#include <cerrno>
-#include <cstring>
 #include <chrono>
 #include <filesystem>
 #include <memory>
@@ -107,59 +102,6 @@ Input open_input(const ConvertOptions& o) {
     return in;
 }
 
-// A raw copy (x fastest, little-endian, no header): every block's rows written where they lie
-// (ghost rows twice, with equal values), to a temporary name renamed into place at the end.
-class RawWriter {
-public:
-    RawWriter(std::string path, const render::VolumeDesc& desc)
-        : path_(std::move(path)), temp_(fmt::format("{}.tmp.{}", path_, ::getpid())), desc_(desc) {
-        fd_ = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-        if (fd_ < 0) throw InputError(fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
-        if (::ftruncate(fd_, static_cast<off_t>(desc.size_bytes())) != 0) {
-            throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_, desc.size_bytes(),
-                                         std::strerror(errno)));
-        }
-    }
-    ~RawWriter() {
-        if (fd_ >= 0) ::close(fd_);
-        if (!committed_) ::unlink(temp_.c_str());
-    }
-    void write_block(const render::BlockData& b) {
-        const auto vb = static_cast<std::int64_t>(render::scalar_size(desc_.type));
-        const render::Index3 d = b.extent.voxel_dims();
-        const std::int64_t row = d[0] * vb;
-        for (std::int64_t k = 0; k < d[2]; ++k) {
-            for (std::int64_t j = 0; j < d[1]; ++j) {
-                const std::int64_t voxel = b.extent.voxel_lo[0] +
-                    desc_.dims[0] * (b.extent.voxel_lo[1] + j + desc_.dims[1] * (b.extent.voxel_lo[2] + k));
-                const std::byte* src = b.data + (j + d[1] * k) * row;
-                for (std::int64_t done = 0; done < row;) {
-                    const ssize_t n = ::pwrite(fd_, src + done, static_cast<size_t>(row - done),
-                                               static_cast<off_t>(voxel * vb + done));
-                    if (n < 0 && errno == EINTR) continue;
-                    if (n <= 0) throw InputError(fmt::format("{}: write failed: {}", temp_, std::strerror(errno)));
-                    done += n;
-                }
-            }
-        }
-    }
-    void commit() {
-        if (::fsync(fd_) != 0) throw InputError(fmt::format("{}: fsync failed: {}", temp_, std::strerror(errno)));
-        ::close(fd_);
-        fd_ = -1;
-        if (std::rename(temp_.c_str(), path_.c_str()) != 0) {
-            throw InputError(fmt::format("{}: cannot rename {} into place: {}", path_, temp_, std::strerror(errno)));
-        }
-        committed_ = true;
-    }
-
-private:
-    std::string path_, temp_;
-    render::VolumeDesc desc_;
-    int fd_ = -1;
-    bool committed_ = false;
-};
-
 }  // namespace
 
 void run_convert(const ConvertOptions& o, int num_ranks) {
@@ -189,9 +131,9 @@ void run_convert(const ConvertOptions& o, int num_ranks) {
     }
     const auto start = std::chrono::steady_clock::now();
     std::unique_ptr<render::BrickedWriter> bricked;
-    std::unique_ptr<RawWriter> raw_writer;
+    std::unique_ptr<render::RawWriter> raw_writer;
     if (raw) {
-        raw_writer = std::make_unique<RawWriter>(o.output, in.source->desc());
+        raw_writer = std::make_unique<render::RawWriter>(o.output, in.source->desc());
     } else {
         bricked = std::make_unique<render::BrickedWriter>(o.output, in.source->desc(), in.block_size);
     }

@@ -2,6 +2,7 @@ add_library(tessera_composite STATIC
   blend.cpp
   blend_avx2.cpp
   block_cache.cpp
+  block_ranges.cpp
   bsp_renderer.cpp
   distribution.cpp
   frame_renderer.cpp

@@ -1,6 +1,7 @@
 #include "composite/bsp_renderer.h"
 
 #include "composite/blend.h"
+#include "composite/block_ranges.h"
 #include "composite/plan.h"
 #include "composite/visibility.h"
 #include "render/block_renderer.h"
@@ -116,31 +117,18 @@ BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> o
       scheduler_(scheduler),
       device_(device),
       output_rank_(output_rank) {
-    std::vector<std::byte> mine;
+    std::map<std::int32_t, render::ValueRange> mine;
     for (render::BlockData& b : local_blocks) {
-        struct {
-            std::int32_t id;
-            float min, max;
-        } entry{b.extent.id, b.range.min, b.range.max};
-        const auto* p = reinterpret_cast<const std::byte*>(&entry);
-        mine.insert(mine.end(), p, p + sizeof(entry));
+        mine[b.extent.id] = b.range;
         local_.emplace(b.extent.id, std::move(b));
     }
-    ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
-    for (const std::vector<std::byte>& bytes : transport_.all_gather(mine)) {
-        for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
-            std::int32_t id;
-            std::memcpy(&id, bytes.data() + off, 4);
-            TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "bad block id {}", id);
-            std::memcpy(&ranges_[static_cast<size_t>(id)], bytes.data() + off + 4, 8);
-        }
-    }
+    ranges_ = exchange_block_ranges(transport_, mine, layout_.num_blocks());
     transport_.set_handler([this](Message&& m) { on_message(std::move(m)); });
 }
 
 BspRenderer::~BspRenderer() { transport_.clear_handler(); }
 
-void BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
+std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
                               const std::vector<std::vector<std::int32_t>>& orders,
                               std::map<std::pair<int, int>, PartialImage>& held, std::int64_t& steps) {
     const int rank = transport_.rank();
@@ -179,18 +167,14 @@ void BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
             }
         }
         std::map<std::tuple<int, int, int>, std::vector<PartialImage>> got;
+        // Pieces of later rounds may already be here; count only this round's.
+        wait_for(frame, [&](Inbox& box) {
+            std::int64_t n = 0;
+            for (const auto& [key, v] : box.pieces) n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
+            return n >= expected;
+        });
         {
-            std::unique_lock lock(mutex_);
-            // Pieces of later rounds may already be here; count only this round's.
-            auto ready = [&] {
-                std::int64_t n = 0;
-                for (const auto& [key, v] : inbox(frame).pieces) n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
-                return n >= expected;
-            };
-            while (!ready()) {
-                if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
-                cv_.wait_for(lock, std::chrono::milliseconds(50));
-            }
+            std::lock_guard lock(mutex_);
             auto& pieces = inbox(frame).pieces;
             for (auto it = pieces.begin(); it != pieces.end();) {
                 if (std::get<2>(it->first) == k) {
@@ -251,19 +235,27 @@ void BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         group.wait();
     }
     // The final regions to the output rank.
+    std::int64_t pieces = 0;
     for (size_t t = 0; t < tiles.size(); ++t) {
+        pieces += static_cast<std::int64_t>(plans[t].final_regions.size());
         for (const auto& [q, region] : plans[t].final_regions) {
             if (owner(t, q) != rank) continue;
             send(static_cast<int>(t), q, 0, crop(held[{static_cast<int>(t), q}], region), output_rank_, MessageKind::Tile);
         }
     }
+    return pieces;
 }
 
 int BspRenderer::num_empty_blocks(const FrameSettings& settings) const {
-    render::TransferLut lut(settings.transfer_function, settings.step_world);
-    int empty = 0;
-    for (const render::ValueRange& r : ranges_) empty += lut.is_transparent(r.min, r.max);
-    return empty;
+    return count_empty_blocks(ranges_, settings.transfer_function, settings.step_world);
+}
+
+void BspRenderer::wait_for(int frame, const std::function<bool(Inbox&)>& done) {
+    std::unique_lock lock(mutex_);
+    while (!done(inbox(frame))) {
+        if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
+        cv_.wait_for(lock, std::chrono::milliseconds(50));
+    }
 }
 
 BspRenderer::Inbox& BspRenderer::inbox(int frame) {
@@ -349,21 +341,11 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         }
         group.wait();
     }
-    auto wait_until = [&](auto&& done) {
-        std::unique_lock lock(mutex_);
-        while (!done(inbox(frame))) {
-            if (transport_.job_failed()) throw std::runtime_error("the job failed on another rank");
-            cv_.wait_for(lock, std::chrono::milliseconds(50));
-        }
-    };
     std::int64_t tiles_expected = 0;  // pieces of the frame the output rank receives
     if (scheme_ == BspScheme::BinarySwap) {
         std::int64_t swap_steps = 0;
-        binary_swap(frame, tiles, orders, rendered, swap_steps);
+        tiles_expected = binary_swap(frame, tiles, orders, rendered, swap_steps);
         steps += swap_steps;
-        for (size_t t = 0; t < tiles.size(); ++t) {
-            tiles_expected += static_cast<std::int64_t>(swap_schedule(static_cast<int>(orders[t].size()), tiles[t]).final_regions.size());
-        }
     } else {
     // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
     std::int64_t expected = 0;
@@ -385,7 +367,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
             transport_.send(dest, std::move(m));
         }
     }
-    wait_until([&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
+    wait_for(frame, [&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
     // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for all.
     std::map<std::pair<int, int>, PartialImage> mine;
     {
@@ -420,7 +402,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
     }
     if (rank == output_rank_) {
         std::int64_t copied = 0;
-        wait_until([&](Inbox& box) {
+        wait_for(frame, [&](Inbox& box) {
             for (Message& m : box.tiles) {
                 const PartialImage& img = m.image;
                 for (int y = img.rect.y0; y < img.rect.y1; ++y) {

@@ -25,6 +25,7 @@
 #include "composite/frame_renderer.h"
 
 #include <condition_variable>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -56,8 +57,12 @@ private:
     Inbox& inbox(int frame);  // caller holds mutex_
     void on_message(Message&& m);
 
+    // Blocks until `done(inbox of frame)` holds (checked under mutex_ at every message), or
+    // throws when another rank failed the job.
+    void wait_for(int frame, const std::function<bool(Inbox&)>& done);
     // Binary swap after the render phase: rounds, then the final regions to the output rank.
-    void binary_swap(int frame, const std::vector<render::Rect>& tiles,
+    // Returns the number of final pieces the output rank receives for the frame.
+    std::int64_t binary_swap(int frame, const std::vector<render::Rect>& tiles,
                      const std::vector<std::vector<std::int32_t>>& orders,
                      std::map<std::pair<int, int>, render::PartialImage>& rendered, std::int64_t& steps);
 

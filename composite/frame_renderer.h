@@ -132,6 +132,11 @@ private:
     struct FrameState;
     struct Node;
 
+    // What both public constructors share: members and the owners check.
+    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners, Transport& transport,
+                  runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank,
+                  int first_frame);
+
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
     void plan_frame(FrameState& state);

@@ -4,13 +4,14 @@
 
 #include "composite/frame_renderer.h"
 
+#include "composite/block_ranges.h"
+
 #include "composite/visibility.h"
 #include "runtime/check.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
 #include <algorithm>
-#include <cstring>
 
 namespace tessera::composite {
 
@@ -18,10 +19,9 @@ using render::same_transfer_function;
 using runtime::TaskInfo;
 using runtime::TaskKind;
 
-FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
-                             std::vector<render::BlockData> local_blocks, Transport& transport,
-                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                             int output_rank, int first_frame)
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners, Transport& transport,
+                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank,
+                             int first_frame)
     : layout_(std::move(layout)),
       owners_(std::move(owners)),
       transport_(transport),
@@ -31,6 +31,13 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
       finished_below_(first_frame) {
     TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
                   "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+}
+
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             std::vector<render::BlockData> local_blocks, Transport& transport,
+                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                             int output_rank, int first_frame)
+    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank, first_frame) {
     for (const render::BlockData& block : local_blocks) {
         TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
                       "block {} handed to rank {} but owned by {}", block.extent.id,
@@ -44,15 +51,7 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
                              const render::VolumeSource& source, std::int64_t max_block_memory,
                              Transport& transport, runtime::Scheduler& scheduler,
                              const render::EmbreeDevice& device, int output_rank, int first_frame)
-    : layout_(std::move(layout)),
-      owners_(std::move(owners)),
-      transport_(transport),
-      scheduler_(scheduler),
-      device_(device),
-      output_rank_(output_rank),
-      finished_below_(first_frame) {
-    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
-                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank, first_frame) {
     std::vector<std::int32_t> mine;
     for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
         if (owners_[static_cast<size_t>(id)] == transport_.rank()) mine.push_back(id);
@@ -69,33 +68,7 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
 }
 
 void FrameRenderer::exchange_ranges() {
-    // (id, min, max) triples of the local blocks, gathered by every rank.
-    std::vector<std::byte> mine;
-    for (const auto& [id, range] : cache_->ranges(scheduler_)) {
-        struct {
-            std::int32_t id;
-            float min, max;
-        } entry{id, range.min, range.max};
-        const auto* p = reinterpret_cast<const std::byte*>(&entry);
-        mine.insert(mine.end(), p, p + sizeof(entry));
-    }
-    ranges_.assign(static_cast<size_t>(layout_.num_blocks()), render::ValueRange{0, 0});
-    std::vector<int> seen(static_cast<size_t>(layout_.num_blocks()), 0);
-    for (const std::vector<std::byte>& bytes : transport_.all_gather(mine)) {
-        for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
-            std::int32_t id;
-            float range[2];
-            std::memcpy(&id, bytes.data() + off, 4);
-            std::memcpy(range, bytes.data() + off + 4, 8);
-            TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "bad block id {}", id);
-            ranges_[static_cast<size_t>(id)] = {range[0], range[1]};
-            ++seen[static_cast<size_t>(id)];
-        }
-    }
-    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
-        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id,
-                      seen[static_cast<size_t>(id)]);
-    }
+    ranges_ = exchange_block_ranges(transport_, cache_->ranges(scheduler_), layout_.num_blocks());
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
 }
 
@@ -105,10 +78,7 @@ FrameRenderer::~FrameRenderer() {
 }
 
 int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
-    render::TransferLut lut(settings.transfer_function, settings.step_world);
-    int empty = 0;
-    for (const render::ValueRange& r : ranges_) empty += lut.is_transparent(r.min, r.max);
-    return empty;
+    return count_empty_blocks(ranges_, settings.transfer_function, settings.step_world);
 }
 
 void FrameRenderer::prepare_blocks(const FrameSettings& settings) {

@@ -1,5 +1,6 @@
 #include "render/bricked_volume.h"
 
+#include "render/detail/voxel_file.h"
 #include "runtime/check.h"
 #include "runtime/input_error.h"
 
@@ -138,7 +139,7 @@ BrickedVolume::BrickedVolume(std::string path)
                                          path_, file_bytes, kHeaderBytes));
         }
         std::vector<std::byte> head(static_cast<size_t>(kHeaderBytes));
-        read_exact(head.data(), kHeaderBytes, 0, -1);
+        detail::read_exact(fd_, head.data(), kHeaderBytes, 0, path_);
         const Header h = parse_header(path_, head);
         desc_ = h.desc;
         layout_ = BlockLayout(desc_, h.block_size, path_ + " block size");
@@ -154,7 +155,7 @@ BrickedVolume::BrickedVolume(std::string path)
                                          path_, file_bytes, table_end));
         }
         std::vector<std::byte> table(static_cast<size_t>(kEntryBytes * h.num_blocks));
-        read_exact(table.data(), static_cast<std::int64_t>(table.size()), kHeaderBytes, -1);
+        detail::read_exact(fd_, table.data(), static_cast<std::int64_t>(table.size()), kHeaderBytes, path_);
         entries_.resize(static_cast<size_t>(h.num_blocks));
         for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
             Entry& e = entries_[static_cast<size_t>(id)];
@@ -186,23 +187,6 @@ BrickedVolume::BrickedVolume(std::string path)
 
 BrickedVolume::~BrickedVolume() {
     if (fd_ >= 0) ::close(fd_);
-}
-
-void BrickedVolume::read_exact(std::byte* dst, std::int64_t size, std::int64_t offset,
-                               std::int32_t block) const {
-    std::int64_t done = 0;
-    while (done < size) {
-        const ssize_t n = ::pread(fd_, dst + done, static_cast<size_t>(size - done),
-                                  static_cast<off_t>(offset + done));
-        if (n < 0 && errno == EINTR) continue;
-        if (n <= 0) {
-            throw InputError(fmt::format("{}: short read at byte {}{}: {}; the file is truncated or changed "
-                                         "while reading", path_, offset + done,
-                                         block >= 0 ? fmt::format(" (block {})", block) : "",
-                                         n < 0 ? std::strerror(errno) : "end of file"));
-        }
-        done += n;
-    }
 }
 
 bool BrickedVolume::is_stored_block(const BlockExtent& e) const {
@@ -278,7 +262,7 @@ BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
                 if (empty) continue;
                 const Entry& e = entries_[static_cast<size_t>(s.id)];
                 buffer.resize(static_cast<size_t>(e.bytes));
-                read_exact(buffer.data(), e.bytes, e.offset, s.id);
+                detail::read_exact(fd_, buffer.data(), e.bytes, e.offset, fmt::format("{} (block {})", path_, s.id));
                 const Index3 sd = s.voxel_dims();
                 const std::int64_t row = (hi[0] - lo[0]) * vb;
                 for (std::int64_t z = lo[2]; z < hi[2]; ++z) {
@@ -322,21 +306,6 @@ BrickedWriter::~BrickedWriter() {
     if (!committed_) ::unlink(temp_path_.c_str());
 }
 
-void BrickedWriter::write_exact(const void* src, std::int64_t size, std::int64_t offset) {
-    std::int64_t done = 0;
-    const auto* p = static_cast<const std::byte*>(src);
-    while (done < size) {
-        const ssize_t n = ::pwrite(fd_, p + done, static_cast<size_t>(size - done),
-                                   static_cast<off_t>(offset + done));
-        if (n < 0 && errno == EINTR) continue;
-        if (n <= 0) {
-            throw InputError(fmt::format("{}: write failed at byte {}: {}", temp_path_, offset + done,
-                                         n < 0 ? std::strerror(errno) : "no progress"));
-        }
-        done += n;
-    }
-}
-
 void BrickedWriter::write_block(const BlockData& block) {
     const std::int32_t id = block.extent.id;
     TESSERA_CHECK(id >= 0 && id < layout_.num_blocks(), "block id {} outside the layout", id);
@@ -346,8 +315,9 @@ void BrickedWriter::write_block(const BlockData& block) {
     TESSERA_CHECK(block.type == desc_.type, "block {} type differs from the volume's", id);
     TESSERA_CHECK(block.macro_grid == macro_grid_of(e), "block {} has no macro ranges computed", id);
     const std::int64_t voxel_bytes = voxel_bytes_of(e, desc_.type);
-    write_exact(block.data, voxel_bytes, offsets_[static_cast<size_t>(id)]);
-    write_exact(block.macro_ranges.data(), macro_bytes_of(e), offsets_[static_cast<size_t>(id)] + voxel_bytes);
+    detail::write_exact(fd_, block.data, voxel_bytes, offsets_[static_cast<size_t>(id)], temp_path_);
+    detail::write_exact(fd_, block.macro_ranges.data(), macro_bytes_of(e), offsets_[static_cast<size_t>(id)] + voxel_bytes,
+                        temp_path_);
     std::lock_guard lock(mutex_);
     ranges_[static_cast<size_t>(id)] = block.range;
     written_[static_cast<size_t>(id)] = true;
@@ -377,7 +347,7 @@ void BrickedWriter::commit() {
             put<float>(head, at + 20, ranges_[static_cast<size_t>(id)].max);
         }
     }
-    write_exact(head.data(), static_cast<std::int64_t>(head.size()), 0);
+    detail::write_exact(fd_, head.data(), static_cast<std::int64_t>(head.size()), 0, temp_path_);
     // The last block may end before its aligned end: the file is as long as its data.
     if (::fsync(fd_) != 0) {
         throw InputError(fmt::format("{}: fsync failed: {}", temp_path_, std::strerror(errno)));

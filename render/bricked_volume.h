@@ -60,7 +60,6 @@ private:
         ValueRange range;
     };
     bool is_stored_block(const BlockExtent& extent) const;
-    void read_exact(std::byte* dst, std::int64_t size, std::int64_t offset, std::int32_t block) const;
 
     std::string path_;
     VolumeDesc desc_;
@@ -89,8 +88,6 @@ public:
     void commit();
 
 private:
-    void write_exact(const void* src, std::int64_t size, std::int64_t offset);
-
     std::string path_;
     std::string temp_path_;
     VolumeDesc desc_;

@@ -1,5 +1,6 @@
 #include "render/raw_volume.h"
 
+#include "render/detail/voxel_file.h"
 #include "runtime/input_error.h"
 
 #include <fcntl.h>
@@ -51,23 +52,6 @@ RawVolume::~RawVolume() {
     if (fd_ >= 0) ::close(fd_);
 }
 
-void RawVolume::read_exact(std::byte* dst, std::int64_t size, std::int64_t offset,
-                           std::int32_t block_id) const {
-    std::int64_t done = 0;
-    while (done < size) {
-        ssize_t n = ::pread(fd_, dst + done, static_cast<size_t>(size - done),
-                            static_cast<off_t>(offset + done));
-        if (n < 0 && errno == EINTR) continue;
-        if (n <= 0) {
-            throw InputError(fmt::format(
-                "{}: short read at byte offset {} (block {}): {}; the file is truncated or "
-                "changed while reading",
-                path_, offset + done, block_id, n < 0 ? std::strerror(errno) : "end of file"));
-        }
-        done += n;
-    }
-}
-
 BlockData RawVolume::load_block(const BlockExtent& extent) const {
     BlockData block = allocate_block(extent, desc_.type);
     const auto voxel_bytes = static_cast<std::int64_t>(scalar_size(desc_.type));
@@ -81,8 +65,8 @@ BlockData RawVolume::load_block(const BlockExtent& extent) const {
     std::vector<std::byte> slice(static_cast<size_t>(d[1] * file_row_bytes));
     for (std::int64_t k = 0; k < d[2]; ++k) {
         std::int64_t voxel = desc_.dims[0] * (extent.voxel_lo[1] + desc_.dims[1] * (extent.voxel_lo[2] + k));
-        read_exact(slice.data(), static_cast<std::int64_t>(slice.size()),
-                   header_bytes_ + voxel * voxel_bytes, extent.id);
+        detail::read_exact(fd_, slice.data(), static_cast<std::int64_t>(slice.size()),
+                           header_bytes_ + voxel * voxel_bytes, fmt::format("{} (block {})", path_, extent.id));
         for (std::int64_t j = 0; j < d[1]; ++j) {
             std::memcpy(out + (j + d[1] * k) * row_bytes,
                         slice.data() + j * file_row_bytes + extent.voxel_lo[0] * voxel_bytes,
@@ -97,6 +81,44 @@ BlockData RawVolume::load_block(const BlockExtent& extent) const {
     }
     compute_value_ranges(block);
     return block;
+}
+
+RawWriter::RawWriter(std::string path, const VolumeDesc& desc)
+    : path_(std::move(path)), temp_(fmt::format("{}.tmp.{}", path_, ::getpid())), desc_(desc) {
+    fd_ = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd_ < 0) throw InputError(fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
+    if (::ftruncate(fd_, static_cast<off_t>(desc.size_bytes())) != 0) {
+        throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_, desc.size_bytes(),
+                                     std::strerror(errno)));
+    }
+}
+
+RawWriter::~RawWriter() {
+    if (fd_ >= 0) ::close(fd_);
+    if (!committed_) ::unlink(temp_.c_str());
+}
+
+void RawWriter::write_block(const BlockData& b) {
+    const auto vb = static_cast<std::int64_t>(scalar_size(desc_.type));
+    const Index3 d = b.extent.voxel_dims();
+    const std::int64_t row = d[0] * vb;
+    for (std::int64_t k = 0; k < d[2]; ++k) {
+        for (std::int64_t j = 0; j < d[1]; ++j) {
+            const std::int64_t voxel = b.extent.voxel_lo[0] +
+                desc_.dims[0] * (b.extent.voxel_lo[1] + j + desc_.dims[1] * (b.extent.voxel_lo[2] + k));
+            detail::write_exact(fd_, b.data + (j + d[1] * k) * row, row, voxel * vb, temp_);
+        }
+    }
+}
+
+void RawWriter::commit() {
+    if (::fsync(fd_) != 0) throw InputError(fmt::format("{}: fsync failed: {}", temp_, std::strerror(errno)));
+    ::close(fd_);
+    fd_ = -1;
+    if (std::rename(temp_.c_str(), path_.c_str()) != 0) {
+        throw InputError(fmt::format("{}: cannot rename {} into place: {}", path_, temp_, std::strerror(errno)));
+    }
+    committed_ = true;
 }
 
 }  // namespace tessera::render

@@ -33,14 +33,32 @@ public:
     std::string name() const override { return path_; }
 
 private:
-    // pread() exactly `size` bytes at `offset`; throws InputError naming the file on a short read.
-    void read_exact(std::byte* dst, std::int64_t size, std::int64_t offset, std::int32_t block_id) const;
-
     std::string path_;
     VolumeDesc desc_;
     std::int64_t header_bytes_;
     bool big_endian_;
     int fd_ = -1;
+};
+
+// Writes a raw copy (x fastest, little-endian, no header): construct, write_block() every block
+// of a layout (any order, from any threads: rows go where they lie, ghost rows twice with equal
+// values), then commit(). Written under "<path>.tmp.<pid>" and renamed by commit(), so a crash
+// never leaves a partial file under the final name; an uncommitted writer removes it.
+class RawWriter {
+public:
+    // Throws InputError naming `path` if the temporary file cannot be created or sized.
+    RawWriter(std::string path, const VolumeDesc& desc);
+    ~RawWriter();
+    RawWriter(const RawWriter&) = delete;
+    RawWriter& operator=(const RawWriter&) = delete;
+    void write_block(const BlockData& block);
+    void commit();
+
+private:
+    std::string path_, temp_;
+    VolumeDesc desc_;
+    int fd_ = -1;
+    bool committed_ = false;
 };
 
 }  // namespace tessera::render

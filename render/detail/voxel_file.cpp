@@ -205,6 +205,21 @@ void read_exact(int fd, std::byte* dst, std::int64_t size, std::int64_t offset,
     }
 }
 
+void write_exact(int fd, const void* src, std::int64_t size, std::int64_t offset,
+                 const std::string& destination) {
+    const auto* p = static_cast<const std::byte*>(src);
+    std::int64_t done = 0;
+    while (done < size) {
+        const ssize_t n = ::pwrite(fd, p + done, static_cast<size_t>(size - done), static_cast<off_t>(offset + done));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+            throw InputError(fmt::format("{}: write failed at byte {}: {}", destination, offset + done,
+                                         n < 0 ? std::strerror(errno) : "no progress"));
+        }
+        done += n;
+    }
+}
+
 std::int64_t data_bytes(const Index3& dims, FileScalar type, const std::string& source) {
     std::int64_t bytes = static_cast<std::int64_t>(scalar_size(type));
     for (int a = 0; a < 3; ++a) {

@@ -61,6 +61,9 @@ std::int64_t file_size(int fd);
 // pread() exactly `size` bytes at `offset`; throws InputError naming `source` on a short read.
 void read_exact(int fd, std::byte* dst, std::int64_t size, std::int64_t offset,
                 const std::string& source);
+// pwrite() exactly `size` bytes at `offset`; throws InputError naming `destination` on failure.
+void write_exact(int fd, const void* src, std::int64_t size, std::int64_t offset,
+                 const std::string& destination);
 // Bytes of dims[0] x dims[1] x dims[2] voxels of `type`; throws InputError naming `source` if
 // that overflows 64 bits.
 std::int64_t data_bytes(const Index3& dims, FileScalar type, const std::string& source);
