@@ -18,13 +18,19 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     seg.data = block.data;
     seg.stride_y = vd[0];
     seg.stride_z = vd[0] * vd[1];
+    if (accel) {
+        static_assert(kMacroCellSize == 8, "the kernels find a sample's macro-cell with >> 3");
+        seg.opaque = accel->opaque_cells();
+        seg.macro_x = static_cast<int>(block.macro_grid[0]);
+        seg.macro_y = static_cast<int>(block.macro_grid[1]);
+    }
     Vec3 spacing;
     for (int a = 0; a < 3; ++a) {
         seg.lo[a] = static_cast<int>(e.cell_lo[a] - e.voxel_lo[a]);
         seg.hi[a] = static_cast<int>(e.cell_hi[a] - 1 - e.voxel_lo[a]);
         spacing[a] = (e.world.hi[a] - e.world.lo[a]) / double(e.cell_hi[a] - e.cell_lo[a]);
     }
-    const detail::LutView lut_view{lut.data(), lut.scale(), lut.offset(),
+    const detail::LutView lut_view{lut.data(), lut.packed(), lut.scale(), lut.offset(),
                                    float(TransferLut::kLutSize - 1)};
     // The AVX2 kernel indexes voxels with 32-bit offsets and reads past the last voxel.
     const std::int64_t bytes = vd[0] * vd[1] * vd[2] * static_cast<std::int64_t>(scalar_size(block.type));
@@ -45,9 +51,10 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     for (int a = 0; a < 3; ++a) o[a] = static_cast<float>(eye[a] / spacing[a] - double(e.voxel_lo[a]));
     std::int64_t samples = 0, rays = 0;
     // Rays are marched in packets of kPacket x kPacket pixels, kStride samples per turn, so
-    // neighbouring rays reuse each other's cache lines (a ray alone streams through the block).
+    // neighbouring rays reuse each other's cache lines (a ray alone streams through the block),
+    // and each ray's next turn is prefetched by the SIMD kernels while the others march.
     constexpr int kPacket = 4;
-    constexpr std::int64_t kStride = 32;
+    constexpr std::int64_t kStride = detail::kTurnSamples;
     detail::RaySegment segs[kPacket * kPacket];
     detail::RayState states[kPacket * kPacket];
     float* outs[kPacket * kPacket];

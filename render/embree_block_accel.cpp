@@ -48,13 +48,14 @@ EmbreeDevice::~EmbreeDevice() { rtcReleaseDevice(static_cast<RTCDevice>(device_)
 BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const TransferLut& lut)
     : block_(block) {
     const Index3 g = block.macro_grid;
-    opaque_.resize(block.macro_ranges.size());
-    for (size_t m = 0; m < opaque_.size(); ++m) {
+    num_cells_ = static_cast<std::int64_t>(block.macro_ranges.size());
+    opaque_.assign(block.macro_ranges.size() + 3, 0);  // 3 bytes of padding for 32-bit gathers
+    for (size_t m = 0; m < block.macro_ranges.size(); ++m) {
         const ValueRange& r = block.macro_ranges[m];
         opaque_[m] = lut.is_transparent(r.min, r.max) ? 0 : 1;
         num_opaque_ += opaque_[m];
     }
-    if (num_opaque_ == 0 || num_opaque_ == static_cast<std::int64_t>(opaque_.size())) return;
+    if (num_opaque_ == 0 || num_opaque_ == num_cells_) return;
 
     auto opaque_at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
         if (i < 0 || j < 0 || k < 0 || i >= g[0] || j >= g[1] || k >= g[2]) return true;

@@ -44,6 +44,12 @@ public:
     // True if every macro-cell is transparent (the block contributes nothing).
     bool is_transparent() const { return num_opaque_ == 0; }
     std::int64_t num_opaque_macro_cells() const { return num_opaque_; }
+    // 1 per non-transparent macro-cell, 0 per transparent one (the block's macro grid, x
+    // fastest), followed by 3 readable zero bytes for 32-bit gathers; null when no cell is
+    // transparent or all are (nothing to skip inside the block, or nothing to march).
+    const std::uint8_t* opaque_cells() const {
+        return num_opaque_ == 0 || num_opaque_ == num_cells_ ? nullptr : opaque_.data();
+    }
 
     // Narrows `range` (samples of the ray eye + t*dir, t = k*dt, inside this block) so that every
     // sample removed lies in a transparent macro-cell.
@@ -55,6 +61,7 @@ private:
     const BlockData& block_;
     std::vector<std::uint8_t> opaque_;  // per macro-cell
     std::int64_t num_opaque_ = 0;
+    std::int64_t num_cells_ = 0;
     void* scene_ = nullptr;  // RTCScene; null when all macro-cells are opaque (nothing to skip)
 };
 

@@ -54,6 +54,37 @@ __attribute__((target("avx2"))) inline float hsum(__m256 v) {
     return _mm_cvtss_f32(x);
 }
 
+// Prefetches the stencil rows of samples [from, from + kTurnSamples) at 16 evenly spaced samples,
+// as the AVX-512 kernel does (ray_kernel_avx512.cpp says why that spacing suffices).
+template <typename T>
+__attribute__((target("avx2"))) void prefetch_turn(const RaySegment& s, std::int64_t from) {
+    constexpr float kSpacing = float(kTurnSamples / 16);
+    const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
+    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)), slice = s.stride_z * std::int64_t(sizeof(T));
+    for (int half = 0; half < 2; ++half) {
+        const __m256 fk = _mm256_add_ps(_mm256_set1_ps(float(from) + 8 * half * kSpacing),
+                                        _mm256_mul_ps(lane, _mm256_set1_ps(kSpacing)));
+        __m256i index[3];
+        for (int a = 0; a < 3; ++a) {
+            const __m256 x = _mm256_add_ps(_mm256_set1_ps(s.o[a]), _mm256_mul_ps(fk, _mm256_set1_ps(s.d[a])));
+            index[a] = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(x), _mm256_set1_epi32(s.lo[a])),
+                                        _mm256_set1_epi32(s.hi[a]));
+        }
+        const __m256i base = _mm256_add_epi32(
+            index[0], _mm256_add_epi32(_mm256_mullo_epi32(index[1], _mm256_set1_epi32(int(s.stride_y))),
+                                       _mm256_mullo_epi32(index[2], _mm256_set1_epi32(int(s.stride_z)))));
+        alignas(32) std::int32_t at[8];
+        _mm256_store_si256(reinterpret_cast<__m256i*>(at), base);
+        for (int j = 0; j < 8; ++j) {
+            const char* p = reinterpret_cast<const char*>(s.data) + std::int64_t(at[j]) * std::int64_t(sizeof(T));
+            __builtin_prefetch(p);
+            __builtin_prefetch(p + row);
+            __builtin_prefetch(p + slice);
+            __builtin_prefetch(p + row + slice);
+        }
+    }
+}
+
 template <typename T>
 __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutView& lut, float stop,
                                                std::int64_t limit, RayState& st) {
@@ -90,6 +121,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     // Limits are multiples of 8, so chunks stay aligned across calls.
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
+    if (end < s.end) prefetch_turn<T>(s, end);
     while (k < end) {
         // Lane j holds sample k + j; float(k + j) is exact for k < 2^24, as in the scalar kernel.
         const __m256 fk = _mm256_add_ps(_mm256_set1_ps(float(k)), lane);

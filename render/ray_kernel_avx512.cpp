@@ -1,7 +1,10 @@
 // The AVX-512 ray kernel: the AVX2 kernel's scheme (ray_kernel_avx2.cpp) with 16 samples per
 // chunk. Every sample is classified bit-identically to the scalar kernel; chunks start at
 // multiples of 16 in absolute sample index so skipped empty space never regroups the others.
-// Selected at run time when the CPU has AVX-512 F/BW/VL.
+// Selected at run time when the CPU has AVX-512 F/BW/VL. Where the time goes (one core of the
+// 2-core EPYC VM, tests/bench/render): gathers dominate, so the transfer function is fetched as
+// packed halves (two 8-lane 64-bit gathers instead of four 16-lane ones), the next chunk's
+// addresses never wait for this chunk's compositing, and the next turn's voxels are prefetched.
 
 #include "render/detail/ray_kernel.h"
 
@@ -36,6 +39,58 @@ TESSERA_AVX512 inline __m512 shift_up(__m512 v, int n, __m512 fill) {
     return _mm512_mask_permutexvar_ps(fill, keep, _mm512_max_epi32(index, _mm512_setzero_si512()), v);
 }
 
+// Prefetches the stencil rows of samples [from, from + kTurnSamples), at 16 evenly spaced samples
+// (every fourth: two voxels of travel or less at the default half-voxel step, so each row a
+// stencil touches in between is one of the four fetched at a neighbouring point).
+template <typename T>
+TESSERA_AVX512 void prefetch_turn(const RaySegment& s, std::int64_t from) {
+    constexpr float kSpacing = float(kTurnSamples / 16);
+    const __m512 lane = _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const __m512 fk = _mm512_add_ps(_mm512_set1_ps(float(from)), _mm512_mul_ps(lane, _mm512_set1_ps(kSpacing)));
+    __m512i index[3];
+    for (int a = 0; a < 3; ++a) {
+        const __m512 x = _mm512_add_ps(_mm512_set1_ps(s.o[a]), _mm512_mul_ps(fk, _mm512_set1_ps(s.d[a])));
+        index[a] = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(x), _mm512_set1_epi32(s.lo[a])),
+                                    _mm512_set1_epi32(s.hi[a]));
+    }
+    const __m512i base = _mm512_add_epi32(
+        index[0], _mm512_add_epi32(_mm512_mullo_epi32(index[1], _mm512_set1_epi32(int(s.stride_y))),
+                                   _mm512_mullo_epi32(index[2], _mm512_set1_epi32(int(s.stride_z)))));
+    alignas(64) std::int32_t at[16];
+    _mm512_store_si512(at, base);
+    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)), slice = s.stride_z * std::int64_t(sizeof(T));
+    for (int j = 0; j < 16; ++j) {
+        const char* p = reinterpret_cast<const char*>(s.data) + std::int64_t(at[j]) * std::int64_t(sizeof(T));
+        __builtin_prefetch(p);
+        __builtin_prefetch(p + row);
+        __builtin_prefetch(p + slice);
+        __builtin_prefetch(p + row + slice);
+    }
+}
+
+// The premultiplied RGBA of 16 table entries: two 64-bit gathers of packed halves, transposed
+// into channels with two word permutes, widened exactly to floats.
+TESSERA_AVX512 inline void lookup(const std::uint64_t* packed, __m512i entry, __m512& r, __m512& g,
+                                  __m512& b, __m512& a) {
+    // Halves 0..31 come from lanes 0..7, 32..63 from lanes 8..15; lane j's channel c sits at
+    // 4j + c (j < 8) or 32 + 4(j - 8) + c.
+    alignas(64) static constexpr std::int16_t kRg[32] = {
+        0, 4, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48, 52, 56, 60,
+        1, 5, 9, 13, 17, 21, 25, 29, 33, 37, 41, 45, 49, 53, 57, 61};
+    alignas(64) static constexpr std::int16_t kBa[32] = {
+        2, 6, 10, 14, 18, 22, 26, 30, 34, 38, 42, 46, 50, 54, 58, 62,
+        3, 7, 11, 15, 19, 23, 27, 31, 35, 39, 43, 47, 51, 55, 59, 63};
+    const auto* base = reinterpret_cast<const long long*>(packed);
+    const __m512i low = _mm512_i32gather_epi64(_mm512_castsi512_si256(entry), base, 8);
+    const __m512i high = _mm512_i32gather_epi64(_mm512_extracti64x4_epi64(entry, 1), base, 8);
+    const __m512i rg = _mm512_permutex2var_epi16(low, _mm512_load_si512(kRg), high);
+    const __m512i ba = _mm512_permutex2var_epi16(low, _mm512_load_si512(kBa), high);
+    r = _mm512_cvtph_ps(_mm512_castsi512_si256(rg));
+    g = _mm512_cvtph_ps(_mm512_extracti64x4_epi64(rg, 1));
+    b = _mm512_cvtph_ps(_mm512_castsi512_si256(ba));
+    a = _mm512_cvtph_ps(_mm512_extracti64x4_epi64(ba, 1));
+}
+
 template <typename T>
 TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t limit,
                               RayState& st) {
@@ -51,16 +106,24 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
     const __m512 zero = _mm512_setzero_ps(), unit = _mm512_set1_ps(1.0f);
     const __m512 lut_offset = _mm512_set1_ps(lut.offset), lut_scale = _mm512_set1_ps(lut.scale);
     const __m512 half = _mm512_set1_ps(0.5f), lut_max = _mm512_set1_ps(lut.max_index);
-    const float* table = lut.table;
     const T* typed = reinterpret_cast<const T*>(s.data);
 
-    float transmittance = st.transmittance, r = st.r, g = st.g, b = st.b;
-    const float floor_t = 1.0f - stop;
+    // The transmittance before the chunk, in every lane; colour sums stay per lane (lane j sums
+    // the samples k = j mod 16) and are reduced once per call, in a fixed order.
+    __m512 before_chunk = _mm512_set1_ps(st.transmittance);
+    __m512 sum_r = zero, sum_g = zero, sum_b = zero;
+    const __m512 floor_t = _mm512_set1_ps(1.0f - stop);
+    const __m512i last_lane = _mm512_set1_epi32(15);
     const std::int64_t first = s.begin;
     std::int64_t k = st.k < 0 ? (first & ~std::int64_t(15)) : st.k;
     const std::int64_t k_start = std::max(k, first);
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
+    std::int64_t skipped = 0;  // samples of skipped chunks: not classified, not counted
+    std::int64_t next_test = k;  // first chunk whose macro-cells are looked up
+    const __m512i mgx = _mm512_set1_epi32(s.macro_x), mgy = _mm512_set1_epi32(s.macro_y);
+    const __m512i byte_mask = _mm512_set1_epi32(0xff);
+    if (end < s.end) prefetch_turn<T>(s, end);
     while (k < end) {
         const __m512 fk = _mm512_add_ps(_mm512_set1_ps(float(k)), lane);
         const __m512 x = _mm512_add_ps(ox, _mm512_mul_ps(fk, dx));
@@ -69,6 +132,29 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         const __m512i ix = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(x), lo_x), hi_x);
         const __m512i iy = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(y), lo_y), hi_y);
         const __m512i iz = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(z), lo_z), hi_z);
+        const int count = static_cast<int>(std::min<std::int64_t>(16, s.end - k));
+        const int skip = static_cast<int>(std::max<std::int64_t>(0, first - k));
+        const __mmask16 valid = static_cast<__mmask16>(((1u << count) - 1) & (0xffffu << skip));
+        if (s.opaque && k >= next_test) {
+            // A chunk whose every stencil lies in transparent macro-cells adds exactly nothing
+            // (zero opacity, zero premultiplied colour): skip its voxel and table gathers.
+            const __m512i cell = _mm512_add_epi32(
+                _mm512_srli_epi32(_mm512_sub_epi32(ix, lo_x), 3),
+                _mm512_mullo_epi32(mgx, _mm512_add_epi32(_mm512_srli_epi32(_mm512_sub_epi32(iy, lo_y), 3),
+                                                         _mm512_mullo_epi32(mgy, _mm512_srli_epi32(_mm512_sub_epi32(iz, lo_z), 3)))));
+            const __m512i flags = _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), valid, cell,
+                                                              reinterpret_cast<const int*>(s.opaque), 1);
+            const __mmask16 occupied = _mm512_mask_test_epi32_mask(valid, flags, byte_mask);
+            if (occupied == 0) {
+                skipped += __builtin_popcount(valid);
+                k += 16;
+                next_test = k;
+                continue;
+            }
+            // Inside non-empty cells, test again only every fourth chunk (the test costs about
+            // a tenth of a chunk; testing less only ever marches more, so no bit changes).
+            next_test = occupied == valid ? k + 64 : k + 16;
+        }
         const __m512 fx = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(x, _mm512_cvtepi32_ps(ix)), zero), unit);
         const __m512 fy = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(y, _mm512_cvtepi32_ps(iy)), zero), unit);
         const __m512 fz = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(z, _mm512_cvtepi32_ps(iz)), zero), unit);
@@ -99,46 +185,45 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         const __m512 fi = _mm512_min_ps(
             _mm512_max_ps(_mm512_add_ps(_mm512_mul_ps(_mm512_sub_ps(v, lut_offset), lut_scale), half), zero),
             lut_max);
-        const __m512i entry = _mm512_slli_epi32(_mm512_cvttps_epi32(fi), 2);
-        const __m512 cr = _mm512_i32gather_ps(entry, table, 4);
-        const __m512 cg = _mm512_i32gather_ps(entry, table + 1, 4);
-        const __m512 cb = _mm512_i32gather_ps(entry, table + 2, 4);
-        const __m512 ca = _mm512_i32gather_ps(entry, table + 3, 4);
-        const int count = static_cast<int>(std::min<std::int64_t>(16, s.end - k));
-        const int skip = static_cast<int>(std::max<std::int64_t>(0, first - k));
-        const __mmask16 valid = static_cast<__mmask16>(((1u << count) - 1) & (0xffffu << skip));
+        __m512 cr, cg, cb, ca;
+        lookup(lut.packed, _mm512_cvttps_epi32(fi), cr, cg, cb, ca);
         const __m512 t = _mm512_mask_sub_ps(unit, valid, unit, ca);
         __m512 p = t;
         p = _mm512_mul_ps(p, shift_up(p, 1, unit));
         p = _mm512_mul_ps(p, shift_up(p, 2, unit));
         p = _mm512_mul_ps(p, shift_up(p, 4, unit));
         p = _mm512_mul_ps(p, shift_up(p, 8, unit));
-        const __m512 before_chunk = _mm512_set1_ps(transmittance);
         const __m512 after = _mm512_mul_ps(before_chunk, p);
-        const unsigned stop_mask =
-            _mm512_mask_cmp_ps_mask(valid, after, _mm512_set1_ps(floor_t), _CMP_LE_OQ);
-        int used = count;
-        if (stop_mask) used = __builtin_ctz(stop_mask) + 1;
-        const __mmask16 keep = static_cast<__mmask16>(valid & ((used >= 16) ? 0xffffu : ((1u << used) - 1)));
         const __m512 before = shift_up(after, 1, before_chunk);
-        const __m512 w = _mm512_maskz_mov_ps(keep, before);
-        r += _mm512_reduce_add_ps(_mm512_mul_ps(w, cr));
-        g += _mm512_reduce_add_ps(_mm512_mul_ps(w, cg));
-        b += _mm512_reduce_add_ps(_mm512_mul_ps(w, cb));
-        alignas(64) float after_lanes[16];
-        _mm512_store_ps(after_lanes, after);
-        // Without a stop take the last lane even past the range's end (those lanes are t = 1):
-        // the scan's grouping then never depends on where a range ends, so trailing skipped
-        // space changes no bit.
-        transmittance = after_lanes[stop_mask ? used - 1 : 15];
-        k += used;
-        if (stop_mask) {
+        const unsigned stop_mask = _mm512_mask_cmp_ps_mask(valid, after, floor_t, _CMP_LE_OQ);
+        // The next chunk's addresses must not wait for this chunk's compositing: only a stop
+        // (rare, predicted not taken) looks at where in the chunk the ray ends.
+        if (__builtin_expect(stop_mask != 0, 0)) {
+            const int used = __builtin_ctz(stop_mask) + 1;
+            const __mmask16 keep = static_cast<__mmask16>(valid & ((1u << used) - 1));
+            sum_r = _mm512_mask_add_ps(sum_r, keep, sum_r, _mm512_mul_ps(before, cr));
+            sum_g = _mm512_mask_add_ps(sum_g, keep, sum_g, _mm512_mul_ps(before, cg));
+            sum_b = _mm512_mask_add_ps(sum_b, keep, sum_b, _mm512_mul_ps(before, cb));
+            before_chunk = _mm512_permutexvar_ps(_mm512_set1_epi32(used - 1), after);
+            k += used;
             stopped = true;
             break;
         }
+        sum_r = _mm512_mask_add_ps(sum_r, valid, sum_r, _mm512_mul_ps(before, cr));
+        sum_g = _mm512_mask_add_ps(sum_g, valid, sum_g, _mm512_mul_ps(before, cg));
+        sum_b = _mm512_mask_add_ps(sum_b, valid, sum_b, _mm512_mul_ps(before, cb));
+        // Without a stop take the last lane even past the range's end (those lanes are t = 1):
+        // the scan's grouping then never depends on where a range ends, so trailing skipped
+        // space changes no bit.
+        before_chunk = _mm512_permutexvar_ps(last_lane, after);
+        k += 16;
     }
+    const float transmittance = _mm512_cvtss_f32(before_chunk);
+    const float r = st.r + _mm512_reduce_add_ps(sum_r);
+    const float g = st.g + _mm512_reduce_add_ps(sum_g);
+    const float b = st.b + _mm512_reduce_add_ps(sum_b);
     k = std::min(std::max(k, first), s.end);
-    st.samples += std::max<std::int64_t>(0, k - k_start);
+    st.samples += std::max<std::int64_t>(0, k - k_start) - skipped;
     st.r = r, st.g = g, st.b = b, st.transmittance = transmittance;
     st.k = k;
     st.done = stopped || k >= s.end;

@@ -1,5 +1,6 @@
 #include "render/transfer_function.h"
 
+#include "render/detail/half.h"
 #include "runtime/input_error.h"
 
 #include <algorithm>
@@ -104,6 +105,7 @@ TransferLut::TransferLut(const TransferFunction& tf, double step_world) {
     offset_ = static_cast<float>(lo);
     scale_ = static_cast<float>((kLutSize - 1) / (hi - lo));
     table_.resize(kLutSize);
+    packed_.resize(kLutSize);
     opaque_prefix_.assign(kLutSize + 1, 0);
     const double exponent = step_world / tf.unit_distance;
     for (int i = 0; i < kLutSize; ++i) {
@@ -111,8 +113,14 @@ TransferLut::TransferLut(const TransferFunction& tf, double step_world) {
         double alpha = tf.opacity_at(x);
         double a = alpha >= 1.0 ? 1.0 : 1.0 - std::pow(1.0 - alpha, exponent);
         Vec3 c = tf.color_at(x);
-        table_[static_cast<size_t>(i)] = {static_cast<float>(c.x * a), static_cast<float>(c.y * a),
-                                          static_cast<float>(c.z * a), static_cast<float>(a)};
+        const double rgba[4] = {c.x * a, c.y * a, c.z * a, a};
+        std::uint64_t packed = 0;
+        for (int channel = 0; channel < 4; ++channel) {
+            const std::uint16_t half = detail::half_from_float(static_cast<float>(rgba[channel]));
+            table_[static_cast<size_t>(i)][static_cast<size_t>(channel)] = detail::float_from_half(half);
+            packed |= std::uint64_t(half) << (16 * channel);
+        }
+        packed_[static_cast<size_t>(i)] = packed;
         opaque_prefix_[static_cast<size_t>(i) + 1] =
             opaque_prefix_[static_cast<size_t>(i)] + (table_[static_cast<size_t>(i)][3] > 0.f);
     }

@@ -47,7 +47,10 @@ bool same_transfer_function(const TransferFunction& a, const TransferFunction& b
 
 // The transfer function sampled for one ray step: premultiplied, opacity-corrected RGBA at
 // kLutSize values evenly spaced over [domain_lo, domain_hi], looked up by nearest entry (values
-// outside the domain take the end entries, matching the TF's clamping).
+// outside the domain take the end entries, matching the TF's clamping). Entries are rounded to
+// half precision (11 significant bits; opacities below 2^-25 become 0) and kept both as floats
+// and packed as four halves in 64 bits: the packed table is 32 KiB and fits the L1 cache, and
+// one 64-bit gather fetches a whole entry. Every kernel reads the same values.
 class TransferLut {
 public:
     static constexpr int kLutSize = 4096;
@@ -66,12 +69,15 @@ public:
     }
     const std::array<float, 4>& entry(int i) const { return table_[static_cast<size_t>(i)]; }
     const float* data() const { return table_.front().data(); }
+    // Entry i as halves r | g << 16 | b << 32 | a << 48.
+    const std::uint64_t* packed() const { return packed_.data(); }
     // True if every entry that a sample with a value in [lo, hi] can use (with one entry of
     // margin for interpolation rounding) has zero opacity. O(1).
     bool is_transparent(float lo, float hi) const;
 
 private:
     std::vector<std::array<float, 4>> table_;
+    std::vector<std::uint64_t> packed_;
     std::vector<std::int32_t> opaque_prefix_;  // count of entries with alpha > 0 in [0, i)
     float scale_ = 1, offset_ = 0;
 };

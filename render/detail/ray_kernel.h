@@ -17,12 +17,23 @@ struct RaySegment {
     int lo[3], hi[3];                 // valid base indices of a trilinear stencil
     float o[3], d[3];
     std::int64_t begin, end;
+    // Per macro-cell flags (BlockAccel::opaque_cells, readable 3 bytes past the last), or null:
+    // a sample whose stencil base (i - lo) / kMacroCellSize lies in a 0 cell adds nothing, so
+    // kernels may skip it (and do not count it as a sample).
+    const std::uint8_t* opaque = nullptr;
+    int macro_x = 0, macro_y = 0;  // macro grid cells along x and y
 };
 
 struct LutView {
-    const float* table;  // kLutSize entries of premultiplied RGBA
+    const float* table;           // kLutSize entries of premultiplied RGBA
+    const std::uint64_t* packed;  // the same entries as four halves (TransferLut::packed)
     float scale, offset, max_index;
 };
+
+// Samples a kernel call advances a ray by (the block renderer's turn length, so the call limits
+// are multiples of it). The SIMD kernels prefetch the voxels of a ray's next turn, which comes
+// after the other rays of its packet have had theirs: the loads are in flight meanwhile.
+constexpr std::int64_t kTurnSamples = 64;
 
 // The state of a ray between kernel calls. A kernel call advances the ray up to (not including)
 // sample `limit` and may be called again to continue; rays of a pixel packet are advanced in

@@ -3,6 +3,7 @@ add_executable(test_render
   block_renderer_test.cpp
   bricked_volume_test.cpp
   camera_test.cpp
+  half_test.cpp
   procedural_volume_test.cpp
   raw_volume_test.cpp
   sample_range_test.cpp

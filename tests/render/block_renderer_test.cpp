@@ -55,9 +55,15 @@ TEST_CASE("a constant-density slab matches its closed-form transmittance", "[ren
     MarchStats stats;
     PartialImage image = march_block(block, nullptr, view, {0, 0, 1, 1}, lut, {dt, 2.0f}, stats);
     REQUIRE(stats.samples == 160);
-    const double transmittance = std::pow(1 - alpha, 40.0 / unit);
+    // 160 samples of the table's (half-precision) per-step opacity; the closed form of the
+    // exact opacity differs from it by the table's rounding only (< 2^-11 relative per step).
+    const double step_alpha = lut.entry(lut.index(100))[3];
+    const double transmittance = std::pow(1 - step_alpha, 160.0);
     CHECK(image.rgba[3] == Approx(1 - transmittance).epsilon(1e-5));
-    CHECK(image.rgba[1] == Approx(0.6 * (1 - transmittance)).epsilon(1e-5));
+    const auto& entry = lut.entry(lut.index(100));
+    CHECK(image.rgba[1] == Approx(entry[1] / entry[3] * (1 - transmittance)).epsilon(1e-5));
+    CHECK(entry[1] / entry[3] == Approx(0.6).epsilon(1e-3));
+    CHECK(1 - transmittance == Approx(1 - std::pow(1 - alpha, 40.0 / unit)).epsilon(1e-3));
 }
 
 TEST_CASE("early ray termination stops a ray once its alpha reaches the threshold", "[render][block_renderer]") {

@@ -1,4 +1,5 @@
 #include "render/transfer_function.h"
+#include "render/detail/half.h"
 #include "runtime/input_error.h"
 
 #include <catch2/catch.hpp>
@@ -35,9 +36,19 @@ TEST_CASE("the lookup table corrects opacity for the step and premultiplies colo
     TransferLut lut(tf, step);
     const auto& e = lut.entry(TransferLut::kLutSize - 1);
     const double a = 1 - std::pow(1 - 0.8, step / tf.unit_distance);
-    CHECK(e[3] == Approx(a));
-    CHECK(e[0] == Approx(1.0 * a));
-    CHECK(e[1] == Approx(0.5 * a));
+    // Entries are rounded to half precision: within half an ulp of 11 significant bits.
+    const double half_ulp = std::ldexp(1.0, -11);
+    CHECK(e[3] == Approx(a).epsilon(half_ulp));
+    CHECK(e[0] == Approx(1.0 * a).epsilon(half_ulp));
+    CHECK(e[1] == Approx(0.5 * a).epsilon(half_ulp));
+    CHECK(e[3] != Approx(a).epsilon(1e-6));  // rounded: 1 - 0.2^0.25 is no half
+    // The packed halves widen to exactly the float entries.
+    for (int i : {0, 1000, TransferLut::kLutSize - 1}) {
+        const std::uint64_t packed = lut.packed()[i];
+        for (int c = 0; c < 4; ++c) {
+            CHECK(detail::float_from_half(static_cast<std::uint16_t>(packed >> (16 * c))) == lut.entry(i)[c]);
+        }
+    }
     CHECK(lut.is_transparent(0, 49));
     CHECK_FALSE(lut.is_transparent(0, 52));
 }
