@@ -69,7 +69,7 @@ int main(int argc, char** argv) {
     render_cmd->add_option("--stats", render.stats, "Write per-frame and per-rank statistics as JSON");
     render_cmd->add_option("--trace", render.trace,
                            "Write a Chrome trace / Perfetto JSON of every task (one process per rank, "
-                           "one thread per worker)");
+                           "one thread per worker and I/O thread, one for the MPI progress agent)");
     render_cmd->add_option("--orbit", render.orbit_frames,
                            "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));

@@ -201,6 +201,15 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     std::vector<composite::FrameStats> stats;
     const int fault_frame = fault_frame_for(rank);
     std::vector<runtime::TraceEvent> trace;
+    // The progress agent's sends and receives get the lane after the workers and I/O threads.
+    const int progress_lane = threads + scheduler.num_io_workers();
+    if (!options.trace.empty()) transport.enable_trace();
+    auto take_transport_trace = [&] {
+        for (runtime::TraceEvent& e : transport.take_trace()) {
+            e.worker = progress_lane;
+            trace.push_back(e);
+        }
+    };
     double busy_seconds = 0;
     const auto run_start = std::chrono::steady_clock::now();
     for (int f = 0; f < frames; ++f) {
@@ -219,6 +228,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             if (e.info.frame >= 0 && e.worker < threads) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
             if (!options.trace.empty()) trace.push_back(e);
         }
+        take_transport_trace();
         if (rank == 0) {
             // On a terminal, an orbit shows a progress bar instead of a line per frame (the lines
             // are still there at --log-level debug); logs to a file or pipe keep every line.
@@ -263,6 +273,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     std::memcpy(mine.data() + sizeof(RankTotals), stats.data(), stats.size() * sizeof(composite::FrameStats));
     std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
     if (!options.trace.empty()) {
+        take_transport_trace();  // what the agent posted after the last frame ended here
         std::vector<std::vector<std::byte>> traces = transport.all_gather(pack_trace(trace));
         if (rank == 0) {
             std::vector<std::vector<runtime::TraceEvent>> per_rank;

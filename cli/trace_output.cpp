@@ -36,9 +36,11 @@ void write_chrome_trace(const std::string& path,
     for (size_t rank = 0; rank < per_rank.size(); ++rank) {
         events.push_back({{"name", "process_name"}, {"ph", "M"}, {"pid", rank},
                           {"args", {{"name", "rank " + std::to_string(rank)}}}});
-        for (int w = 0; w < threads_per_rank + io_threads_per_rank; ++w) {
+        for (int w = 0; w <= threads_per_rank + io_threads_per_rank; ++w) {
             const std::string name = w < threads_per_rank ? "worker " + std::to_string(w)
-                                                          : "I/O " + std::to_string(w - threads_per_rank);
+                                     : w < threads_per_rank + io_threads_per_rank
+                                         ? "I/O " + std::to_string(w - threads_per_rank)
+                                         : std::string("progress");
             events.push_back({{"name", "thread_name"}, {"ph", "M"}, {"pid", rank}, {"tid", w},
                               {"args", {{"name", name}}}});
         }
@@ -46,6 +48,7 @@ void write_chrome_trace(const std::string& path,
             json args = {{"frame", e.info.frame}, {"tile", e.info.tile}, {"block", e.info.block}};
             if (e.info.has_priority) args["priority"] = e.info.priority;
             if (e.cancelled) args["cancelled"] = true;
+            if (e.peer >= 0) args["peer"] = e.peer, args["bytes"] = e.bytes;
             events.push_back({{"name", std::string(runtime::to_string(e.info.kind))},
                               {"cat", std::string(runtime::to_string(e.info.kind))},
                               {"ph", "X"},

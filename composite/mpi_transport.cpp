@@ -116,6 +116,7 @@ struct MpiTransport::Impl {
         int dest;
         std::vector<std::byte> bytes;  // encoded message (two-sided)
         std::shared_ptr<Message> tile; // a tile to put one-sided, or null
+        std::int32_t frame = -1, tile_index = -1;  // for the trace
     };
     std::deque<Outgoing> outbox;                                 // guarded by mutex
     detail::HandlerSlot handler;
@@ -131,6 +132,12 @@ struct MpiTransport::Impl {
         messages_received{0};
     std::atomic<std::int64_t> idle_ns{0};
     std::thread progress;
+
+    std::atomic<bool> tracing{false};
+    std::mutex trace_mutex;
+    std::vector<runtime::TraceEvent> trace;  // guarded by trace_mutex
+    // Adds a Send or Receive event from `start` to now (progress thread).
+    void record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer, std::int64_t bytes);
 
     // One-sided tile window (null when two-sided).
     MPI_Win window = MPI_WIN_NULL;
@@ -173,31 +180,63 @@ bool MpiTransport::Impl::put_tile(const Message& m) {
     return open;
 }
 
+namespace {
+
+std::int64_t now_ns() {
+    return std::chrono::duration_cast<std::chrono::nanoseconds>(
+               std::chrono::steady_clock::now().time_since_epoch())
+        .count();
+}
+
+}  // namespace
+
+void MpiTransport::Impl::record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer,
+                                std::int64_t bytes) {
+    runtime::TraceEvent e;
+    e.start_ns = start_ns;
+    e.end_ns = now_ns();
+    e.info.kind = kind;
+    e.info.frame = frame;
+    e.info.tile = tile;
+    e.peer = peer;
+    e.bytes = bytes;
+    std::lock_guard lock(trace_mutex);
+    trace.push_back(e);
+}
+
 bool MpiTransport::Impl::post_sends() {
     std::deque<Outgoing> batch;
     {
         std::lock_guard lock(mutex);
         batch.swap(outbox);
     }
+    const bool traced = tracing.load(std::memory_order_relaxed);
     for (Outgoing& out : batch) {
+        const std::int64_t start = traced ? now_ns() : 0;
+        std::int64_t moved = 0;  // this message's bytes, one-sided and two-sided
         int dest = out.dest;
         std::vector<std::byte> bytes = std::move(out.bytes);
         if (out.tile) {
             Message& m = *out.tile;
             if (put_tile(m)) {
-                bytes_sent += static_cast<std::int64_t>(m.image.rgba.size() * sizeof(float));
+                moved += static_cast<std::int64_t>(m.image.rgba.size() * sizeof(float));
                 m.kind = MessageKind::TilePlaced;
                 bytes = encode(m);  // header only
             } else {
                 bytes = encode(m);
             }
-            bytes_sent += static_cast<std::int64_t>(bytes.size());
+            moved += static_cast<std::int64_t>(bytes.size());
+            bytes_sent += moved;
         }
         in_flight.push_back({MPI_REQUEST_NULL, std::move(bytes), dest});
         InFlight& f = in_flight.back();
         check_mpi(MPI_Issend(f.bytes.data(), static_cast<int>(f.bytes.size()), MPI_BYTE, dest,
                              kTagMessage, comm, &f.request),
                   "MPI_Issend", rank, dest);
+        if (traced) {
+            if (!out.tile) moved = static_cast<std::int64_t>(f.bytes.size());
+            record(runtime::TaskKind::Send, start, out.frame, out.tile_index, dest, moved);
+        }
     }
     return !batch.empty();
 }
@@ -209,6 +248,7 @@ bool MpiTransport::Impl::receive_one() {
     check_mpi(MPI_Improbe(MPI_ANY_SOURCE, kTagMessage, comm, &flag, &handle, &status), "MPI_Improbe",
               rank, -1);
     if (!flag) return false;
+    const std::int64_t start = tracing.load(std::memory_order_relaxed) ? now_ns() : 0;
     int count = 0;
     check_mpi(MPI_Get_count(&status, MPI_BYTE, &count), "MPI_Get_count", rank, status.MPI_SOURCE);
     TESSERA_CHECK(status.MPI_TAG == kTagMessage, "rank {}: message from {} with tag {}", rank,
@@ -221,7 +261,9 @@ bool MpiTransport::Impl::receive_one() {
     Message m = decode(bytes.data(), bytes.size(), status.MPI_SOURCE);
     TESSERA_CHECK(m.source_rank == status.MPI_SOURCE, "rank {}: message claims source {} but came from {}",
                   rank, m.source_rank, status.MPI_SOURCE);
+    const int frame = m.frame, tile = m.tile;
     deliver(std::move(m));
+    if (start != 0) record(runtime::TaskKind::Receive, start, frame, tile, status.MPI_SOURCE, count);
     return true;
 }
 
@@ -357,7 +399,7 @@ void MpiTransport::send(int dest, Message&& message) {
     TESSERA_CHECK(dest >= 0 && dest < impl_->size && dest != impl_->rank, "rank {}: bad destination {}",
                   impl_->rank, dest);
     message.source_rank = impl_->rank;
-    Impl::Outgoing out{dest, {}, nullptr};
+    Impl::Outgoing out{dest, {}, nullptr, message.frame, message.tile};
     if (message.kind == MessageKind::Tile && impl_->window != MPI_WIN_NULL && dest == impl_->output_rank) {
         out.tile = std::make_shared<Message>(std::move(message));  // put by the progress agent
     } else {
@@ -433,5 +475,14 @@ void MpiTransport::close_frame_buffer(int frame) {
 }
 
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }
+
+void MpiTransport::enable_trace() { impl_->tracing.store(true, std::memory_order_relaxed); }
+
+std::vector<runtime::TraceEvent> MpiTransport::take_trace() {
+    std::lock_guard lock(impl_->trace_mutex);
+    std::vector<runtime::TraceEvent> out;
+    out.swap(impl_->trace);
+    return out;
+}
 
 }  // namespace tessera::composite

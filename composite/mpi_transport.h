@@ -75,6 +75,10 @@ public:
     TransportStats stats() const override;
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;
+    // Records one event per message the progress agent posts (Send: the one-sided put and the
+    // MPI_Issend) and receives (Receive: MPI_Mrecv, decoding and handing over).
+    void enable_trace() override;
+    std::vector<runtime::TraceEvent> take_trace() override;
     // Seconds the progress agent slept waiting for work since construction.
     double idle_seconds() const;
 

@@ -9,6 +9,7 @@
 // back into the transport while holding locks the sender might hold.
 
 #include "composite/message.h"
+#include "runtime/task.h"
 
 #include <atomic>
 #include <cstdint>
@@ -58,6 +59,12 @@ public:
     virtual bool job_failed() const = 0;
 
     virtual TransportStats stats() const = 0;
+
+    // Tracing of the transport's own work (a progress agent's sends and receives), off until
+    // enabled; take_trace moves out what was recorded since the last call (Send and Receive
+    // events, worker -1). Transports without an agent of their own record nothing. Any thread.
+    virtual void enable_trace() {}
+    virtual std::vector<runtime::TraceEvent> take_trace() { return {}; }
 
     // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame buffer
     // that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this

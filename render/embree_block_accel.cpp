@@ -49,6 +49,11 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
     : block_(block) {
     const Index3 g = block.macro_grid;
     num_cells_ = static_cast<std::int64_t>(block.macro_ranges.size());
+    for (int a = 0; a < 3; ++a) {
+        const BlockExtent& e = block.extent;
+        macro_per_world_[a] = double(e.cell_hi[a] - e.cell_lo[a]) / (e.world.hi[a] - e.world.lo[a]) /
+                              double(kMacroCellSize);
+    }
     opaque_.assign(block.macro_ranges.size() + 3, 0);  // 3 bytes of padding for 32-bit gathers
     for (size_t m = 0; m < block.macro_ranges.size(); ++m) {
         const ValueRange& r = block.macro_ranges[m];
@@ -126,15 +131,15 @@ BlockAccel::~BlockAccel() {
 }
 
 bool BlockAccel::macro_is_opaque_at(Vec3 p) const {
-    const BlockExtent& e = block_.extent;
+    // A point within rounding of a macro-cell face may be given either cell: clip() keeps two
+    // samples of margin wherever it trusts this answer.
+    const Index3 g = block_.macro_grid;
     std::int64_t m[3];
     for (int a = 0; a < 3; ++a) {
-        double cells = double(e.cell_hi[a] - e.cell_lo[a]);
-        double c = (p[a] - e.world.lo[a]) / (e.world.hi[a] - e.world.lo[a]) * cells;
-        auto mi = static_cast<std::int64_t>(std::floor(c / double(kMacroCellSize)));
-        m[a] = std::clamp<std::int64_t>(mi, 0, block_.macro_grid[a] - 1);
+        const double c = (p[a] - block_.extent.world.lo[a]) * macro_per_world_[a];
+        // Truncation differs from floor only below 0, which the clamp maps to 0 either way.
+        m[a] = std::clamp<std::int64_t>(static_cast<std::int64_t>(c), 0, g[a] - 1);
     }
-    const Index3 g = block_.macro_grid;
     return opaque_[static_cast<size_t>(m[0] + g[0] * (m[1] + g[1] * m[2]))] != 0;
 }
 

@@ -62,6 +62,7 @@ private:
     std::vector<std::uint8_t> opaque_;  // per macro-cell
     std::int64_t num_opaque_ = 0;
     std::int64_t num_cells_ = 0;
+    double macro_per_world_[3] = {};  // macro-cells per world unit along each axis
     void* scene_ = nullptr;  // RTCScene; null when all macro-cells are opaque (nothing to skip)
 };
 

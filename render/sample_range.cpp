@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace tessera::render {
 namespace {
@@ -14,7 +15,8 @@ std::int64_t first_at_or_after(double t, double dt, bool strict, std::int64_t li
     }
     double q = t / dt;
     if (q >= static_cast<double>(limit)) return limit;
-    auto k = static_cast<std::int64_t>(std::ceil(q));
+    auto k = static_cast<std::int64_t>(q);  // q > 0: truncation, then up to the ceiling
+    k += static_cast<double>(k) < q;
     auto passes = [&](std::int64_t c) {
         double tc = static_cast<double>(c) * dt;
         return strict ? tc > t : tc >= t;
@@ -27,10 +29,14 @@ std::int64_t first_at_or_after(double t, double dt, bool strict, std::int64_t li
 }  // namespace
 
 SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt, std::int64_t max_samples) {
-    SampleRange range{0, max_samples};
+    // Each axis bounds the samples from below by "k*dt >= t" (or "> t", strict) and from above
+    // likewise. first_at_or_after is monotone in t, and at equal t the strict bound is the
+    // tighter one, so intersecting the axes' ranges equals one call at the largest lower bound
+    // (strict winning ties) and one at the smallest upper bound (non-strict winning ties).
+    double t_begin = -1, t_end = std::numeric_limits<double>::infinity();
+    bool strict_begin = false, strict_end = false;
     for (int a = 0; a < 3; ++a) {
         double e = eye[a], d = dir[a], lo = box.lo[a], hi = box.hi[a];
-        std::int64_t begin, end;
         if (d == 0) {
             // Parallel to the slab: all samples or none, by the same half-open rule.
             if (e >= lo && e < hi) continue;
@@ -39,19 +45,17 @@ SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt, std::in
         double inv = 1.0 / d;
         double t_lo = (lo - e) * inv;
         double t_hi = (hi - e) * inv;
-        if (d > 0) {
-            // Position in [lo, hi)  <=>  t in [t_lo, t_hi).
-            begin = first_at_or_after(t_lo, dt, false, max_samples);
-            end = first_at_or_after(t_hi, dt, false, max_samples);
-        } else {
-            // Position in [lo, hi)  <=>  t in (t_hi, t_lo].
-            begin = first_at_or_after(t_hi, dt, true, max_samples);
-            end = first_at_or_after(t_lo, dt, true, max_samples);
-        }
-        range.begin = std::max(range.begin, begin);
-        range.end = std::min(range.end, end);
-        if (range.empty()) return SampleRange{};
+        // Position in [lo, hi)  <=>  t in [t_lo, t_hi) for d > 0, t in (t_hi, t_lo] for d < 0.
+        const double enter = d > 0 ? t_lo : t_hi, leave = d > 0 ? t_hi : t_lo;
+        const bool strict = d < 0;
+        if (enter > t_begin || (enter == t_begin && strict)) t_begin = enter, strict_begin = strict;
+        if (leave < t_end || (leave == t_end && !strict)) t_end = leave, strict_end = strict;
     }
+    SampleRange range{first_at_or_after(t_begin, dt, strict_begin, max_samples),
+                      t_end == std::numeric_limits<double>::infinity()
+                          ? max_samples
+                          : first_at_or_after(t_end, dt, strict_end, max_samples)};
+    if (range.empty()) return SampleRange{};
     return range;
 }
 

@@ -37,6 +37,10 @@ struct TraceEvent {
     std::int32_t worker = -1;  // -1: not run on a worker (e.g. recorded by an external thread)
     TaskInfo info;
     bool cancelled = false;  // skipped because it was cancelled before it started
+    // Send and Receive events of a transport's progress agent: the other rank and the bytes
+    // moved (-1 and 0 for tasks).
+    std::int32_t peer = -1;
+    std::int64_t bytes = 0;
 };
 
 }  // namespace tessera::runtime

@@ -146,3 +146,8 @@ add_test(NAME mpi.bsp_binary_swap_same_image
 set_tests_properties(mpi.bsp_binary_swap_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE DEPENDS mpi.bsp_direct_send_same_image)
 tessera_cli_test(bsp_offline_refused 2 "composite.scheme = \"bsp-direct-send\" renders in-situ blocks only"
   render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-direct-send\" --set volume.mode=\"offline\")
+
+# The trace under mpirun: worker lanes and the MPI progress agent's lane of sends and receives.
+add_test(NAME mpi.trace_has_worker_and_progress_lanes
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/trace.sh ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_trace)
+set_tests_properties(mpi.trace_has_worker_and_progress_lanes PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
