@@ -173,27 +173,20 @@ void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const {
     const double t_first = double(range.begin) * dt;
     const double t_last = double(range.end - 1) * dt;
     const bool first_opaque = macro_is_opaque_at(eye + dir * t_first);
-    const bool last_opaque = macro_is_opaque_at(eye + dir * t_last);
     // Hull faces can be missed by float rounding at grazing angles; every case that would skip
     // more than the hit says keeps two samples of margin and never trusts a contradicting miss.
     const double margin = 2 * dt;
     if (!first_opaque) {
         float h = first_hit(scene, eye, dir, t_first, t_last + dt);
         if (h < 0) {
-            if (!last_opaque) range = SampleRange{};
+            if (!macro_is_opaque_at(eye + dir * t_last)) range = SampleRange{};
             return;
         }
         auto k = static_cast<std::int64_t>(std::floor((double(h) - margin) / dt));
         range.begin = std::max(range.begin, k);
     }
-    if (!last_opaque) {
-        const double t_begin = double(range.begin) * dt;
-        Vec3 back{-dir.x, -dir.y, -dir.z};
-        float h = first_hit(scene, eye + dir * t_last, back, 0.0, t_last - t_begin + dt);
-        if (h < 0) return;
-        auto k = static_cast<std::int64_t>(std::ceil((t_last - double(h) + margin) / dt)) + 1;
-        range.end = std::min(range.end, k);
-    }
+    // Trailing empty space is left to the kernels' macro-cell test (a few ns per chunk of
+    // samples): most rays end opaque before it, and for them a backward query is wasted.
 }
 
 }  // namespace tessera::render

@@ -2,10 +2,12 @@
 // Empty-space skipping inside a block with Embree. For a given transfer function the block's
 // macro-cells (kMacroCellSize^3 cells) are classified transparent or not; the faces between a
 // non-transparent macro-cell and a transparent neighbour form a closed-enough hull that Embree's
-// BVH intersects. A ray segment through the block is then narrowed to the part between the first
-// and the last hull crossing, so leading and trailing empty space costs one BVH query each
-// instead of hundreds of samples. Skipped samples all lie in transparent macro-cells, whose
-// contribution is exactly zero, so images are bit-identical with and without skipping.
+// BVH intersects. A ray segment through the block then starts at its first hull crossing, so
+// leading empty space costs one BVH query instead of hundreds of samples; the ray kernels skip
+// chunks of samples in transparent macro-cells further on (opaque_cells()), which is cheaper
+// than a second, backward query for the trailing space of rays that mostly end opaque before
+// it. Skipped samples all lie in transparent macro-cells, whose contribution is exactly zero, so
+// images are bit-identical with and without skipping.
 //
 // Embree calls live in render/embree_*.cpp only.
 
@@ -52,7 +54,8 @@ public:
     }
 
     // Narrows `range` (samples of the ray eye + t*dir, t = k*dt, inside this block) so that every
-    // sample removed lies in a transparent macro-cell.
+    // sample removed lies in a transparent macro-cell: its start moves to the first hull
+    // crossing, and it becomes empty when the ray meets no non-transparent macro-cell.
     void clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const;
 
 private:

@@ -121,6 +121,10 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     // Limits are multiples of 8, so chunks stay aligned across calls.
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
+    std::int64_t skipped = 0;    // samples of skipped chunks: not classified, not counted
+    std::int64_t next_test = k;  // first chunk whose macro-cells are looked up
+    const __m256i mgx = _mm256_set1_epi32(s.macro_x), mgy = _mm256_set1_epi32(s.macro_y);
+    const __m256i byte_mask = _mm256_set1_epi32(0xff);
     if (end < s.end) prefetch_turn<T>(s, end);
     while (k < end) {
         // Lane j holds sample k + j; float(k + j) is exact for k < 2^24, as in the scalar kernel.
@@ -131,6 +135,33 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256i ix = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(x), lo_x), hi_x);
         const __m256i iy = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(y), lo_y), hi_y);
         const __m256i iz = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(z), lo_z), hi_z);
+        const int count = static_cast<int>(std::min<std::int64_t>(8, s.end - k));
+        const int skip = static_cast<int>(std::max<std::int64_t>(0, first - k));
+        const __m256 valid = _mm256_castsi256_ps(
+            _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(count), lane_index),
+                             _mm256_cmpgt_epi32(lane_index, _mm256_set1_epi32(skip - 1))));
+        if (s.opaque && k >= next_test) {
+            // As in the AVX-512 kernel: a chunk whose stencils all lie in transparent
+            // macro-cells adds exactly nothing, so its gathers are skipped.
+            const __m256i cell = _mm256_add_epi32(
+                _mm256_srli_epi32(_mm256_sub_epi32(ix, lo_x), 3),
+                _mm256_mullo_epi32(mgx, _mm256_add_epi32(_mm256_srli_epi32(_mm256_sub_epi32(iy, lo_y), 3),
+                                                         _mm256_mullo_epi32(mgy, _mm256_srli_epi32(_mm256_sub_epi32(iz, lo_z), 3)))));
+            const __m256i flags = _mm256_and_si256(
+                _mm256_mask_i32gather_epi32(_mm256_setzero_si256(), reinterpret_cast<const int*>(s.opaque), cell,
+                                            _mm256_castps_si256(valid), 1),
+                byte_mask);
+            const int occupied = _mm256_movemask_ps(_mm256_castsi256_ps(
+                _mm256_andnot_si256(_mm256_cmpeq_epi32(flags, _mm256_setzero_si256()), _mm256_castps_si256(valid))));
+            const int valid_bits = _mm256_movemask_ps(valid);
+            if (occupied == 0) {
+                skipped += __builtin_popcount(static_cast<unsigned>(valid_bits));
+                k += 8;
+                next_test = k;
+                continue;
+            }
+            next_test = occupied == valid_bits ? k + 32 : k + 8;
+        }
         const __m256 fx = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), zero), unit);
         const __m256 fy = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(y, _mm256_cvtepi32_ps(iy)), zero), unit);
         const __m256 fz = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(z, _mm256_cvtepi32_ps(iz)), zero), unit);
@@ -166,11 +197,6 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 cg = _mm256_i32gather_ps(table + 1, entry, 4);
         const __m256 cb = _mm256_i32gather_ps(table + 2, entry, 4);
         const __m256 ca = _mm256_i32gather_ps(table + 3, entry, 4);
-        const int count = static_cast<int>(std::min<std::int64_t>(8, s.end - k));
-        const int skip = static_cast<int>(std::max<std::int64_t>(0, first - k));
-        const __m256 valid = _mm256_castsi256_ps(
-            _mm256_and_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(count), lane_index),
-                             _mm256_cmpgt_epi32(lane_index, _mm256_set1_epi32(skip - 1))));
         // Invalid lanes are fully transparent so they change nothing.
         const __m256 t = _mm256_blendv_ps(unit, _mm256_sub_ps(unit, ca), valid);
         __m256 p = t;
@@ -204,7 +230,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     }
     k = std::max(k, first);
     k = std::min(k, s.end);
-    st.samples += std::max<std::int64_t>(0, k - k_start);
+    st.samples += std::max<std::int64_t>(0, k - k_start) - skipped;
     st.r = r, st.g = g, st.b = b, st.transmittance = transmittance;
     st.k = k;
     st.done = stopped || k >= s.end;

@@ -12,12 +12,18 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t
     std::int64_t k = st.k < 0 ? s.begin : st.k;
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
+    std::int64_t skipped = 0;  // samples in transparent macro-cells: not classified, not counted
     for (; k < end; ++k) {
         const float fk = float(k);
         const float x = s.o[0] + fk * s.d[0], y = s.o[1] + fk * s.d[1], z = s.o[2] + fk * s.d[2];
         const int ix = std::clamp(static_cast<int>(x), s.lo[0], s.hi[0]);
         const int iy = std::clamp(static_cast<int>(y), s.lo[1], s.hi[1]);
         const int iz = std::clamp(static_cast<int>(z), s.lo[2], s.hi[2]);
+        if (s.opaque &&
+            s.opaque[((ix - s.lo[0]) >> 3) + s.macro_x * (((iy - s.lo[1]) >> 3) + s.macro_y * ((iz - s.lo[2]) >> 3))] == 0) {
+            ++skipped;  // adds exactly nothing
+            continue;
+        }
         const float fx = std::min(std::max(x - float(ix), 0.f), 1.f);
         const float fy = std::min(std::max(y - float(iy), 0.f), 1.f);
         const float fz = std::min(std::max(z - float(iz), 0.f), 1.f);
@@ -47,7 +53,7 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t
             break;
         }
     }
-    st.samples += k - (st.k < 0 ? s.begin : st.k);
+    st.samples += k - (st.k < 0 ? s.begin : st.k) - skipped;
     st.r = r, st.g = g, st.b = b, st.alpha = alpha;
     st.k = k;
     st.done = stopped || k >= s.end;
