@@ -60,26 +60,34 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     float* outs[kPacket * kPacket];
     for (int py0 = rect.y0; py0 < rect.y1; py0 += kPacket) {
         for (int px0 = rect.x0; px0 < rect.x1; px0 += kPacket) {
-            int active = 0;
+            // The packet's rays and their sample ranges, then one hull query for all of them.
+            Vec3 dirs[kPacket * kPacket];
+            SampleRange ranges[kPacket * kPacket];
+            float* pixels[kPacket * kPacket];
+            int count = 0;
             for (int py = py0; py < std::min(py0 + kPacket, rect.y1); ++py) {
                 for (int px = px0; px < std::min(px0 + kPacket, rect.x1); ++px) {
-                    const Vec3 dir = view.ray_direction(px, py);
-                    SampleRange range = sample_range(eye, dir, e.world, dt);
-                    if (range.empty()) continue;
-                    if (accel) accel->clip(eye, dir, dt, range);
-                    if (range.empty()) continue;
-                    detail::RaySegment& s = segs[active];
-                    s = seg;
-                    for (int a = 0; a < 3; ++a) {
-                        s.o[a] = o[a];
-                        s.d[a] = static_cast<float>(dt * dir[a] / spacing[a]);
-                    }
-                    s.begin = range.begin;
-                    s.end = range.end;
-                    states[active] = detail::RayState{};
-                    outs[active] = image.row(py) + (px - rect.x0) * 4;
-                    ++active;
+                    dirs[count] = view.ray_direction(px, py);
+                    ranges[count] = sample_range(eye, dirs[count], e.world, dt);
+                    pixels[count] = image.row(py) + (px - rect.x0) * 4;
+                    ++count;
                 }
+            }
+            if (accel) accel->clip(eye, dirs, dt, ranges, count);
+            int active = 0;
+            for (int i = 0; i < count; ++i) {
+                if (ranges[i].empty()) continue;
+                detail::RaySegment& s = segs[active];
+                s = seg;
+                for (int a = 0; a < 3; ++a) {
+                    s.o[a] = o[a];
+                    s.d[a] = static_cast<float>(dt * dirs[i][a] / spacing[a]);
+                }
+                s.begin = ranges[i].begin;
+                s.end = ranges[i].end;
+                states[active] = detail::RayState{};
+                outs[active] = pixels[i];
+                ++active;
             }
             rays += active;
             int live = active;

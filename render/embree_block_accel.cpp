@@ -1,5 +1,7 @@
 #include "render/embree_block_accel.h"
 
+#include "runtime/check.h"
+
 #include <embree3/rtcore.h>
 #include <fmt/format.h>
 
@@ -143,50 +145,55 @@ bool BlockAccel::macro_is_opaque_at(Vec3 p) const {
     return opaque_[static_cast<size_t>(m[0] + g[0] * (m[1] + g[1] * m[2]))] != 0;
 }
 
-namespace {
+void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const { clip(eye, &dir, dt, &range, 1); }
 
-// Distance along the ray to the first hull face in [tnear, tfar], or a negative value.
-float first_hit(RTCScene scene, Vec3 org, Vec3 dir, double tnear, double tfar) {
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    RTCRayHit hit{};
-    hit.ray.org_x = float(org.x), hit.ray.org_y = float(org.y), hit.ray.org_z = float(org.z);
-    hit.ray.dir_x = float(dir.x), hit.ray.dir_y = float(dir.y), hit.ray.dir_z = float(dir.z);
-    hit.ray.tnear = float(tnear);
-    hit.ray.tfar = float(tfar);
-    hit.ray.mask = ~0u;
-    hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-    rtcIntersect1(scene, &context, &hit);
-    return hit.hit.geomID == RTC_INVALID_GEOMETRY_ID ? -1.0f : hit.ray.tfar;
-}
-
-}  // namespace
-
-void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const {
+void BlockAccel::clip(Vec3 eye, const Vec3* dirs, double dt, SampleRange* ranges, int count) const {
+    TESSERA_CHECK(count >= 0 && count <= 16, "clip: {} rays in a packet of 16", count);
     if (scene_ == nullptr) {
-        if (num_opaque_ == 0) range = SampleRange{};
+        if (num_opaque_ == 0) std::fill(ranges, ranges + count, SampleRange{});
         return;
     }
-    // Short segments are cheaper to march than to query.
-    if (range.end - range.begin < 24) return;
-    auto scene = static_cast<RTCScene>(scene_);
-    const double t_first = double(range.begin) * dt;
-    const double t_last = double(range.end - 1) * dt;
-    const bool first_opaque = macro_is_opaque_at(eye + dir * t_first);
+    alignas(64) RTCRayHit16 hits;
+    alignas(64) int valid[16] = {};
+    double t_first[16], t_last[16];
+    bool any = false;
+    for (int i = 0; i < count; ++i) {
+        const SampleRange& r = ranges[i];
+        if (r.empty() || r.end - r.begin < 24) continue;  // short segments are cheaper to march
+        t_first[i] = double(r.begin) * dt;
+        t_last[i] = double(r.end - 1) * dt;
+        if (macro_is_opaque_at(eye + dirs[i] * t_first[i])) continue;
+        valid[i] = -1;
+        any = true;
+        hits.ray.org_x[i] = float(eye.x), hits.ray.org_y[i] = float(eye.y), hits.ray.org_z[i] = float(eye.z);
+        hits.ray.dir_x[i] = float(dirs[i].x), hits.ray.dir_y[i] = float(dirs[i].y), hits.ray.dir_z[i] = float(dirs[i].z);
+        hits.ray.tnear[i] = float(t_first[i]);
+        hits.ray.tfar[i] = float(t_last[i] + dt);
+        hits.ray.time[i] = 0;
+        hits.ray.mask[i] = ~0u;
+        hits.ray.id[i] = unsigned(i);
+        hits.ray.flags[i] = 0;
+        hits.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+        hits.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    if (!any) return;
     // Hull faces can be missed by float rounding at grazing angles; every case that would skip
     // more than the hit says keeps two samples of margin and never trusts a contradicting miss.
-    const double margin = 2 * dt;
-    if (!first_opaque) {
-        float h = first_hit(scene, eye, dir, t_first, t_last + dt);
-        if (h < 0) {
-            if (!macro_is_opaque_at(eye + dir * t_last)) range = SampleRange{};
-            return;
-        }
-        auto k = static_cast<std::int64_t>(std::floor((double(h) - margin) / dt));
-        range.begin = std::max(range.begin, k);
-    }
     // Trailing empty space is left to the kernels' macro-cell test (a few ns per chunk of
     // samples): most rays end opaque before it, and for them a backward query is wasted.
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    rtcIntersect16(valid, static_cast<RTCScene>(scene_), &context, &hits);
+    const double margin = 2 * dt;
+    for (int i = 0; i < count; ++i) {
+        if (!valid[i]) continue;
+        if (hits.hit.geomID[i] == RTC_INVALID_GEOMETRY_ID) {
+            if (!macro_is_opaque_at(eye + dirs[i] * t_last[i])) ranges[i] = SampleRange{};
+            continue;
+        }
+        auto k = static_cast<std::int64_t>(std::floor((double(hits.ray.tfar[i]) - margin) / dt));
+        ranges[i].begin = std::max(ranges[i].begin, k);
+    }
 }
 
 }  // namespace tessera::render

@@ -57,6 +57,9 @@ public:
     // sample removed lies in a transparent macro-cell: its start moves to the first hull
     // crossing, and it becomes empty when the ray meets no non-transparent macro-cell.
     void clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const;
+    // clip() for up to 16 rays from one eye at once (one Embree packet query, what the block
+    // renderer uses for its 4x4 pixel packets); empty ranges are left alone.
+    void clip(Vec3 eye, const Vec3* dirs, double dt, SampleRange* ranges, int count) const;
 
 private:
     bool macro_is_opaque_at(Vec3 p) const;
