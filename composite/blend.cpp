@@ -56,6 +56,35 @@ std::int64_t blend_under(PartialImage& front, const PartialImage& back) {
     return b.area();
 }
 
+PartialImage crop_to_content(PartialImage&& image) {
+    const Rect r = image.rect;
+    Rect c{r.x1, r.y1, r.x0, r.y0};  // grows to the content's bounds
+    for (int y = r.y0; y < r.y1; ++y) {
+        const float* row = image.row(y);
+        int first = -1, last = -1;
+        for (int x = 0; x < r.width(); ++x) {
+            const float* p = row + 4 * x;
+            if (p[0] != 0.0f || p[1] != 0.0f || p[2] != 0.0f || p[3] != 0.0f) {
+                if (first < 0) first = x;
+                last = x;
+            }
+        }
+        if (first < 0) continue;
+        c.x0 = std::min(c.x0, r.x0 + first);
+        c.x1 = std::max(c.x1, r.x0 + last + 1);
+        c.y0 = std::min(c.y0, y);
+        c.y1 = y + 1;
+    }
+    if (c.x0 >= c.x1) return PartialImage(Rect{r.x0, r.y0, r.x0, r.y0});
+    if (c == r) return std::move(image);
+    PartialImage cropped(c);
+    for (int y = c.y0; y < c.y1; ++y) {
+        std::memcpy(cropped.row(y), image.row(y) + (c.x0 - r.x0) * 4,
+                    static_cast<size_t>(c.width()) * 4 * sizeof(float));
+    }
+    return cropped;
+}
+
 void over_background_rgb8(const float* rgba, std::int64_t count, std::array<float, 3> background,
                           std::uint8_t* rgb) {
     for (std::int64_t i = 0; i < count; ++i) {

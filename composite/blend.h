@@ -15,6 +15,13 @@ namespace tessera::composite {
 // neither are transparent). Returns the number of pixels blended.
 std::int64_t blend_under(render::PartialImage& front, const render::PartialImage& back);
 
+// `image` restricted to the bounding rectangle of its pixels with any non-zero channel (an empty
+// rect if there are none). Blending the result under or over anything gives bit-identical
+// pixels to blending `image` (the dropped pixels are exact zeros, and blend_under treats pixels
+// outside a rect as such), so it can stand in for it wherever a rect may shrink: what a
+// compositing message carries between ranks.
+render::PartialImage crop_to_content(render::PartialImage&& image);
+
 // front[i] = front[i] + (1 - front[i].a) * back[i] over `count` RGBA pixels, with the AVX2
 // kernel where the CPU has it (chosen once at start-up), else the scalar one.
 void blend_under_span(float* front, const float* back, std::int64_t count);
