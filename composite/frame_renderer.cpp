@@ -484,9 +484,9 @@ void FrameRenderer::finish_node(FrameState& s, int tile, int position, PartialIm
             add_step(s, std::move(m));
         }
     } else {
-        // Only the non-transparent part travels (bit-identical after blending); a tile keeps its
-        // rect so that the output rank's copy covers what it did.
-        if (m.kind == MessageKind::Composite) m.image = crop_to_content(std::move(m.image));
+        // Only the non-transparent part travels: bit-identical after blending, and the output
+        // rank's frame buffer is zeroed every frame, so a tile may shrink as well.
+        m.image = crop_to_content(std::move(m.image));
         transport_.send(dest, std::move(m));
     }
     std::lock_guard lock(s.mutex);

@@ -127,6 +127,18 @@ struct MpiTransport::Impl {
         int dest;
     };
     std::vector<InFlight> in_flight;  // progress thread only
+    // Matched messages whose bytes are still arriving (MPI_Imrecv): large messages move in
+    // rendezvous fragments that need both sides to call into MPI, so neither side may block in
+    // a receive while the other sleeps (a blocking MPI_Mrecv busy-polls until the sender's agent
+    // wakes). Progress thread only.
+    struct Receiving {
+        MPI_Request request;
+        std::vector<std::byte> bytes;
+        int source;
+        std::int64_t start_ns;  // when it was matched; 0 when not tracing
+        bool arrived = false;
+    };
+    std::vector<Receiving> receiving;
 
     std::atomic<std::int64_t> bytes_sent{0}, bytes_received{0}, messages_sent{0},
         messages_received{0};
@@ -150,6 +162,7 @@ struct MpiTransport::Impl {
     void run();
     bool post_sends();
     bool receive_one();
+    bool complete_receives();
     bool complete_sends();
     void deliver(Message&& m);
 };
@@ -253,17 +266,46 @@ bool MpiTransport::Impl::receive_one() {
     check_mpi(MPI_Get_count(&status, MPI_BYTE, &count), "MPI_Get_count", rank, status.MPI_SOURCE);
     TESSERA_CHECK(status.MPI_TAG == kTagMessage, "rank {}: message from {} with tag {}", rank,
                   status.MPI_SOURCE, status.MPI_TAG);
-    std::vector<std::byte> bytes(static_cast<size_t>(count));
-    check_mpi(MPI_Mrecv(bytes.data(), count, MPI_BYTE, &handle, &status), "MPI_Mrecv", rank,
-              status.MPI_SOURCE);
-    bytes_received += count;
-    ++messages_received;
-    Message m = decode(bytes.data(), bytes.size(), status.MPI_SOURCE);
-    TESSERA_CHECK(m.source_rank == status.MPI_SOURCE, "rank {}: message claims source {} but came from {}",
-                  rank, m.source_rank, status.MPI_SOURCE);
-    const int frame = m.frame, tile = m.tile;
-    deliver(std::move(m));
-    if (start != 0) record(runtime::TaskKind::Receive, start, frame, tile, status.MPI_SOURCE, count);
+    receiving.push_back({MPI_REQUEST_NULL, std::vector<std::byte>(static_cast<size_t>(count)), status.MPI_SOURCE, start});
+    Receiving& r = receiving.back();
+    check_mpi(MPI_Imrecv(r.bytes.data(), count, MPI_BYTE, &handle, &r.request), "MPI_Imrecv", rank, r.source);
+    return true;
+}
+
+bool MpiTransport::Impl::complete_receives() {
+    if (receiving.empty()) return false;
+    std::vector<MPI_Request> requests;
+    requests.reserve(receiving.size());
+    for (const Receiving& r : receiving) requests.push_back(r.request);  // null once arrived
+    std::vector<int> done(receiving.size());
+    int count = 0;
+    check_mpi(MPI_Testsome(static_cast<int>(requests.size()), requests.data(), &count, done.data(),
+                           MPI_STATUSES_IGNORE),
+              "MPI_Testsome", rank, -1);
+    if (count == MPI_UNDEFINED || count <= 0) return false;
+    for (int i = 0; i < count; ++i) {
+        Receiving& r = receiving[static_cast<size_t>(done[static_cast<size_t>(i)])];
+        r.arrived = true;
+        r.request = MPI_REQUEST_NULL;
+    }
+    // Hand messages over in the order they were matched (MPI's order between two ranks), so a
+    // large message never lets a later small one overtake it.
+    size_t delivered = 0;
+    for (; delivered < receiving.size() && receiving[delivered].arrived; ++delivered) {
+        Receiving& r = receiving[delivered];
+        const std::int64_t start = r.start_ns != 0 ? now_ns() : 0;
+        bytes_received += static_cast<std::int64_t>(r.bytes.size());
+        ++messages_received;
+        Message m = decode(r.bytes.data(), r.bytes.size(), r.source);
+        TESSERA_CHECK(m.source_rank == r.source, "rank {}: message claims source {} but came from {}", rank,
+                      m.source_rank, r.source);
+        const int frame = m.frame, tile = m.tile;
+        deliver(std::move(m));
+        if (start != 0) {
+            record(runtime::TaskKind::Receive, start, frame, tile, r.source, static_cast<std::int64_t>(r.bytes.size()));
+        }
+    }
+    receiving.erase(receiving.begin(), receiving.begin() + static_cast<std::ptrdiff_t>(delivered));
     return true;
 }
 
@@ -303,13 +345,16 @@ void MpiTransport::Impl::run() {
                 // Unwinding after an error; an abort follows. MPI may still read the buffers of
                 // posted sends, so they are left allocated on purpose.
                 new std::vector<InFlight>(std::move(in_flight));
+                new std::vector<Receiving>(std::move(receiving));
                 return;
             }
         }
         bool busy = post_sends();
         while (receive_one()) busy = true;
+        busy = complete_receives() || busy;
         busy = complete_sends() || busy;
-        if (barrier != MPI_REQUEST_NULL) {
+        if (barrier != MPI_REQUEST_NULL && receiving.empty()) {
+            // No rank sends any more once the barrier completes; what was matched has arrived.
             int done = 0;
             check_mpi(MPI_Test(&barrier, &done, MPI_STATUS_IGNORE), "MPI_Test", rank, -1);
             if (done) return;
@@ -325,8 +370,12 @@ void MpiTransport::Impl::run() {
             continue;
         }
         if (!outbox.empty()) continue;
+        // While bytes are moving (a send not yet received, a receive not yet complete) the
+        // peers' fragments need this side's calls: poll every 50 us, not after up to 2 ms.
+        const bool moving = !in_flight.empty() || !receiving.empty();
+        const auto wait = moving ? std::min(sleep_us, std::chrono::microseconds(50)) : sleep_us;
         const auto start = std::chrono::steady_clock::now();
-        wake.wait_for(lock, sleep_us);
+        wake.wait_for(lock, wait);
         idle_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                        std::chrono::steady_clock::now() - start).count();
         sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(2000));

@@ -76,7 +76,8 @@ public:
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;
     // Records one event per message the progress agent posts (Send: the one-sided put and the
-    // MPI_Issend) and receives (Receive: MPI_Mrecv, decoding and handing over).
+    // MPI_Issend) and receives (Receive: decoding and handing over, once its bytes are in), so
+    // the events of the agent's lane never overlap.
     void enable_trace() override;
     std::vector<runtime::TraceEvent> take_trace() override;
     // Seconds the progress agent slept waiting for work since construction.
