@@ -14,6 +14,12 @@
 
 #define TESSERA_AVX512 __attribute__((target("avx512f,avx512bw,avx512vl")))
 
+// GCC 12's AVX-512 intrinsics fill their unused merge operand with a self-initialized
+// _mm512_undefined_ps(), which -Wuninitialized reports once inlined here (GCC bug 105593).
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#endif
+
 namespace tessera::render::detail {
 namespace {
 
@@ -29,6 +35,15 @@ TESSERA_AVX512 inline void gather_pair(const std::byte* data, __m512i index, __m
 
 TESSERA_AVX512 inline __m512 lerp(__m512 a, __m512 b, __m512 t) {
     return _mm512_add_ps(a, _mm512_mul_ps(t, _mm512_sub_ps(b, a)));
+}
+
+// The sum of the 16 lanes, in a fixed order.
+TESSERA_AVX512 inline float sum_lanes(__m512 v) {
+    v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, _MM_SHUFFLE(1, 0, 3, 2)));
+    v = _mm512_add_ps(v, _mm512_shuffle_f32x4(v, v, _MM_SHUFFLE(2, 3, 0, 1)));
+    v = _mm512_add_ps(v, _mm512_permute_ps(v, _MM_SHUFFLE(1, 0, 3, 2)));
+    v = _mm512_add_ps(v, _mm512_permute_ps(v, _MM_SHUFFLE(2, 3, 0, 1)));
+    return _mm512_cvtss_f32(v);
 }
 
 // Lanes j >= n take v[j - n], lanes below take `fill`.
@@ -219,9 +234,9 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         k += 16;
     }
     const float transmittance = _mm512_cvtss_f32(before_chunk);
-    const float r = st.r + _mm512_reduce_add_ps(sum_r);
-    const float g = st.g + _mm512_reduce_add_ps(sum_g);
-    const float b = st.b + _mm512_reduce_add_ps(sum_b);
+    const float r = st.r + sum_lanes(sum_r);
+    const float g = st.g + sum_lanes(sum_g);
+    const float b = st.b + sum_lanes(sum_b);
     k = std::min(std::max(k, first), s.end);
     st.samples += std::max<std::int64_t>(0, k - k_start) - skipped;
     st.r = r, st.g = g, st.b = b, st.transmittance = transmittance;
