@@ -128,6 +128,14 @@ BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> o
 
 BspRenderer::~BspRenderer() { transport_.clear_handler(); }
 
+void BspRenderer::deliver(Message&& m, int dest) {
+    if (dest == transport_.rank()) {
+        on_message(std::move(m));
+    } else {
+        transport_.send(dest, std::move(m));
+    }
+}
+
 std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
                               const std::vector<std::vector<std::int32_t>>& orders,
                               std::map<std::pair<int, int>, PartialImage>& held, std::int64_t& steps) {
@@ -148,11 +156,7 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         m.step = round;
         m.source_rank = rank;
         m.image = std::move(image);
-        if (dest == rank) {
-            on_message(std::move(m));
-        } else {
-            transport_.send(dest, std::move(m));
-        }
+        deliver(std::move(m), dest);
     };
     for (int k = 1; k <= rounds; ++k) {
         // Send every piece of this round first (from the images as they were after round k-1).
@@ -361,11 +365,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         m.position = key.second;
         m.source_rank = rank;
         m.image = std::move(image);
-        if (dest == rank) {
-            on_message(std::move(m));
-        } else {
-            transport_.send(dest, std::move(m));
-        }
+        deliver(std::move(m), dest);
     }
     wait_for(frame, [&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
     // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for all.
@@ -389,11 +389,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
                 m.tile = static_cast<int>(t);
                 m.source_rank = rank;
                 m.image = composite_plan(images);
-                if (rank == output_rank_) {
-                    on_message(std::move(m));
-                } else {
-                    transport_.send(output_rank_, std::move(m));
-                }
+                deliver(std::move(m), output_rank_);
             });
         }
         group.wait();

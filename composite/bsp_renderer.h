@@ -56,6 +56,8 @@ private:
     struct Inbox;
     Inbox& inbox(int frame);  // caller holds mutex_
     void on_message(Message&& m);
+    // Hands `m` to on_message when `dest` is this rank, else sends it there.
+    void deliver(Message&& m, int dest);
 
     // Blocks until `done(inbox of frame)` holds (checked under mutex_ at every message), or
     // throws when another rank failed the job.

@@ -195,6 +195,28 @@ bool MpiTransport::Impl::put_tile(const Message& m) {
 
 namespace {
 
+// MPI_Testsome over the `request` members of `items`: the indices of those that completed (their
+// requests become MPI_REQUEST_NULL, which later calls skip).
+template <typename Item>
+std::vector<size_t> test_some(std::vector<Item>& items, int rank) {
+    std::vector<MPI_Request> requests;
+    requests.reserve(items.size());
+    for (const Item& item : items) requests.push_back(item.request);
+    std::vector<int> done(items.size());
+    int count = 0;
+    check_mpi(MPI_Testsome(static_cast<int>(requests.size()), requests.data(), &count, done.data(),
+                           MPI_STATUSES_IGNORE),
+              "MPI_Testsome", rank, -1);
+    std::vector<size_t> completed;
+    if (count == MPI_UNDEFINED) return completed;
+    for (int i = 0; i < count; ++i) {
+        const auto index = static_cast<size_t>(done[static_cast<size_t>(i)]);
+        items[index].request = MPI_REQUEST_NULL;
+        completed.push_back(index);
+    }
+    return completed;
+}
+
 std::int64_t now_ns() {
     return std::chrono::duration_cast<std::chrono::nanoseconds>(
                std::chrono::steady_clock::now().time_since_epoch())
@@ -274,20 +296,9 @@ bool MpiTransport::Impl::receive_one() {
 
 bool MpiTransport::Impl::complete_receives() {
     if (receiving.empty()) return false;
-    std::vector<MPI_Request> requests;
-    requests.reserve(receiving.size());
-    for (const Receiving& r : receiving) requests.push_back(r.request);  // null once arrived
-    std::vector<int> done(receiving.size());
-    int count = 0;
-    check_mpi(MPI_Testsome(static_cast<int>(requests.size()), requests.data(), &count, done.data(),
-                           MPI_STATUSES_IGNORE),
-              "MPI_Testsome", rank, -1);
-    if (count == MPI_UNDEFINED || count <= 0) return false;
-    for (int i = 0; i < count; ++i) {
-        Receiving& r = receiving[static_cast<size_t>(done[static_cast<size_t>(i)])];
-        r.arrived = true;
-        r.request = MPI_REQUEST_NULL;
-    }
+    const std::vector<size_t> completed = test_some(receiving, rank);  // arrived ones are null
+    if (completed.empty()) return false;
+    for (size_t i : completed) receiving[i].arrived = true;
     // Hand messages over in the order they were matched (MPI's order between two ranks), so a
     // large message never lets a later small one overtake it.
     size_t delivered = 0;
@@ -313,17 +324,10 @@ void MpiTransport::Impl::deliver(Message&& m) { handler.deliver(std::move(m)); }
 
 bool MpiTransport::Impl::complete_sends() {
     if (in_flight.empty()) return false;
-    std::vector<MPI_Request> requests;
-    requests.reserve(in_flight.size());
-    for (const InFlight& f : in_flight) requests.push_back(f.request);
-    std::vector<int> done(in_flight.size());
-    int count = 0;
-    check_mpi(MPI_Testsome(static_cast<int>(requests.size()), requests.data(), &count, done.data(),
-                           MPI_STATUSES_IGNORE),
-              "MPI_Testsome", rank, -1);
-    if (count <= 0) return false;
+    const std::vector<size_t> completed = test_some(in_flight, rank);
+    if (completed.empty()) return false;
     std::vector<bool> finished(in_flight.size(), false);
-    for (int i = 0; i < count; ++i) finished[static_cast<size_t>(done[static_cast<size_t>(i)])] = true;
+    for (size_t i : completed) finished[i] = true;
     std::vector<InFlight> still;
     for (size_t i = 0; i < in_flight.size(); ++i) {
         if (!finished[i]) still.push_back(std::move(in_flight[i]));
