@@ -255,6 +255,7 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     }
     const double run_seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+    transport.drain();  // every message of the frames counted on both sides
     composite::TransportStats ts = transport.stats();
     totals.bytes_sent = ts.bytes_sent;
     totals.bytes_received = ts.bytes_received;

@@ -59,6 +59,9 @@ public:
         return s.last_result;
     }
 
+    // Delivery is synchronous: a barrier is all it takes.
+    void drain() override { all_gather({}); }
+
     void abort_job(const std::string&, int) override {
         hub_.shared_->failed.store(true);
         std::lock_guard lock(hub_.shared_->mutex);

@@ -119,6 +119,10 @@ struct MpiTransport::Impl {
         std::int32_t frame = -1, tile_index = -1;  // for the trace
     };
     std::deque<Outgoing> outbox;                                 // guarded by mutex
+    // Messages handed to send() whose MPI_Issend has not completed yet; guarded by mutex.
+    // drain() waits on `drained` for it to reach 0.
+    std::int64_t unfinished_sends = 0;
+    std::condition_variable drained;
     detail::HandlerSlot handler;
 
     struct InFlight {
@@ -248,20 +252,15 @@ bool MpiTransport::Impl::post_sends() {
     const bool traced = tracing.load(std::memory_order_relaxed);
     for (Outgoing& out : batch) {
         const std::int64_t start = traced ? now_ns() : 0;
-        std::int64_t moved = 0;  // this message's bytes, one-sided and two-sided
         int dest = out.dest;
         std::vector<std::byte> bytes = std::move(out.bytes);
+        // The bytes this message moves: a tile put one-sided moves its pixels and then a
+        // TilePlaced header, as many bytes as the Tile message would (what send() counted).
+        const auto moved = static_cast<std::int64_t>(out.tile ? encoded_size(*out.tile) : bytes.size());
         if (out.tile) {
             Message& m = *out.tile;
-            if (put_tile(m)) {
-                moved += static_cast<std::int64_t>(m.image.rgba.size() * sizeof(float));
-                m.kind = MessageKind::TilePlaced;
-                bytes = encode(m);  // header only
-            } else {
-                bytes = encode(m);
-            }
-            moved += static_cast<std::int64_t>(bytes.size());
-            bytes_sent += moved;
+            if (put_tile(m)) m.kind = MessageKind::TilePlaced;  // then encoded as a header only
+            bytes = encode(m);
         }
         in_flight.push_back({MPI_REQUEST_NULL, std::move(bytes), dest});
         InFlight& f = in_flight.back();
@@ -269,7 +268,6 @@ bool MpiTransport::Impl::post_sends() {
                              kTagMessage, comm, &f.request),
                   "MPI_Issend", rank, dest);
         if (traced) {
-            if (!out.tile) moved = static_cast<std::int64_t>(f.bytes.size());
             record(runtime::TaskKind::Send, start, out.frame, out.tile_index, dest, moved);
         }
     }
@@ -288,6 +286,10 @@ bool MpiTransport::Impl::receive_one() {
     check_mpi(MPI_Get_count(&status, MPI_BYTE, &count), "MPI_Get_count", rank, status.MPI_SOURCE);
     TESSERA_CHECK(status.MPI_TAG == kTagMessage, "rank {}: message from {} with tag {}", rank,
                   status.MPI_SOURCE, status.MPI_TAG);
+    // Counted when matched: the sender's synchronous send completes at the match, so once every
+    // sender's sends completed (drain), every message is counted here.
+    bytes_received += count;
+    ++messages_received;
     receiving.push_back({MPI_REQUEST_NULL, std::vector<std::byte>(static_cast<size_t>(count)), status.MPI_SOURCE, start});
     Receiving& r = receiving.back();
     check_mpi(MPI_Imrecv(r.bytes.data(), count, MPI_BYTE, &handle, &r.request), "MPI_Imrecv", rank, r.source);
@@ -305,11 +307,15 @@ bool MpiTransport::Impl::complete_receives() {
     for (; delivered < receiving.size() && receiving[delivered].arrived; ++delivered) {
         Receiving& r = receiving[delivered];
         const std::int64_t start = r.start_ns != 0 ? now_ns() : 0;
-        bytes_received += static_cast<std::int64_t>(r.bytes.size());
-        ++messages_received;
         Message m = decode(r.bytes.data(), r.bytes.size(), r.source);
         TESSERA_CHECK(m.source_rank == r.source, "rank {}: message claims source {} but came from {}", rank,
                       m.source_rank, r.source);
+        if (m.kind == MessageKind::TilePlaced) {
+            // The tile's pixels came by a one-sided put before this notice: they count as
+            // received with it (the sender counted them as sent). The output rank's frame waits
+            // for every notice, so these are counted before any drain() after the frame.
+            bytes_received += static_cast<std::int64_t>(m.image.rect.area()) * 4 * static_cast<std::int64_t>(sizeof(float));
+        }
         const int frame = m.frame, tile = m.tile;
         deliver(std::move(m));
         if (start != 0) {
@@ -333,6 +339,11 @@ bool MpiTransport::Impl::complete_sends() {
         if (!finished[i]) still.push_back(std::move(in_flight[i]));
     }
     in_flight.swap(still);
+    {
+        std::lock_guard lock(mutex);
+        unfinished_sends -= static_cast<std::int64_t>(completed.size());
+        if (unfinished_sends == 0) drained.notify_all();
+    }
     return true;
 }
 
@@ -453,18 +464,33 @@ void MpiTransport::send(int dest, Message&& message) {
                   impl_->rank, dest);
     message.source_rank = impl_->rank;
     Impl::Outgoing out{dest, {}, nullptr, message.frame, message.tile};
+    // Counted here, when the caller hands the message over, not when the agent posts it: the
+    // statistics are read right after the last frame, possibly before the agent has posted that
+    // frame's last messages. A tile put one-sided moves its pixels plus a TilePlaced header,
+    // which is exactly encoded_size() of the Tile message too (checked in post_sends).
+    impl_->bytes_sent += static_cast<std::int64_t>(encoded_size(message));
+    ++impl_->messages_sent;
     if (message.kind == MessageKind::Tile && impl_->window != MPI_WIN_NULL && dest == impl_->output_rank) {
         out.tile = std::make_shared<Message>(std::move(message));  // put by the progress agent
     } else {
         out.bytes = encode(message);
-        impl_->bytes_sent += static_cast<std::int64_t>(out.bytes.size());
     }
-    ++impl_->messages_sent;
     {
         std::lock_guard lock(impl_->mutex);
         impl_->outbox.push_back(std::move(out));
+        ++impl_->unfinished_sends;
     }
     impl_->wake.notify_one();
+}
+
+void MpiTransport::drain() {
+    {
+        std::unique_lock lock(impl_->mutex);
+        impl_->drained.wait(lock, [&] { return impl_->unfinished_sends == 0; });
+    }
+    MPI_Request request;
+    check_mpi(MPI_Ibarrier(impl_->comm, &request), "MPI_Ibarrier", impl_->rank, -1);
+    wait_without_spinning(request, "MPI_Ibarrier", impl_->rank);
 }
 
 std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<std::byte>& mine) {

@@ -73,6 +73,9 @@ public:
     void abort_job(const std::string& message, int exit_code) override;
     bool job_failed() const override { return false; }  // MPI_Abort ends every rank
     TransportStats stats() const override;
+    // Waits (sleeping) until this rank's synchronous sends have all completed, i.e. were matched
+    // by their receivers, then joins a non-blocking barrier.
+    void drain() override;
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;
     // Records one event per message the progress agent posts (Send: the one-sided put and the

@@ -58,7 +58,16 @@ public:
     // True once any rank called abort_job (in-process), so waiting ranks stop waiting.
     virtual bool job_failed() const = 0;
 
+    // Counts since construction. bytes_sent and messages_sent count a message when send()
+    // returns; bytes_received and messages_received when this rank's transport has taken it in
+    // (before its handler runs). After drain(), the sums over all ranks of sent and received agree.
     virtual TransportStats stats() const = 0;
+
+    // Collective, outside frames (before reading stats): returns once every message that any rank
+    // sent before calling it has been taken in by its destination. A drain after the last frame
+    // makes the ranks' statistics add up. Messages may still be handled afterwards (the handler
+    // of a finished frame drops them).
+    virtual void drain() = 0;
 
     // Tracing of the transport's own work (a progress agent's sends and receives), off until
     // enabled; take_trace moves out what was recorded since the last call (Send and Receive

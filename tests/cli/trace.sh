@@ -3,7 +3,8 @@
 # Chrome trace: per rank a process with lanes "worker k" and "progress"; every task on a worker
 # lane; the progress lane holds only sends and receives, one at a time, each naming a peer rank
 # other than its own and the bytes it moved; both ranks sent and received; and the bytes of the
-# progress lane's sends add up to at most what the rank's statistics say it sent.
+# progress lane's sends add up to at most what the rank's statistics say it sent, and the ranks'
+# sent and received bytes and packets add up.
 set -euo pipefail
 bin=$1 config=$2 out=$3
 source "$(dirname "$0")/../../scripts/env.sh"
@@ -34,4 +35,8 @@ for rank in (0, 1):
     sent = sum(e["args"]["bytes"] for e in sends)
     assert 0 < sent <= stats["ranks"][rank]["bytes_sent"], (sent, stats["ranks"][rank]["bytes_sent"])
     print(f"rank {rank}: {len(sends)} sends ({sent} bytes), {len(receives)} receives on the progress lane")
+# Every byte sent in the frames was received, and each side counted it.
+ranks = stats["ranks"]
+for key, other in (("bytes_sent", "bytes_received"), ("packets_sent", "packets_received")):
+    assert sum(r[key] for r in ranks) == sum(r[other] for r in ranks), [(r[key], r[other]) for r in ranks]
 PY

@@ -22,3 +22,12 @@ foreach(_np 1 2 3)
     COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np ${_np} $<TARGET_FILE:test_in_situ>")
   set_tests_properties(mpi.in_situ_api_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 endforeach()
+
+# The MPI transport itself under mpirun: statistics and trace as a caller reads them.
+add_executable(test_mpi_transport mpi_transport_test.cpp)
+target_link_libraries(test_mpi_transport PRIVATE tessera_mpi MPI::MPI_CXX Catch2::Catch2 tessera_warnings)
+foreach(_np 2 3)
+  add_test(NAME mpi.transport_np${_np}
+    COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np ${_np} $<TARGET_FILE:test_mpi_transport>")
+  set_tests_properties(mpi.transport_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+endforeach()

@@ -1,0 +1,159 @@
+// The MPI transport (composite/mpi_transport.h) under real MPI: run by ctest as mpirun -np 2
+// and 3. What its statistics and trace promise, checked at the moment a caller can read them.
+
+#include "composite/mpi_transport.h"
+
+#define CATCH_CONFIG_RUNNER
+#include <catch2/catch.hpp>
+#include <mpi.h>
+
+#include <atomic>
+#include <chrono>
+#include <thread>
+
+using namespace tessera;
+using namespace tessera::composite;
+
+namespace {
+
+// A tile of w x h pixels for `frame`, the shape FrameRenderer sends to the output rank.
+Message tile_message(int frame, int tile, int w, int h) {
+    Message m;
+    m.kind = MessageKind::Tile;
+    m.frame = frame;
+    m.tile = tile;
+    m.image = render::PartialImage(render::Rect{0, 0, w, h});
+    for (size_t i = 0; i < m.image.rgba.size(); ++i) m.image.rgba[i] = float(i % 7) * 0.125f;
+    return m;
+}
+
+// Waits (sleeping) until `done` holds, at most 30 s.
+template <typename Pred>
+bool wait_until(Pred done) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (!done()) {
+        if (std::chrono::steady_clock::now() > end) return false;
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return true;
+}
+
+}  // namespace
+
+// The statistics are read right after the last frame, when the progress agent may not have
+// posted that frame's last messages yet (issue 12: tiles put one-sided were counted only when
+// posted, so --stats missed them whenever the agent was late). So every byte must be counted by
+// the time send() returns. Empty tiles (0 pixels, a 44-byte header) are what the race lost.
+TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns", "[composite][mpi_transport]") {
+    const bool one_sided = GENERATE(true, false);
+    constexpr int kWidth = 64, kHeight = 48;
+    MpiTransport transport(0, one_sided ? std::size_t(kWidth) * kHeight * 4 : 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    REQUIRE(size >= 2);
+    const int frame = one_sided ? 0 : 1;
+    // Senders (rank > 0) send these to the output rank 0, the way tiles travel.
+    const std::vector<std::pair<int, int>> shapes = {{0, 0}, {16, 16}, {0, 0}, {64, 48}, {1, 1}, {0, 0}};
+    std::atomic<int> received{0};
+    transport.set_handler([&](Message&& m) {
+        CHECK(m.frame == frame);
+        received.fetch_add(1);
+    });
+    if (rank == 0) {
+        float* frame_buffer = one_sided ? transport.open_frame_buffer(frame, kWidth, kHeight) : nullptr;
+        CHECK((frame_buffer != nullptr) == one_sided);
+    }
+    MPI_Barrier(MPI_COMM_WORLD);  // the frame buffer is open before any tile is sent
+    if (rank > 0) {
+        const TransportStats before = transport.stats();
+        std::int64_t expected = 0;
+        for (size_t i = 0; i < shapes.size(); ++i) {
+            Message m = tile_message(frame, int(i), shapes[i].first, shapes[i].second);
+            expected += static_cast<std::int64_t>(encoded_size(m));
+            transport.send(0, std::move(m));
+            // No wait: this is where the old count lost the bytes the agent had not posted yet.
+            const TransportStats now = transport.stats();
+            CAPTURE(one_sided, i);
+            CHECK(now.bytes_sent - before.bytes_sent == expected);
+            CHECK(now.messages_sent - before.messages_sent == std::int64_t(i + 1));
+        }
+    } else {
+        const int expected = static_cast<int>(shapes.size()) * (size - 1);
+        CHECK(wait_until([&] { return received.load() == expected; }));
+        if (one_sided) transport.close_frame_buffer(frame);
+        CHECK(transport.stats().messages_received == expected);
+    }
+    MPI_Barrier(MPI_COMM_WORLD);
+    transport.clear_handler();
+}
+
+// The trace's send events and the statistics describe the same bytes: once the agent has posted
+// everything (here: once the receiver has it all), the events add up to exactly bytes_sent.
+TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][mpi_transport]") {
+    MpiTransport transport(0, std::size_t(32) * 32 * 4, 0);
+    transport.enable_trace();
+    const int rank = transport.rank(), size = transport.num_ranks();
+    std::atomic<int> received{0};
+    transport.set_handler([&](Message&&) { received.fetch_add(1); });
+    if (rank == 0) transport.open_frame_buffer(3, 32, 32);
+    MPI_Barrier(MPI_COMM_WORLD);
+    // Every rank sends a composite packet to its successor; the others send tiles to rank 0.
+    Message packet;
+    packet.kind = MessageKind::Composite;
+    packet.frame = 3;
+    packet.image = render::PartialImage(render::Rect{2, 3, 9, 11});
+    transport.send((rank + 1) % size, std::move(packet));
+    if (rank > 0) transport.send(0, tile_message(3, rank, 32, 32));
+    const int expected = 1 + (rank == 0 ? size - 1 : 0);
+    CHECK(wait_until([&] { return received.load() == expected; }));
+    if (rank == 0) transport.close_frame_buffer(3);
+    MPI_Barrier(MPI_COMM_WORLD);  // every message was received, so every send was posted
+    std::int64_t traced = 0;
+    int sends = 0;
+    for (const runtime::TraceEvent& e : transport.take_trace()) {
+        if (e.info.kind != runtime::TaskKind::Send) continue;
+        traced += e.bytes;
+        ++sends;
+    }
+    CHECK(sends == transport.stats().messages_sent);
+    CHECK(traced == transport.stats().bytes_sent);
+    transport.clear_handler();
+}
+
+// After drain() every message any rank sent is counted by its receiver as well: late messages
+// (a cancel racing with the end of a frame) are counted before the statistics are read.
+TEST_CASE("after drain() the ranks' sent and received counts add up", "[composite][mpi_transport]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    transport.set_handler([](Message&&) {});
+    // Every rank sends to every other rank: cancels (header only) and composite packets.
+    for (int dest = 0; dest < size; ++dest) {
+        if (dest == rank) continue;
+        for (int i = 0; i < 20; ++i) {
+            Message m;
+            m.kind = i % 2 ? MessageKind::Cancel : MessageKind::Composite;
+            m.frame = 0;
+            m.tile = i;
+            if (m.kind == MessageKind::Composite) m.image = render::PartialImage(render::Rect{0, 0, i, 3});
+            transport.send(dest, std::move(m));
+        }
+    }
+    transport.drain();  // no wait for delivery before it: it must do the waiting
+    const TransportStats s = transport.stats();
+    std::int64_t mine[4] = {s.bytes_sent, s.bytes_received, s.messages_sent, s.messages_received};
+    std::int64_t sums[4] = {0, 0, 0, 0};
+    MPI_Allreduce(mine, sums, 4, MPI_INT64_T, MPI_SUM, MPI_COMM_WORLD);
+    CHECK(sums[0] == sums[1]);
+    CHECK(sums[2] == sums[3]);
+    CHECK(sums[2] == std::int64_t(size) * (size - 1) * 20);
+    transport.clear_handler();
+}
+
+int main(int argc, char** argv) {
+    int provided = 0;
+    MPI_Init_thread(&argc, &argv, MPI_THREAD_MULTIPLE, &provided);
+    const int result = Catch::Session().run(argc, argv);
+    int worst = 0;
+    MPI_Allreduce(&result, &worst, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+    MPI_Finalize();
+    return worst;
+}
