@@ -5,8 +5,8 @@
 #include "render/raw_volume.h"
 #include "runtime/input_error.h"
 
-#include <nlohmann/json.hpp>
 #include <toml++/toml.h>
+#include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <filesystem>
@@ -21,7 +21,7 @@ constexpr double kPi = 3.14159265358979323846;
 
 // Tracks where each value came from and which keys were read, for messages and ReportUnused.
 class Reader {
-public:
+  public:
     Reader(std::string file, std::map<std::string, std::string> overrides)
         : file_(std::move(file)), overrides_(std::move(overrides)) {}
 
@@ -36,7 +36,8 @@ public:
         return file_;
     }
 
-    [[noreturn]] void fail(const std::string& key, const toml::node* node, const std::string& what) const {
+    [[noreturn]] void fail(const std::string& key, const toml::node* node,
+                           const std::string& what) const {
         throw InputError(fmt::format("{}: {} {}", where(key, node), key, what));
     }
 
@@ -45,7 +46,8 @@ public:
     // Every key in `table` (recursively, as dotted paths under `prefix`) must have been read.
     void report_unused(const toml::table& table, const std::string& prefix) const {
         for (auto&& [k, v] : table) {
-            std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+            std::string key =
+                prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
             if (used_.count(key)) continue;
             if (v.is_table() && used_.count(key + ".")) {
                 report_unused(*v.as_table(), key);
@@ -53,16 +55,17 @@ public:
             }
             std::string location = where(key, &v);
             if (!overrides_.count(key) && k.source().begin) {
-                location = fmt::format("{}:{}:{}", file_, k.source().begin.line, k.source().begin.column);
+                location =
+                    fmt::format("{}:{}:{}", file_, k.source().begin.line, k.source().begin.column);
             }
-            throw InputError(fmt::format("{}: unknown key {}; see docs/config.md for the accepted keys",
-                                         location, key));
+            throw InputError(fmt::format(
+                "{}: unknown key {}; see docs/config.md for the accepted keys", location, key));
         }
     }
 
     const std::string& file() const { return file_; }
 
-private:
+  private:
     std::string file_;
     std::map<std::string, std::string> overrides_;
     std::set<std::string> used_;
@@ -70,13 +73,20 @@ private:
 
 const char* type_name(const toml::node& n) {
     switch (n.type()) {
-        case toml::node_type::table: return "a table";
-        case toml::node_type::array: return "an array";
-        case toml::node_type::string: return "a string";
-        case toml::node_type::integer: return "an integer";
-        case toml::node_type::floating_point: return "a float";
-        case toml::node_type::boolean: return "a boolean";
-        default: return "a date/time";
+        case toml::node_type::table:
+            return "a table";
+        case toml::node_type::array:
+            return "an array";
+        case toml::node_type::string:
+            return "a string";
+        case toml::node_type::integer:
+            return "an integer";
+        case toml::node_type::floating_point:
+            return "a float";
+        case toml::node_type::boolean:
+            return "a boolean";
+        default:
+            return "a date/time";
     }
 }
 
@@ -92,7 +102,7 @@ std::string show(const toml::node& n) {
 
 // Section view: reads keys of one table with location-aware errors.
 class Section {
-public:
+  public:
     Section(Reader& reader, const toml::table* table, std::string name)
         : reader_(reader), table_(table), name_(std::move(name)) {
         reader_.mark(name_ + ".");
@@ -111,7 +121,8 @@ public:
         if (!n) return std::nullopt;
         if (auto i = n->as_integer()) return static_cast<double>(i->get());
         if (auto f = n->as_floating_point()) {
-            if (!std::isfinite(f->get())) fail(key, fmt::format("= {}; expected a finite number", f->get()));
+            if (!std::isfinite(f->get()))
+                fail(key, fmt::format("= {}; expected a finite number", f->get()));
             return f->get();
         }
         fail(key, fmt::format("= {} is {}; expected a number", show(*n), type_name(*n)));
@@ -158,8 +169,8 @@ public:
             } else if (auto f = e.as_floating_point()) {
                 out.push_back(f->get());
             } else {
-                fail(key, fmt::format("= {}; element {} is {}; expected numbers", show(n),
-                                      show(e), type_name(e)));
+                fail(key, fmt::format("= {}; element {} is {}; expected numbers", show(n), show(e),
+                                      type_name(e)));
             }
         }
         return out;
@@ -182,7 +193,7 @@ public:
     Reader& reader() { return reader_; }
     const std::string& name() const { return name_; }
 
-private:
+  private:
     Reader& reader_;
     const toml::table* table_;
     std::string name_;
@@ -208,7 +219,8 @@ std::string resolve(const std::string& path, const std::string& base_dir, bool f
 const toml::table* section_table(Reader& reader, const toml::table& root, const char* name) {
     const toml::node* n = root.get(name);
     if (!n) return nullptr;
-    if (!n->is_table()) reader.fail(name, n, fmt::format("is {}; expected a table [{}]", type_name(*n), name));
+    if (!n->is_table())
+        reader.fail(name, n, fmt::format("is {}; expected a table [{}]", type_name(*n), name));
     return n->as_table();
 }
 
@@ -230,7 +242,8 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         if (auto d = p.numbers("dims", 3)) dims = positive_ints(p, "dims", *d);
         if (auto t = p.string("type")) {
             type = render::parse_scalar_type(*t);
-            if (!type) p.fail("type", fmt::format("= \"{}\"; expected uint8, uint16 or float32", *t));
+            if (!type)
+                p.fail("type", fmt::format("= \"{}\"; expected uint8, uint16 or float32", *t));
         }
         if (!dims) dims = render::Index3{256, 256, 256};
         if (!type) type = render::ScalarType::UInt8;
@@ -239,15 +252,20 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         if (auto f = s.string("format")) {
             auto parsed = parse_volume_format(*f);
             if (!parsed) {
-                s.fail("format", fmt::format("= \"{}\"; expected \"raw\", \"nrrd\", \"nifti\", \"hdf5\" or "
-                                             "\"bricked\"", *f));
+                s.fail("format",
+                       fmt::format("= \"{}\"; expected \"raw\", \"nrrd\", \"nifti\", \"hdf5\" or "
+                                   "\"bricked\"",
+                                   *f));
             }
             v.format = *parsed;
         } else if (auto from_name = format_from_path(v.path)) {
             v.format = *from_name;
         } else {
-            s.fail("path", fmt::format("= \"{}\": the format is not clear from the name (.raw, .nrrd, .nhdr, "
-                                       ".nii, .nii.gz, .h5, .hdf5, .tsb); set volume.format", v.path));
+            s.fail(
+                "path",
+                fmt::format("= \"{}\": the format is not clear from the name (.raw, .nrrd, .nhdr, "
+                            ".nii, .nii.gz, .h5, .hdf5, .tsb); set volume.format",
+                            v.path));
         }
         if (v.format == VolumeFormat::Raw) {
             if (auto name = render::parse_raw_name(v.path)) {
@@ -256,17 +274,22 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
             }
         }
     }
-    if (v.procedural && s.has("format")) s.fail("format", "applies to volume files only; remove it or use volume.path");
+    if (v.procedural && s.has("format"))
+        s.fail("format", "applies to volume files only; remove it or use volume.path");
     if (auto d = s.string("dataset")) {
         if (v.procedural || v.format != VolumeFormat::Hdf5) {
-            s.fail("dataset", fmt::format("= \"{}\" applies to HDF5 files only (volume.format = \"hdf5\")", *d));
+            s.fail(
+                "dataset",
+                fmt::format("= \"{}\" applies to HDF5 files only (volume.format = \"hdf5\")", *d));
         }
         v.dataset = *d;
     }
     if (auto m = s.string("mode")) {
         if (*m != "in-situ" && *m != "offline") {
-            s.fail("mode", fmt::format("= \"{}\"; expected \"in-situ\" (load every block, then render) or "
-                                       "\"offline\" (load blocks on demand while rendering)", *m));
+            s.fail("mode",
+                   fmt::format("= \"{}\"; expected \"in-situ\" (load every block, then render) or "
+                               "\"offline\" (load blocks on demand while rendering)",
+                               *m));
         }
         v.offline = *m == "offline";
     }
@@ -274,12 +297,16 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         // The header says dims, type and spacing; a second source of truth is refused.
         for (const char* key : {"dims", "type", "spacing", "header_bytes", "endian"}) {
             if (s.has(key)) {
-                s.fail(key, fmt::format("is read from the {} file's header; remove it", to_string(v.format)));
+                s.fail(key, fmt::format("is read from the {} file's header; remove it",
+                                        to_string(v.format)));
             }
         }
         if (v.format == VolumeFormat::Hdf5 && v.dataset.empty()) {
-            s.fail("path", fmt::format("= \"{}\" is an HDF5 file: set volume.dataset to the 3D dataset's path "
-                                       "(e.g. \"/volume\")", v.path));
+            s.fail(
+                "path",
+                fmt::format("= \"{}\" is an HDF5 file: set volume.dataset to the 3D dataset's path "
+                            "(e.g. \"/volume\")",
+                            v.path));
         }
         v.file = open_volume_file(v.format, v.path, v.dataset);
         v.desc = v.file->desc();
@@ -301,7 +328,8 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
     if (auto sp = s.numbers("spacing", 3)) {
         for (int a = 0; a < 3; ++a) {
             if (!((*sp)[size_t(a)] > 0) || !std::isfinite((*sp)[size_t(a)])) {
-                s.fail("spacing", fmt::format("= [{}]; expected finite values > 0", fmt::join(*sp, ", ")));
+                s.fail("spacing",
+                       fmt::format("= [{}]; expected finite values > 0", fmt::join(*sp, ", ")));
             }
             v.desc.spacing[a] = (*sp)[size_t(a)];
         }
@@ -315,7 +343,8 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         v.header_bytes = *h;
     }
     if (auto e = s.string("endian")) {
-        if (*e != "little" && *e != "big") s.fail("endian", fmt::format("= \"{}\"; expected \"little\" or \"big\"", *e));
+        if (*e != "little" && *e != "big")
+            s.fail("endian", fmt::format("= \"{}\"; expected \"little\" or \"big\"", *e));
         v.big_endian = *e == "big";
     }
     for (int a = 0; a < 3; ++a) {
@@ -329,7 +358,8 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
 void read_transfer_function(Config& c, Reader& r, const toml::table& root, const std::string& dir,
                             const std::map<std::string, std::string>& overrides) {
     Section s(r, section_table(r, root, "transfer_function"), "transfer_function");
-    const int sources = int(s.has("file")) + int(s.has("points")) + int(s.has("color") || s.has("opacity"));
+    const int sources =
+        int(s.has("file")) + int(s.has("points")) + int(s.has("color") || s.has("opacity"));
     if (sources != 1) {
         throw InputError(fmt::format(
             "{}: [transfer_function] needs exactly one of file, points, or color + opacity; got {}",
@@ -337,7 +367,8 @@ void read_transfer_function(Config& c, Reader& r, const toml::table& root, const
     }
     render::TransferFunction& tf = c.transfer_function;
     if (auto file = s.string("file")) {
-        c.transfer_function_file = resolve(*file, dir, overrides.count("transfer_function.file") > 0);
+        c.transfer_function_file =
+            resolve(*file, dir, overrides.count("transfer_function.file") > 0);
         tf = read_transfer_function_file(c.transfer_function_file);
     } else if (const toml::node* pts = s.take("points")) {
         const toml::array* a = pts->as_array();
@@ -350,8 +381,10 @@ void read_transfer_function(Config& c, Reader& r, const toml::table& root, const
     } else {
         const toml::node* col = s.take("color");
         const toml::node* op = s.take("opacity");
-        if (!col || !op) s.fail(col ? "opacity" : "color", "is missing; color and opacity go together");
-        if (!col->is_array() || !op->is_array()) s.fail("color", "and opacity must be arrays of arrays");
+        if (!col || !op)
+            s.fail(col ? "opacity" : "color", "is missing; color and opacity go together");
+        if (!col->is_array() || !op->is_array())
+            s.fail("color", "and opacity must be arrays of arrays");
         for (const toml::node& p : *col->as_array()) {
             std::vector<double> q = s.numbers_of("color", p, 4);
             tf.color.push_back({q[0], q[1], q[2], q[3]});
@@ -362,7 +395,8 @@ void read_transfer_function(Config& c, Reader& r, const toml::table& root, const
         }
     }
     if (auto u = s.number("unit_distance")) tf.unit_distance = *u;
-    render::validate(tf, r.where("transfer_function", s.node("unit_distance")) + ": transfer_function");
+    render::validate(tf,
+                     r.where("transfer_function", s.node("unit_distance")) + ": transfer_function");
 }
 
 render::Vec3 vec3(Section& s, const char* key, const std::vector<double>& v) {
@@ -395,18 +429,21 @@ void read_camera(Config& c, Reader& r, const toml::table& root) {
         render::Orbit orbit;
         orbit.axis = cam.up;
         if (auto f = os.integer("frames")) {
-            if (*f < 1 || *f > 1000000) os.fail("frames", fmt::format("= {}; expected an integer in [1, 1000000]", *f));
+            if (*f < 1 || *f > 1000000)
+                os.fail("frames", fmt::format("= {}; expected an integer in [1, 1000000]", *f));
             orbit.frames = static_cast<int>(*f);
         }
         if (auto el = os.number("elevation_deg")) {
-            if (!(*el > -90 && *el < 90)) os.fail("elevation_deg", fmt::format("= {}; expected a value in (-90, 90)", *el));
+            if (!(*el > -90 && *el < 90))
+                os.fail("elevation_deg", fmt::format("= {}; expected a value in (-90, 90)", *el));
             orbit.elevation_deg = *el;
         }
         if (auto a = os.numbers("axis", 3)) {
             orbit.axis = vec3(os, "axis", *a);
             const double n = render::length(orbit.axis);
             if (!(n > 0) || !std::isfinite(n)) {
-                os.fail("axis", fmt::format("= [{}]; expected a finite non-zero vector", fmt::join(*a, ", ")));
+                os.fail("axis", fmt::format("= [{}]; expected a finite non-zero vector",
+                                            fmt::join(*a, ", ")));
             }
         }
         c.orbit = orbit;
@@ -417,14 +454,16 @@ void read_image(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "image"), "image");
     for (auto [key, target] : {std::pair{"width", &c.width}, std::pair{"height", &c.height}}) {
         if (auto v = s.integer(key)) {
-            if (*v < 1 || *v > 65536) s.fail(key, fmt::format("= {}; expected an integer in [1, 65536]", *v));
+            if (*v < 1 || *v > 65536)
+                s.fail(key, fmt::format("= {}; expected an integer in [1, 65536]", *v));
             *target = static_cast<int>(*v);
         }
     }
     if (auto bg = s.numbers("background", 3)) {
         for (size_t i = 0; i < 3; ++i) {
             if (!((*bg)[i] >= 0 && (*bg)[i] <= 1)) {
-                s.fail("background", fmt::format("= [{}]; expected three values in [0, 1]", fmt::join(*bg, ", ")));
+                s.fail("background", fmt::format("= [{}]; expected three values in [0, 1]",
+                                                 fmt::join(*bg, ", ")));
             }
             c.background[i] = static_cast<float>((*bg)[i]);
         }
@@ -443,7 +482,8 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
         for (size_t i = 0; i < 2; ++i) {
             double v = (*t)[i];
             if (v != std::floor(v) || v < 1 || v > 65536) {
-                s.fail("tile_size", fmt::format("= [{}]; expected two integers in [1, 65536]", fmt::join(*t, ", ")));
+                s.fail("tile_size", fmt::format("= [{}]; expected two integers in [1, 65536]",
+                                                fmt::join(*t, ", ")));
             }
         }
         c.tile_width = static_cast<int>((*t)[0]);
@@ -451,7 +491,9 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     }
     if (auto d = s.string("distribution")) {
         auto parsed = composite::parse_distribution(*d);
-        if (!parsed) s.fail("distribution", fmt::format("= \"{}\"; expected \"contiguous\" or \"round-robin\"", *d));
+        if (!parsed)
+            s.fail("distribution",
+                   fmt::format("= \"{}\"; expected \"contiguous\" or \"round-robin\"", *d));
         c.distribution = *parsed;
     }
 }
@@ -459,15 +501,19 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
 void read_render(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "render"), "render");
     if (auto v = s.number("step")) {
-        if (!(*v > 0 && *v <= 100)) s.fail("step", fmt::format("= {}; expected a value in (0, 100] voxels", *v));
+        if (!(*v > 0 && *v <= 100))
+            s.fail("step", fmt::format("= {}; expected a value in (0, 100] voxels", *v));
         c.step_voxels = *v;
     }
     if (auto v = s.number("termination_alpha")) {
-        if (!(*v > 0 && *v <= 1)) s.fail("termination_alpha", fmt::format("= {}; expected a value in (0, 1] (1 disables)", *v));
+        if (!(*v > 0 && *v <= 1))
+            s.fail("termination_alpha",
+                   fmt::format("= {}; expected a value in (0, 1] (1 disables)", *v));
         c.termination_alpha = *v;
     }
     if (auto v = s.number("opacity_threshold")) {
-        if (!(*v > 0 && *v <= 1)) s.fail("opacity_threshold", fmt::format("= {}; expected a value in (0, 1]", *v));
+        if (!(*v > 0 && *v <= 1))
+            s.fail("opacity_threshold", fmt::format("= {}; expected a value in (0, 1]", *v));
         c.opacity_threshold = *v;
     }
 }
@@ -476,14 +522,19 @@ void read_composite(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "composite"), "composite");
     if (auto v = s.string("tile_transfer")) {
         if (*v != "one-sided" && *v != "two-sided") {
-            s.fail("tile_transfer", fmt::format("= \"{}\"; expected \"one-sided\" or \"two-sided\"", *v));
+            s.fail("tile_transfer",
+                   fmt::format("= \"{}\"; expected \"one-sided\" or \"two-sided\"", *v));
         }
         c.one_sided_tiles = *v == "one-sided";
     }
     if (auto v = s.string("scheme")) {
         if (*v != "task" && *v != "bsp-direct-send" && *v != "bsp-binary-swap") {
-            s.fail("scheme", fmt::format("= \"{}\"; expected \"task\" (the task-based pipeline), \"bsp-direct-send\" or "
-                                         "\"bsp-binary-swap\" (the bulk-synchronous baselines)", *v));
+            s.fail(
+                "scheme",
+                fmt::format(
+                    "= \"{}\"; expected \"task\" (the task-based pipeline), \"bsp-direct-send\" or "
+                    "\"bsp-binary-swap\" (the bulk-synchronous baselines)",
+                    *v));
         }
         c.scheme = *v;
     }
@@ -501,19 +552,26 @@ void read_optimize(Config& c, Reader& r, const toml::table& root) {
 // A byte count: an integer, or a string "<number> <unit>" with unit B, KiB, MiB, GiB or TiB.
 std::int64_t parse_bytes(Section& s, const char* key, const toml::node& n) {
     if (auto i = n.as_integer()) {
-        if (i->get() < 0) s.fail(key, fmt::format("= {}; expected bytes >= 0 (0 = no bound)", i->get()));
+        if (i->get() < 0)
+            s.fail(key, fmt::format("= {}; expected bytes >= 0 (0 = no bound)", i->get()));
         return i->get();
     }
     static const std::regex pattern(R"(^\s*([0-9]+(\.[0-9]+)?)\s*(B|KiB|MiB|GiB|TiB)\s*$)");
     std::smatch m;
     const std::string text = n.as_string() ? n.as_string()->get() : std::string();
     if (!n.as_string() || !std::regex_match(text, m, pattern)) {
-        s.fail(key, fmt::format("= {}; expected bytes as an integer or a string like \"256 MiB\" (units B, KiB, "
-                                "MiB, GiB, TiB)", show(n)));
+        s.fail(key,
+               fmt::format(
+                   "= {}; expected bytes as an integer or a string like \"256 MiB\" (units B, KiB, "
+                   "MiB, GiB, TiB)",
+                   show(n)));
     }
     const std::string unit = m[3].str();
-    const double scale = unit == "B" ? 1.0 : unit == "KiB" ? 1024.0 : unit == "MiB" ? 1048576.0
-                         : unit == "GiB" ? 1073741824.0 : 1099511627776.0;
+    const double scale = unit == "B"     ? 1.0
+                         : unit == "KiB" ? 1024.0
+                         : unit == "MiB" ? 1048576.0
+                         : unit == "GiB" ? 1073741824.0
+                                         : 1099511627776.0;
     const double bytes = std::stod(m[1].str()) * scale;
     if (bytes > 9.0e18) s.fail(key, fmt::format("= {}; too large", show(n)));
     return static_cast<std::int64_t>(bytes);
@@ -522,25 +580,33 @@ std::int64_t parse_bytes(Section& s, const char* key, const toml::node& n) {
 void read_runtime(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "runtime"), "runtime");
     if (auto v = s.integer("threads")) {
-        if (*v < 0 || *v > 1024) s.fail("threads", fmt::format("= {}; expected an integer in [0, 1024] (0 = all cores)", *v));
+        if (*v < 0 || *v > 1024)
+            s.fail("threads",
+                   fmt::format("= {}; expected an integer in [0, 1024] (0 = all cores)", *v));
         c.threads = static_cast<int>(*v);
     }
     if (auto v = s.integer("io_threads")) {
         if (*v < 0 || *v > 64) {
-            s.fail("io_threads", fmt::format("= {}; expected an integer in [0, 64] (0 = reads run on the "
-                                             "render threads)", *v));
+            s.fail("io_threads",
+                   fmt::format("= {}; expected an integer in [0, 64] (0 = reads run on the "
+                               "render threads)",
+                               *v));
         }
         c.io_threads = static_cast<int>(*v);
     }
     if (const toml::node* n = s.take("max_block_memory")) {
         c.max_block_memory = parse_bytes(s, "max_block_memory", *n);
         if (c.max_block_memory > 0 && c.io_threads == 0) {
-            s.fail("max_block_memory", fmt::format("= {} needs runtime.io_threads >= 1 (loads that wait for memory "
-                                                   "must not occupy the render threads)", show(*n)));
+            s.fail("max_block_memory",
+                   fmt::format("= {} needs runtime.io_threads >= 1 (loads that wait for memory "
+                               "must not occupy the render threads)",
+                               show(*n)));
         }
         if (c.max_block_memory > 0 && !c.volume.offline) {
-            s.fail("max_block_memory", fmt::format("= {} bounds the blocks of volume.mode = \"offline\"; this "
-                                                   "run is in-situ (every block stays in memory)", show(*n)));
+            s.fail("max_block_memory",
+                   fmt::format("= {} bounds the blocks of volume.mode = \"offline\"; this "
+                               "run is in-situ (every block stays in memory)",
+                               show(*n)));
         }
     }
 }
@@ -549,7 +615,8 @@ void read_runtime(Config& c, Reader& r, const toml::table& root) {
 std::string apply_override(toml::table& root, const std::string& text) {
     const size_t eq = text.find('=');
     if (eq == std::string::npos || eq == 0) {
-        throw InputError(fmt::format("--set {}: expected section.key=value (value in TOML syntax)", text));
+        throw InputError(
+            fmt::format("--set {}: expected section.key=value (value in TOML syntax)", text));
     }
     const std::string key = text.substr(0, eq);
     const std::string value = text.substr(eq + 1);
@@ -568,7 +635,8 @@ std::string apply_override(toml::table& root, const std::string& text) {
         start = dot + 1;
     }
     if (parts.size() < 2) {
-        throw InputError(fmt::format("--set {}: key {} has no section; expected section.key=value", text, key));
+        throw InputError(
+            fmt::format("--set {}: key {} has no section; expected section.key=value", text, key));
     }
     toml::table* table = &root;
     for (size_t i = 0; i + 1 < parts.size(); ++i) {
@@ -589,7 +657,8 @@ std::string apply_override(toml::table& root, const std::string& text) {
 }  // namespace
 
 double Config::step_world() const {
-    return step_voxels * std::min({volume.desc.spacing.x, volume.desc.spacing.y, volume.desc.spacing.z});
+    return step_voxels *
+           std::min({volume.desc.spacing.x, volume.desc.spacing.y, volume.desc.spacing.z});
 }
 
 Config load_config(const std::string& path, const std::vector<std::string>& overrides) {
@@ -631,7 +700,8 @@ std::string to_json(const Config& c) {
     auto v3 = [](render::Vec3 v) { return json::array({v.x, v.y, v.z}); };
     json volume;
     if (c.volume.procedural) {
-        volume["procedural"] = {{"dims", c.volume.desc.dims}, {"type", render::to_string(c.volume.desc.type)}};
+        volume["procedural"] = {{"dims", c.volume.desc.dims},
+                                {"type", render::to_string(c.volume.desc.type)}};
     } else {
         volume["path"] = c.volume.path;
         volume["format"] = to_string(c.volume.format);
@@ -647,10 +717,14 @@ std::string to_json(const Config& c) {
     for (const auto& p : c.transfer_function.color) points.push_back({p.x, p.r, p.g, p.b});
     json opacity = json::array();
     for (const auto& p : c.transfer_function.opacity) opacity.push_back({p.x, p.alpha});
-    json tf = {{"color", points}, {"opacity", opacity}, {"unit_distance", c.transfer_function.unit_distance}};
+    json tf = {{"color", points},
+               {"opacity", opacity},
+               {"unit_distance", c.transfer_function.unit_distance}};
     if (!c.transfer_function_file.empty()) tf["file"] = c.transfer_function_file;
-    json camera = {{"position", v3(c.camera.position)}, {"look_at", v3(c.camera.look_at)},
-                   {"up", v3(c.camera.up)}, {"fov_deg", c.camera.fov_deg}};
+    json camera = {{"position", v3(c.camera.position)},
+                   {"look_at", v3(c.camera.look_at)},
+                   {"up", v3(c.camera.up)},
+                   {"fov_deg", c.camera.fov_deg}};
     if (c.orbit) {
         camera["orbit"] = {{"frames", c.orbit->frames}, {"axis", v3(c.orbit->axis)}};
         if (c.orbit->elevation_deg) camera["orbit"]["elevation_deg"] = *c.orbit->elevation_deg;
@@ -660,15 +734,26 @@ std::string to_json(const Config& c) {
         {"transfer_function", tf},
         {"camera", camera},
         {"image", {{"width", c.width}, {"height", c.height}, {"background", c.background}}},
-        {"decomposition", {{"block_size", c.block_size}, {"tile_size", {c.tile_width, c.tile_height}},
-                           {"distribution", composite::to_string(c.distribution)}}},
-        {"render", {{"step", c.step_voxels}, {"termination_alpha", c.termination_alpha},
-                    {"opacity_threshold", c.opacity_threshold}}},
-        {"composite", {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}, {"scheme", c.scheme}}},
-        {"optimize", {{"empty_blocks", c.empty_blocks}, {"empty_space", c.empty_space}, {"simd", c.simd},
-                      {"opacity_culling", c.opacity_culling}, {"priority", c.priority}}},
-        {"runtime", {{"threads", c.threads}, {"io_threads", c.io_threads},
-                     {"max_block_memory", c.max_block_memory}}},
+        {"decomposition",
+         {{"block_size", c.block_size},
+          {"tile_size", {c.tile_width, c.tile_height}},
+          {"distribution", composite::to_string(c.distribution)}}},
+        {"render",
+         {{"step", c.step_voxels},
+          {"termination_alpha", c.termination_alpha},
+          {"opacity_threshold", c.opacity_threshold}}},
+        {"composite",
+         {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}, {"scheme", c.scheme}}},
+        {"optimize",
+         {{"empty_blocks", c.empty_blocks},
+          {"empty_space", c.empty_space},
+          {"simd", c.simd},
+          {"opacity_culling", c.opacity_culling},
+          {"priority", c.priority}}},
+        {"runtime",
+         {{"threads", c.threads},
+          {"io_threads", c.io_threads},
+          {"max_block_memory", c.max_block_memory}}},
     };
     return out.dump();
 }

@@ -30,14 +30,14 @@
 namespace tessera::cli {
 
 struct VolumeConfig {
-    std::string path;                         // a file; empty when procedural
+    std::string path;  // a file; empty when procedural
     bool procedural = false;
-    render::VolumeDesc desc;                  // dims/type/spacing after reading the file name or keys
+    render::VolumeDesc desc;  // dims/type/spacing after reading the file name or keys
     std::int64_t header_bytes = 0;
     bool big_endian = false;
     VolumeFormat format = VolumeFormat::Raw;  // of `path`
-    std::string dataset;                      // HDF5 dataset path
-    bool offline = false;                     // volume.mode = "offline": blocks loaded on demand
+    std::string dataset;  // HDF5 dataset path
+    bool offline = false;  // volume.mode = "offline": blocks loaded on demand
     // The opened file, for formats with a header (they are read to learn dims, type, spacing).
     std::shared_ptr<render::VolumeSource> file;
 };
@@ -66,7 +66,8 @@ struct Config {
     double termination_alpha = 0.99;
 
     bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
-    std::string scheme = "task";  // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
+    std::string scheme =
+        "task";  // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
 
     bool empty_blocks = true;
     bool empty_space = true;
@@ -76,8 +77,8 @@ struct Config {
     double opacity_threshold = 0.99;
 
     int threads = 0;
-    int io_threads = 2;                  // offline: threads that only read blocks
-    std::int64_t max_block_memory = 0;   // offline: bytes of resident blocks per rank (0: no bound)
+    int io_threads = 2;  // offline: threads that only read blocks
+    std::int64_t max_block_memory = 0;  // offline: bytes of resident blocks per rank (0: no bound)
 
     // Ray step in world units: step_voxels times the smallest voxel spacing.
     double step_world() const;

@@ -47,7 +47,8 @@ WriteImage image_writer() {
         std::vector<std::filesystem::path> candidates;
         if (!ec) {
             candidates.push_back(exe.parent_path() / "libtessera_image_writer.so");
-            candidates.push_back(exe.parent_path().parent_path() / "lib" / "tessera" / "libtessera_image_writer.so");
+            candidates.push_back(exe.parent_path().parent_path() / "lib" / "tessera" /
+                                 "libtessera_image_writer.so");
         }
         std::string tried;
         for (const auto& path : candidates) {
@@ -70,8 +71,8 @@ void write_frame(const std::string& path, const std::vector<float>& rgba, int wi
                  std::array<float, 3> background) {
     const std::string ext = extension_of(path);
     const std::filesystem::path final_path(path);
-    const std::string temp = (final_path.parent_path() /
-                              (final_path.stem().string() + ".tmp" + std::to_string(::getpid()) + ext))
+    const std::string temp = (final_path.parent_path() / (final_path.stem().string() + ".tmp" +
+                                                          std::to_string(::getpid()) + ext))
                                  .string();
     char error[1024] = {0};
     int status;

@@ -21,12 +21,15 @@ void set_error(char* error, std::size_t size, const std::string& text) {
 // Writes `pixels` (width x height x channels, top row first; uint8 when channels == 3, float when
 // channels == 4) to `path`, whose extension selects the format. Returns 0 on success, else 1 with
 // a message in `error`.
-extern "C" __attribute__((visibility("default"))) int tessera_write_image(
-    const char* path, const void* pixels, int width, int height, int channels, char* error,
-    std::size_t error_size) {
+extern "C" __attribute__((visibility("default"))) int tessera_write_image(const char* path,
+                                                                          const void* pixels,
+                                                                          int width, int height,
+                                                                          int channels, char* error,
+                                                                          std::size_t error_size) {
     auto out = OIIO::ImageOutput::create(path);
     if (!out) {
-        set_error(error, error_size, std::string("cannot create an image writer: ") + OIIO::geterror());
+        set_error(error, error_size,
+                  std::string("cannot create an image writer: ") + OIIO::geterror());
         return 1;
     }
     const OIIO::TypeDesc type = channels == 3 ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::FLOAT;

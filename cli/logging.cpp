@@ -10,8 +10,8 @@ namespace tessera::cli {
 void setup_logging(int rank, const std::string& level_name) {
     spdlog::level::level_enum level = spdlog::level::from_str(level_name);
     if (level == spdlog::level::off && level_name != "off") {
-        throw InputError(fmt::format("--log-level {}; expected trace, debug, info, warn, error or off",
-                                     level_name));
+        throw InputError(fmt::format(
+            "--log-level {}; expected trace, debug, info, warn, error or off", level_name));
     }
     if (rank != 0 && level < spdlog::level::warn) level = spdlog::level::warn;
     auto sink = std::make_shared<spdlog::sinks::stderr_sink_mt>();

@@ -10,12 +10,12 @@
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
-#include <CLI/CLI.hpp>
 #include <malloc.h>
+#include <CLI/CLI.hpp>
 
 #include <chrono>
-#include <memory>
 #include <cstdio>
+#include <memory>
 #include <thread>
 
 namespace {
@@ -49,51 +49,68 @@ int main(int argc, char** argv) {
     // compositing itself.
     mallopt(M_MMAP_THRESHOLD, 256 << 20);
     mallopt(M_TRIM_THRESHOLD, 1 << 30);
-    CLI::App app{"Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
+    CLI::App app{
+        "Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
     app.require_subcommand(1);
     std::string log_level = "info";
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
         ->capture_default_str();
 
     tessera::cli::RenderOptions render;
-    CLI::App* render_cmd = app.add_subcommand("render", "Render one frame (or an orbit) of a volume");
+    CLI::App* render_cmd =
+        app.add_subcommand("render", "Render one frame (or an orbit) of a volume");
     render_cmd->fallthrough();  // --log-level may follow the subcommand too
-    render_cmd->add_option("config", render.config, "TOML config file (see configs/ and docs/config.md)")
+    render_cmd
+        ->add_option("config", render.config, "TOML config file (see configs/ and docs/config.md)")
         ->required();
-    render_cmd->add_option("-o,--output", render.output,
-                           "Output image: .png (8-bit RGB over the background) or .exr (float RGBA); "
-                           "a name with %d (e.g. frame_%04d.png) writes every frame of an orbit");
-    render_cmd->add_option("--set", render.sets,
-                           "Override a config key: section.key=value, value in TOML syntax "
-                           "(e.g. --set decomposition.block_size=[64,64,64] --set image.width=800)");
-    render_cmd->add_option("--stats", render.stats, "Write per-frame and per-rank statistics as JSON");
-    render_cmd->add_option("--trace", render.trace,
-                           "Write a Chrome trace / Perfetto JSON of every task (one process per rank, "
-                           "one thread per worker and I/O thread, one for the MPI progress agent)");
-    render_cmd->add_option("--orbit", render.orbit_frames,
-                           "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
+    render_cmd->add_option(
+        "-o,--output", render.output,
+        "Output image: .png (8-bit RGB over the background) or .exr (float RGBA); "
+        "a name with %d (e.g. frame_%04d.png) writes every frame of an orbit");
+    render_cmd->add_option(
+        "--set", render.sets,
+        "Override a config key: section.key=value, value in TOML syntax "
+        "(e.g. --set decomposition.block_size=[64,64,64] --set image.width=800)");
+    render_cmd->add_option("--stats", render.stats,
+                           "Write per-frame and per-rank statistics as JSON");
+    render_cmd->add_option(
+        "--trace", render.trace,
+        "Write a Chrome trace / Perfetto JSON of every task (one process per rank, "
+        "one thread per worker and I/O thread, one for the MPI progress agent)");
+    render_cmd
+        ->add_option(
+            "--orbit", render.orbit_frames,
+            "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));
 
     tessera::cli::ConvertOptions convert;
     CLI::App* convert_cmd = app.add_subcommand(
-        "convert", "Write a volume as a bricked .tsb file (blocks contiguous, value ranges in the header) "
-                   "for out-of-core rendering (volume.mode = \"offline\")");
+        "convert",
+        "Write a volume as a bricked .tsb file (blocks contiguous, value ranges in the header) "
+        "for out-of-core rendering (volume.mode = \"offline\")");
     convert_cmd->fallthrough();
-    convert_cmd->add_option("input", convert.input,
-                            "Volume file (.raw, .nrrd, .nhdr, .nii, .nii.gz, .h5, .tsb) or a TOML config")
+    convert_cmd
+        ->add_option("input", convert.input,
+                     "Volume file (.raw, .nrrd, .nhdr, .nii, .nii.gz, .h5, .tsb) or a TOML config")
         ->required();
-    convert_cmd->add_option("output", convert.output,
-                            "Output: a bricked volume (.tsb), or a raw copy (.raw, x fastest, little-endian)")
+    convert_cmd
+        ->add_option(
+            "output", convert.output,
+            "Output: a bricked volume (.tsb), or a raw copy (.raw, x fastest, little-endian)")
         ->required();
-    convert_cmd->add_option("--block-size", convert.block_size,
-                            "Cells per block: N or X,Y,Z (default: the config's decomposition.block_size, or 64)")
+    convert_cmd
+        ->add_option(
+            "--block-size", convert.block_size,
+            "Cells per block: N or X,Y,Z (default: the config's decomposition.block_size, or 64)")
         ->delimiter(',');
     convert_cmd->add_option("--dims", convert.dims, "Raw input: X,Y,Z voxels")->delimiter(',');
     convert_cmd->add_option("--type", convert.type, "Raw input: uint8, uint16 or float32");
     convert_cmd->add_option("--format", convert.format, "Input format if the name does not say it");
     convert_cmd->add_option("--dataset", convert.dataset, "HDF5 input: the 3D dataset's path");
-    convert_cmd->add_option("--set", convert.sets, "TOML input: override a config key (section.key=value)");
-    convert_cmd->add_option("--threads", convert.threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
+    convert_cmd->add_option("--set", convert.sets,
+                            "TOML input: override a config key (section.key=value)");
+    convert_cmd->add_option("--threads", convert.threads, "Threads (0 = all cores)")
+        ->check(CLI::Range(0, 1024));
 
     try {
         app.parse(argc, argv);

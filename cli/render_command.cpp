@@ -10,8 +10,8 @@
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
-#include <nlohmann/json.hpp>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdio>
@@ -24,7 +24,6 @@
 
 namespace tessera::cli {
 namespace {
-
 
 std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
     if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
@@ -66,7 +65,8 @@ std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& sou
     runtime::TaskGroup group;
     for (size_t i = 0; i < mine.size(); ++i) {
         runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, mine[i], 0, false};
-        scheduler.spawn(group, info, [&, i] { blocks[i] = source.load_block(layout.extent(mine[i])); });
+        scheduler.spawn(group, info,
+                        [&, i] { blocks[i] = source.load_block(layout.extent(mine[i])); });
     }
     group.wait();
     return blocks;
@@ -92,13 +92,15 @@ int fault_frame_for(int rank) {
 // True if stderr is a terminal (where the progress bar goes).
 bool progress_on_terminal() { return ::isatty(STDERR_FILENO) == 1; }
 
-// "\r[#########.........] 12/36 frames, 4.1 s, ETA 8.2 s", redrawn in place; a newline after the last.
+// "\r[#########.........] 12/36 frames, 4.1 s, ETA 8.2 s", redrawn in place; a newline after the
+// last.
 void draw_progress(int done, int total, double elapsed) {
     constexpr int kWidth = 30;
     const int filled = done * kWidth / total;
     const double eta = done > 0 ? elapsed / done * (total - done) : 0;
-    std::fprintf(stderr, "\r[%s%s] %d/%d frames, %.1f s, ETA %.1f s%s", std::string(filled, '#').c_str(),
-                 std::string(kWidth - filled, '.').c_str(), done, total, elapsed, eta, done == total ? "\n" : "");
+    std::fprintf(stderr, "\r[%s%s] %d/%d frames, %.1f s, ETA %.1f s%s",
+                 std::string(filled, '#').c_str(), std::string(kWidth - filled, '.').c_str(), done,
+                 total, elapsed, eta, done == total ? "\n" : "");
     std::fflush(stderr);
 }
 
@@ -130,18 +132,22 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     const bool offline = config.volume.offline;
     auto source = open_volume(config);
     render::BlockLayout layout(config.volume.desc, config.block_size, "decomposition.block_size");
-    std::vector<std::int32_t> owners = composite::assign_blocks(layout, num_ranks, config.distribution);
-    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}", source->name(),
-              layout.num_blocks(), config.block_size[0], config.block_size[1], config.block_size[2],
-              num_ranks, composite::to_string(config.distribution), threads,
+    std::vector<std::int32_t> owners =
+        composite::assign_blocks(layout, num_ranks, config.distribution);
+    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}",
+              source->name(), layout.num_blocks(), config.block_size[0], config.block_size[1],
+              config.block_size[2], num_ranks, composite::to_string(config.distribution), threads,
               offline ? fmt::format(", offline ({} I/O threads, {})", config.io_threads,
                                     config.max_block_memory > 0
-                                        ? fmt::format("at most {} MiB of blocks", config.max_block_memory >> 20)
+                                        ? fmt::format("at most {} MiB of blocks",
+                                                      config.max_block_memory >> 20)
                                         : std::string("no memory bound"))
                       : std::string());
     if (offline && !source->stored_range(layout.extent(0))) {
-        log->info("{} stores no per-block value ranges for this block size: every block is read once "
-                  "before the first frame (`tessera convert` writes a file that avoids this)", source->name());
+        log->info(
+            "{} stores no per-block value ranges for this block size: every block is read once "
+            "before the first frame (`tessera convert` writes a file that avoids this)",
+            source->name());
     }
     log->debug("effective config: {}", to_json(config));
 
@@ -149,7 +155,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     // Collective set-up before the loads, so that ranks that finish loading early wait in the
     // (non-spinning) exchange of block ranges rather than in a busy-polling MPI_Comm_dup.
     composite::MpiTransport transport(
-        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0, 0);
+        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0,
+        0);
     const auto load_start = std::chrono::steady_clock::now();
     RankTotals totals;
     render::EmbreeDevice device;
@@ -157,9 +164,10 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     std::unique_ptr<composite::BspRenderer> bsp;  // composite.scheme = "bsp-direct-send"
     const bool task_scheme = config.scheme == "task";
     if (!task_scheme && offline) {
-        throw InputError(fmt::format("{}: composite.scheme = \"{}\" renders in-situ blocks only; set "
-                                     "volume.mode = \"in-situ\" or composite.scheme = \"task\"",
-                                     options.config, config.scheme));
+        throw InputError(
+            fmt::format("{}: composite.scheme = \"{}\" renders in-situ blocks only; set "
+                        "volume.mode = \"in-situ\" or composite.scheme = \"task\"",
+                        options.config, config.scheme));
     }
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
@@ -167,15 +175,17 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             layout, owners, *source, config.max_block_memory, transport, scheduler, device);
         for (std::int32_t owner : owners) totals.blocks += owner == rank;
     } else {
-        std::vector<render::BlockData> blocks = load_local_blocks(*source, layout, owners, rank, scheduler);
+        std::vector<render::BlockData> blocks =
+            load_local_blocks(*source, layout, owners, rank, scheduler);
         totals.blocks = static_cast<std::int64_t>(blocks.size());
         if (task_scheme) {
-            renderer_ptr = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
-                                                                      transport, scheduler, device);
+            renderer_ptr = std::make_unique<composite::FrameRenderer>(
+                layout, owners, std::move(blocks), transport, scheduler, device);
         } else {
             bsp = std::make_unique<composite::BspRenderer>(
                 layout, owners, std::move(blocks), transport, scheduler, device,
-                config.scheme == "bsp-binary-swap" ? composite::BspScheme::BinarySwap : composite::BspScheme::DirectSend);
+                config.scheme == "bsp-binary-swap" ? composite::BspScheme::BinarySwap
+                                                   : composite::BspScheme::DirectSend);
         }
     }
     totals.load_seconds =
@@ -188,7 +198,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.tile_height = config.tile_height;
     settings.transfer_function = config.transfer_function;
     settings.step_world = config.step_world();
-    settings.termination_alpha = static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
+    settings.termination_alpha =
+        static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
     settings.skip_empty_blocks = config.empty_blocks;
     settings.skip_empty_space = config.empty_space;
     settings.simd = config.simd;
@@ -196,7 +207,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     settings.priority = config.priority;
     settings.opacity_threshold = static_cast<float>(config.opacity_threshold);
     const int frames = config.orbit ? config.orbit->frames : 1;
-    const int empty_blocks = bsp ? bsp->num_empty_blocks(settings) : renderer_ptr->num_empty_blocks(settings);
+    const int empty_blocks =
+        bsp ? bsp->num_empty_blocks(settings) : renderer_ptr->num_empty_blocks(settings);
 
     std::vector<composite::FrameStats> stats;
     const int fault_frame = fault_frame_for(rank);
@@ -214,18 +226,22 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     const auto run_start = std::chrono::steady_clock::now();
     for (int f = 0; f < frames; ++f) {
         if (f == fault_frame) {
-            throw std::runtime_error(fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
+            throw std::runtime_error(
+                fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
         }
-        settings.camera = config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
+        settings.camera =
+            config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
         composite::FrameSettings next = settings;
         if (f + 1 < frames) next.camera = render::orbit_camera(config.camera, *config.orbit, f + 1);
-        composite::FrameResult result = bsp ? bsp->render_frame(f, settings)
-                                            : renderer_ptr->render_frame(f, settings, f + 1 < frames ? &next : nullptr);
+        composite::FrameResult result =
+            bsp ? bsp->render_frame(f, settings)
+                : renderer_ptr->render_frame(f, settings, f + 1 < frames ? &next : nullptr);
         stats.push_back(result.stats);
         // Drain the trace every frame: without --trace a long orbit then holds none of it.
         for (runtime::TraceEvent& e : scheduler.take_trace()) {
             // Compute workers' time in frame tasks (I/O workers' reads are not compute).
-            if (e.info.frame >= 0 && e.worker < threads) busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
+            if (e.info.frame >= 0 && e.worker < threads)
+                busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
             if (!options.trace.empty()) trace.push_back(e);
         }
         take_transport_trace();
@@ -235,19 +251,22 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             const bool bar = frames > 1 && progress_on_terminal();
             log->log(bar ? spdlog::level::debug : spdlog::level::info,
                      "frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}",
-                      f + 1, frames, result.stats.seconds, result.stats.samples,
-                      result.stats.render_tasks, result.stats.render_cancelled,
-                      offline ? fmt::format("; blocks: {} hits, {} misses, {} prefetched, {} evicted, {} MiB resident",
-                                            result.stats.cache_hits, result.stats.cache_misses,
-                                            result.stats.blocks_prefetched, result.stats.evictions,
-                                            result.stats.resident_bytes >> 20)
-                              : std::string());
+                     f + 1, frames, result.stats.seconds, result.stats.samples,
+                     result.stats.render_tasks, result.stats.render_cancelled,
+                     offline ? fmt::format("; blocks: {} hits, {} misses, {} prefetched, {} "
+                                           "evicted, {} MiB resident",
+                                           result.stats.cache_hits, result.stats.cache_misses,
+                                           result.stats.blocks_prefetched, result.stats.evictions,
+                                           result.stats.resident_bytes >> 20)
+                             : std::string());
             if (bar) {
                 const double elapsed =
-                    std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start)
+                        .count();
                 draw_progress(f + 1, frames, elapsed);
             }
-            if (!options.output.empty() && (f == 0 || frame_path(options.output, 1) != options.output)) {
+            if (!options.output.empty() &&
+                (f == 0 || frame_path(options.output, 1) != options.output)) {
                 write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
                             config.background);
             }
@@ -271,7 +290,8 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     // Statistics: per-frame sums/maxima over ranks and per-rank totals, gathered after the frames.
     std::vector<std::byte> mine(sizeof(RankTotals) + stats.size() * sizeof(composite::FrameStats));
     std::memcpy(mine.data(), &totals, sizeof(RankTotals));
-    std::memcpy(mine.data() + sizeof(RankTotals), stats.data(), stats.size() * sizeof(composite::FrameStats));
+    std::memcpy(mine.data() + sizeof(RankTotals), stats.data(),
+                stats.size() * sizeof(composite::FrameStats));
     std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
     if (!options.trace.empty()) {
         take_transport_trace();  // what the agent posted after the last frame ended here
@@ -287,10 +307,19 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     using nlohmann::json;
     json frames_json = json::array();
     for (int f = 0; f < frames; ++f) {
-        json frame = {{"index", f}, {"seconds", 0.0}, {"samples", 0}, {"render_tasks", 0},
-                      {"composite_steps", 0}, {"render_tasks_cancelled", 0}, {"steps_culled", 0},
-                      {"cache_hits", 0}, {"cache_misses", 0}, {"blocks_loaded", 0}, {"blocks_prefetched", 0},
-                      {"evictions", 0}, {"bytes_read", 0},
+        json frame = {{"index", f},
+                      {"seconds", 0.0},
+                      {"samples", 0},
+                      {"render_tasks", 0},
+                      {"composite_steps", 0},
+                      {"render_tasks_cancelled", 0},
+                      {"steps_culled", 0},
+                      {"cache_hits", 0},
+                      {"cache_misses", 0},
+                      {"blocks_loaded", 0},
+                      {"blocks_prefetched", 0},
+                      {"evictions", 0},
+                      {"bytes_read", 0},
                       {"tiles", stats[size_t(f)].tiles},
                       {"visible_pairs", stats[size_t(f)].visible_pairs}};
         for (const auto& bytes : all) {
@@ -299,12 +328,17 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
             frame["seconds"] = std::max(frame["seconds"].get<double>(), s.seconds);
             frame["samples"] = frame["samples"].get<std::int64_t>() + s.samples;
             frame["render_tasks"] = frame["render_tasks"].get<std::int64_t>() + s.render_tasks;
-            frame["composite_steps"] = frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
-            frame["render_tasks_cancelled"] = frame["render_tasks_cancelled"].get<std::int64_t>() + s.render_cancelled;
+            frame["composite_steps"] =
+                frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
+            frame["render_tasks_cancelled"] =
+                frame["render_tasks_cancelled"].get<std::int64_t>() + s.render_cancelled;
             frame["steps_culled"] = frame["steps_culled"].get<std::int64_t>() + s.steps_culled;
-            for (auto [key, value] : {std::pair{"cache_hits", s.cache_hits}, {"cache_misses", s.cache_misses},
-                                      {"blocks_loaded", s.blocks_loaded}, {"blocks_prefetched", s.blocks_prefetched},
-                                      {"evictions", s.evictions}, {"bytes_read", s.bytes_read}}) {
+            for (auto [key, value] : {std::pair{"cache_hits", s.cache_hits},
+                                      {"cache_misses", s.cache_misses},
+                                      {"blocks_loaded", s.blocks_loaded},
+                                      {"blocks_prefetched", s.blocks_prefetched},
+                                      {"evictions", s.evictions},
+                                      {"bytes_read", s.bytes_read}}) {
                 frame[key] = frame[key].get<std::int64_t>() + value;
             }
         }
@@ -314,10 +348,15 @@ void run_render(const RenderOptions& options, composite::MpiSession& session) {
     for (size_t r = 0; r < all.size(); ++r) {
         RankTotals t;
         std::memcpy(&t, all[r].data(), sizeof(t));
-        ranks_json.push_back({{"rank", r}, {"blocks", t.blocks}, {"load_seconds", t.load_seconds},
-                              {"bytes_sent", t.bytes_sent}, {"bytes_received", t.bytes_received},
-                              {"packets_sent", t.messages_sent}, {"packets_received", t.messages_received},
-                              {"wait_seconds", t.wait_seconds}, {"peak_rss_bytes", t.peak_rss_bytes},
+        ranks_json.push_back({{"rank", r},
+                              {"blocks", t.blocks},
+                              {"load_seconds", t.load_seconds},
+                              {"bytes_sent", t.bytes_sent},
+                              {"bytes_received", t.bytes_received},
+                              {"packets_sent", t.messages_sent},
+                              {"packets_received", t.messages_received},
+                              {"wait_seconds", t.wait_seconds},
+                              {"peak_rss_bytes", t.peak_rss_bytes},
                               {"peak_block_bytes", t.peak_block_bytes}});
     }
     json doc = {

@@ -12,11 +12,11 @@ namespace tessera::cli {
 
 struct RenderOptions {
     std::string config;
-    std::string output;               // empty: no image
-    std::vector<std::string> sets;    // --set overrides
-    std::string stats;                // empty: no stats file
-    std::string trace;                // empty: no Chrome trace
-    int orbit_frames = 0;             // --orbit N (0: as the config says)
+    std::string output;  // empty: no image
+    std::vector<std::string> sets;  // --set overrides
+    std::string stats;  // empty: no stats file
+    std::string trace;  // empty: no Chrome trace
+    int orbit_frames = 0;  // --orbit N (0: as the config says)
 };
 
 // Runs the command on every rank. Throws InputError for bad input, anything else for failures.

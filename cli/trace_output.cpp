@@ -1,7 +1,7 @@
 #include "cli/trace_output.h"
 
-#include <nlohmann/json.hpp>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cstring>
@@ -20,7 +20,8 @@ std::vector<std::byte> pack_trace(const std::vector<runtime::TraceEvent>& events
 
 std::vector<runtime::TraceEvent> unpack_trace(const std::vector<std::byte>& bytes) {
     std::vector<runtime::TraceEvent> events(bytes.size() / sizeof(runtime::TraceEvent));
-    if (!events.empty()) std::memcpy(events.data(), bytes.data(), events.size() * sizeof(runtime::TraceEvent));
+    if (!events.empty())
+        std::memcpy(events.data(), bytes.data(), events.size() * sizeof(runtime::TraceEvent));
     return events;
 }
 
@@ -34,14 +35,19 @@ void write_chrome_trace(const std::string& path,
     }
     json events = json::array();
     for (size_t rank = 0; rank < per_rank.size(); ++rank) {
-        events.push_back({{"name", "process_name"}, {"ph", "M"}, {"pid", rank},
+        events.push_back({{"name", "process_name"},
+                          {"ph", "M"},
+                          {"pid", rank},
                           {"args", {{"name", "rank " + std::to_string(rank)}}}});
         for (int w = 0; w <= threads_per_rank + io_threads_per_rank; ++w) {
             const std::string name = w < threads_per_rank ? "worker " + std::to_string(w)
                                      : w < threads_per_rank + io_threads_per_rank
                                          ? "I/O " + std::to_string(w - threads_per_rank)
                                          : std::string("progress");
-            events.push_back({{"name", "thread_name"}, {"ph", "M"}, {"pid", rank}, {"tid", w},
+            events.push_back({{"name", "thread_name"},
+                              {"ph", "M"},
+                              {"pid", rank},
+                              {"tid", w},
                               {"args", {{"name", name}}}});
         }
         for (const runtime::TraceEvent& e : per_rank[rank]) {

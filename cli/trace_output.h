@@ -15,10 +15,11 @@ std::vector<std::byte> pack_trace(const std::vector<runtime::TraceEvent>& events
 std::vector<runtime::TraceEvent> unpack_trace(const std::vector<std::byte>& bytes);
 
 // Writes `per_rank` (index = rank) to `path` atomically (temporary name, then rename). Threads
-// 0 .. threads_per_rank - 1 are named "worker k", the next io_threads_per_rank "I/O k", the one after
-// them "progress" (the MPI progress agent's sends and receives). Throws
-// std::runtime_error if the file cannot be written.
-void write_chrome_trace(const std::string& path, const std::vector<std::vector<runtime::TraceEvent>>& per_rank,
+// 0 .. threads_per_rank - 1 are named "worker k", the next io_threads_per_rank "I/O k", the one
+// after them "progress" (the MPI progress agent's sends and receives). Throws std::runtime_error if
+// the file cannot be written.
+void write_chrome_trace(const std::string& path,
+                        const std::vector<std::vector<runtime::TraceEvent>>& per_rank,
                         int threads_per_rank, int io_threads_per_rank = 0);
 
 }  // namespace tessera::cli

@@ -14,8 +14,8 @@ namespace {
 std::vector<double> flat_numbers(const nlohmann::json& array, const std::string& path,
                                  const char* key, size_t stride) {
     if (!array.is_array() || array.empty() || array.size() % stride != 0) {
-        throw InputError(fmt::format("{}: \"{}\" must be a non-empty array of numbers, {} per point",
-                                     path, key, stride));
+        throw InputError(fmt::format(
+            "{}: \"{}\" must be a non-empty array of numbers, {} per point", path, key, stride));
     }
     std::vector<double> out;
     for (size_t i = 0; i < array.size(); ++i) {
@@ -32,7 +32,8 @@ std::vector<double> flat_numbers(const nlohmann::json& array, const std::string&
 
 render::TransferFunction read_transfer_function_file(const std::string& path) {
     if (std::filesystem::is_directory(path)) {
-        throw InputError(fmt::format("{}: is a directory; expected a transfer function JSON file", path));
+        throw InputError(
+            fmt::format("{}: is a directory; expected a transfer function JSON file", path));
     }
     std::ifstream in(path);
     if (!in) throw InputError(fmt::format("{}: cannot open transfer function file", path));
@@ -44,7 +45,8 @@ render::TransferFunction read_transfer_function_file(const std::string& path) {
     }
     if (doc.is_array()) {
         if (doc.empty() || !doc[0].is_object()) {
-            throw InputError(fmt::format("{}: expected a ParaView preset (an array of objects)", path));
+            throw InputError(
+                fmt::format("{}: expected a ParaView preset (an array of objects)", path));
         }
         doc = doc[0];
     }
@@ -56,29 +58,34 @@ render::TransferFunction read_transfer_function_file(const std::string& path) {
     }
     if (doc.contains("RGBPoints")) {
         std::vector<double> rgb = flat_numbers(doc["RGBPoints"], path, "RGBPoints", 4);
-        for (size_t i = 0; i < rgb.size(); i += 4) tf.color.push_back({rgb[i], rgb[i + 1], rgb[i + 2], rgb[i + 3]});
+        for (size_t i = 0; i < rgb.size(); i += 4)
+            tf.color.push_back({rgb[i], rgb[i + 1], rgb[i + 2], rgb[i + 3]});
         if (!doc.contains("Points")) {
-            throw InputError(fmt::format("{}: has RGBPoints but no \"Points\" (opacity); both are needed", path));
+            throw InputError(fmt::format(
+                "{}: has RGBPoints but no \"Points\" (opacity); both are needed", path));
         }
         std::vector<double> op = flat_numbers(doc["Points"], path, "Points", 4);
         for (size_t i = 0; i < op.size(); i += 4) {
             if (op[i + 2] != 0.5 || op[i + 3] != 0.0) {
                 throw InputError(fmt::format(
                     "{}: Points[{}] has midpoint {} and sharpness {}; only 0.5 and 0 (linear) are "
-                    "supported", path, i / 4, op[i + 2], op[i + 3]));
+                    "supported",
+                    path, i / 4, op[i + 2], op[i + 3]));
             }
             tf.opacity.push_back({op[i], op[i + 1]});
         }
     } else if (doc.contains("points")) {
         const nlohmann::json& pts = doc["points"];
         if (!pts.is_array() || pts.empty()) {
-            throw InputError(fmt::format("{}: \"points\" must be a non-empty array of [x, r, g, b, alpha]", path));
+            throw InputError(fmt::format(
+                "{}: \"points\" must be a non-empty array of [x, r, g, b, alpha]", path));
         }
         for (size_t i = 0; i < pts.size(); ++i) {
             std::vector<double> q = flat_numbers(pts[i], path, "points", 5);
             if (q.size() != 5) {
-                throw InputError(fmt::format("{}: points[{}] has {} numbers; expected 5 (x, r, g, b, alpha)",
-                                             path, i, q.size()));
+                throw InputError(
+                    fmt::format("{}: points[{}] has {} numbers; expected 5 (x, r, g, b, alpha)",
+                                path, i, q.size()));
             }
             tf.color.push_back({q[0], q[1], q[2], q[3]});
             tf.opacity.push_back({q[0], q[4]});

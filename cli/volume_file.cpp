@@ -9,24 +9,30 @@
 namespace tessera::cli {
 namespace {
 bool ends_with(const std::string& s, std::string_view suffix) {
-    return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+    return s.size() >= suffix.size() &&
+           s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 }  // namespace
 
 std::string_view to_string(VolumeFormat format) {
     switch (format) {
-        case VolumeFormat::Raw: return "raw";
-        case VolumeFormat::Nrrd: return "nrrd";
-        case VolumeFormat::Nifti: return "nifti";
-        case VolumeFormat::Hdf5: return "hdf5";
-        case VolumeFormat::Bricked: return "bricked";
+        case VolumeFormat::Raw:
+            return "raw";
+        case VolumeFormat::Nrrd:
+            return "nrrd";
+        case VolumeFormat::Nifti:
+            return "nifti";
+        case VolumeFormat::Hdf5:
+            return "hdf5";
+        case VolumeFormat::Bricked:
+            return "bricked";
     }
     return "raw";
 }
 
 std::optional<VolumeFormat> parse_volume_format(std::string_view name) {
-    for (VolumeFormat f : {VolumeFormat::Raw, VolumeFormat::Nrrd, VolumeFormat::Nifti, VolumeFormat::Hdf5,
-                           VolumeFormat::Bricked}) {
+    for (VolumeFormat f : {VolumeFormat::Raw, VolumeFormat::Nrrd, VolumeFormat::Nifti,
+                           VolumeFormat::Hdf5, VolumeFormat::Bricked}) {
         if (name == to_string(f)) return f;
     }
     return std::nullopt;
@@ -44,11 +50,16 @@ std::optional<VolumeFormat> format_from_path(const std::string& path) {
 std::shared_ptr<render::VolumeSource> open_volume_file(VolumeFormat format, const std::string& path,
                                                        const std::string& dataset) {
     switch (format) {
-        case VolumeFormat::Nrrd: return std::make_shared<render::NrrdVolume>(path);
-        case VolumeFormat::Nifti: return std::make_shared<render::NiftiVolume>(path);
-        case VolumeFormat::Hdf5: return std::make_shared<render::Hdf5Volume>(path, dataset);
-        case VolumeFormat::Bricked: return std::make_shared<render::BrickedVolume>(path);
-        case VolumeFormat::Raw: break;
+        case VolumeFormat::Nrrd:
+            return std::make_shared<render::NrrdVolume>(path);
+        case VolumeFormat::Nifti:
+            return std::make_shared<render::NiftiVolume>(path);
+        case VolumeFormat::Hdf5:
+            return std::make_shared<render::Hdf5Volume>(path, dataset);
+        case VolumeFormat::Bricked:
+            return std::make_shared<render::BrickedVolume>(path);
+        case VolumeFormat::Raw:
+            break;
     }
     TESSERA_CHECK(false, "open_volume_file() of a raw file (it has no header)");
     return nullptr;

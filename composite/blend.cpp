@@ -18,7 +18,8 @@ bool has_avx2();
 
 namespace {
 using SpanKernel = void (*)(float*, const float*, std::int64_t);
-const SpanKernel g_span_kernel = detail::has_avx2() ? detail::blend_under_span_avx2 : blend_under_span_scalar;
+const SpanKernel g_span_kernel =
+    detail::has_avx2() ? detail::blend_under_span_avx2 : blend_under_span_scalar;
 }  // namespace
 
 void blend_under_span(float* front, const float* back, std::int64_t count) {

@@ -11,11 +11,11 @@ namespace tessera::composite {
 
 struct BlockCache::Entry {
     render::BlockExtent extent;
-    std::int64_t bytes = 0;       // when resident (render::block_memory_bytes)
-    bool permanent = false;       // in-situ: never evicted, not counted
-    bool resident = false;        // guarded by mutex_
-    bool loading = false;         // guarded by mutex_
-    int uses = 0;                 // guarded by mutex_: pending render uses of this frame
+    std::int64_t bytes = 0;  // when resident (render::block_memory_bytes)
+    bool permanent = false;  // in-situ: never evicted, not counted
+    bool resident = false;  // guarded by mutex_
+    bool loading = false;  // guarded by mutex_
+    int uses = 0;  // guarded by mutex_: pending render uses of this frame
     std::uint64_t last_used = 0;  // guarded by mutex_
     // Written under mutex_ when made resident or evicted; read without it while a use pins it.
     render::BlockData data;
@@ -30,7 +30,8 @@ BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
         e->permanent = true;
         e->resident = true;
         e->data = std::move(b);
-        TESSERA_CHECK(entries_.count(e->extent.id) == 0, "block {} handed over twice", e->extent.id);
+        TESSERA_CHECK(entries_.count(e->extent.id) == 0, "block {} handed over twice",
+                      e->extent.id);
         entries_.emplace(e->extent.id, std::move(e));
     }
 }
@@ -45,10 +46,11 @@ BlockCache::BlockCache(const render::VolumeSource& source, const render::BlockLa
         e->bytes = render::block_memory_bytes(e->extent, layout.volume().type);
         if (max_bytes_ > 0 && e->bytes > max_bytes_) {
             const render::Index3 d = e->extent.voxel_dims();
-            throw InputError(fmt::format(
-                "{} = {} bytes is less than one block: block {} ({}x{}x{} voxels with ghosts) takes {} "
-                "bytes; raise the bound or lower decomposition.block_size",
-                bound_key, max_bytes_, id, d[0], d[1], d[2], e->bytes));
+            throw InputError(
+                fmt::format("{} = {} bytes is less than one block: block {} ({}x{}x{} voxels with "
+                            "ghosts) takes {} "
+                            "bytes; raise the bound or lower decomposition.block_size",
+                            bound_key, max_bytes_, id, d[0], d[1], d[2], e->bytes));
         }
         entries_.emplace(id, std::move(e));
     }
@@ -103,7 +105,8 @@ std::map<std::int32_t, render::ValueRange> BlockCache::ranges(runtime::Scheduler
             }
             std::lock_guard lock(mutex_);
             stats_.bytes_read += static_cast<std::int64_t>(data.storage ? data.storage->size() : 0);
-            if (max_bytes_ == 0 || resident_bytes_ + e->bytes <= max_bytes_) make_resident(*e, std::move(data));
+            if (max_bytes_ == 0 || resident_bytes_ + e->bytes <= max_bytes_)
+                make_resident(*e, std::move(data));
         });
     }
     group.wait();
@@ -115,7 +118,8 @@ void BlockCache::make_resident(Entry& e, render::BlockData&& data) {
     e.resident = true;
     e.last_used = ++clock_;
     resident_bytes_ += e.bytes;
-    stats_.peak_resident_bytes = std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
+    stats_.peak_resident_bytes =
+        std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
 }
 
 bool BlockCache::begin_use(std::int32_t id, int uses) {
@@ -162,7 +166,8 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
     if (e.uses == 0) return;  // every render of it was cancelled (opacity culling)
     while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
         if (evict_one(nullptr, freed)) continue;
-        if (abandon && abandon()) throw std::runtime_error(fmt::format("load of block {} abandoned", id));
+        if (abandon && abandon())
+            throw std::runtime_error(fmt::format("load of block {} abandoned", id));
         // Every resident block is still needed: wait for a render task to finish with one.
         room_cv_.wait_for(lock, std::chrono::milliseconds(20));
         if (e.uses == 0) return;
@@ -173,7 +178,8 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
 
 void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
     reserved_bytes_ += e.bytes;
-    stats_.peak_resident_bytes = std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
+    stats_.peak_resident_bytes =
+        std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
     e.loading = true;
     lock.unlock();
     render::BlockData data;
@@ -214,7 +220,8 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
     Entry& e = entry(id);
     if (e.permanent || e.resident || e.loading) return false;
     while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
-        if (!evict_one(&keep, freed)) return false;  // no room without hurting this or the next frame
+        if (!evict_one(&keep, freed))
+            return false;  // no room without hurting this or the next frame
     }
     read_into(e, lock);
     ++stats_.prefetches;

@@ -33,18 +33,19 @@ namespace tessera::composite {
 
 // Counts since the last take_stats() (i.e. per frame, as FrameRenderer uses it).
 struct CacheStats {
-    std::int64_t hits = 0;           // blocks a frame needed that were resident at its start
-    std::int64_t misses = 0;         // blocks a frame needed that had to be loaded
-    std::int64_t loads = 0;          // reads done by load() (a miss whose uses were all cancelled is not read)
-    std::int64_t prefetches = 0;     // reads done by prefetch()
+    std::int64_t hits = 0;  // blocks a frame needed that were resident at its start
+    std::int64_t misses = 0;  // blocks a frame needed that had to be loaded
+    std::int64_t loads =
+        0;  // reads done by load() (a miss whose uses were all cancelled is not read)
+    std::int64_t prefetches = 0;  // reads done by prefetch()
     std::int64_t evictions = 0;
-    std::int64_t bytes_read = 0;     // voxel bytes loaded (loads and prefetches)
-    std::int64_t resident_bytes = 0;       // now (a snapshot)
+    std::int64_t bytes_read = 0;  // voxel bytes loaded (loads and prefetches)
+    std::int64_t resident_bytes = 0;  // now (a snapshot)
     std::int64_t peak_resident_bytes = 0;  // since the cache was made
 };
 
 class BlockCache {
-public:
+  public:
     // In-situ: `blocks` are resident for good and not counted against any bound.
     explicit BlockCache(std::vector<render::BlockData> blocks);
 
@@ -95,7 +96,7 @@ public:
     // The counts since the last call, and the current/peak residency.
     CacheStats take_stats();
 
-private:
+  private:
     struct Entry;
     Entry& entry(std::int32_t id);
     const Entry& entry(std::int32_t id) const;
@@ -120,8 +121,8 @@ private:
     std::condition_variable room_cv_;  // notified when a block becomes evictable or leaves
     std::int64_t resident_bytes_ = 0;  // guarded by mutex_ (offline blocks only)
     std::int64_t reserved_bytes_ = 0;  // guarded by mutex_: loads in progress
-    std::uint64_t clock_ = 0;          // guarded by mutex_: LRU time
-    CacheStats stats_;                 // guarded by mutex_
+    std::uint64_t clock_ = 0;  // guarded by mutex_: LRU time
+    CacheStats stats_;  // guarded by mutex_
 };
 
 }  // namespace tessera::composite

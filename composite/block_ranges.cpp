@@ -6,9 +6,9 @@
 
 namespace tessera::composite {
 
-std::vector<render::ValueRange> exchange_block_ranges(Transport& transport,
-                                                      const std::map<std::int32_t, render::ValueRange>& local,
-                                                      std::int32_t num_blocks) {
+std::vector<render::ValueRange> exchange_block_ranges(
+    Transport& transport, const std::map<std::int32_t, render::ValueRange>& local,
+    std::int32_t num_blocks) {
     // (id, min, max) triples, 12 bytes each.
     std::vector<std::byte> mine;
     for (const auto& [id, range] : local) {
@@ -19,7 +19,8 @@ std::vector<render::ValueRange> exchange_block_ranges(Transport& transport,
         const auto* p = reinterpret_cast<const std::byte*>(&entry);
         mine.insert(mine.end(), p, p + sizeof(entry));
     }
-    std::vector<render::ValueRange> ranges(static_cast<size_t>(num_blocks), render::ValueRange{0, 0});
+    std::vector<render::ValueRange> ranges(static_cast<size_t>(num_blocks),
+                                           render::ValueRange{0, 0});
     std::vector<int> seen(static_cast<size_t>(num_blocks), 0);
     for (const std::vector<std::byte>& bytes : transport.all_gather(mine)) {
         for (size_t off = 0; off + 12 <= bytes.size(); off += 12) {
@@ -33,13 +34,14 @@ std::vector<render::ValueRange> exchange_block_ranges(Transport& transport,
         }
     }
     for (std::int32_t id = 0; id < num_blocks; ++id) {
-        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id, seen[static_cast<size_t>(id)]);
+        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id,
+                      seen[static_cast<size_t>(id)]);
     }
     return ranges;
 }
 
-int count_empty_blocks(const std::vector<render::ValueRange>& ranges, const render::TransferFunction& tf,
-                       double step_world) {
+int count_empty_blocks(const std::vector<render::ValueRange>& ranges,
+                       const render::TransferFunction& tf, double step_world) {
     const render::TransferLut lut(tf, step_world);
     int empty = 0;
     for (const render::ValueRange& r : ranges) empty += lut.is_transparent(r.min, r.max);

@@ -21,10 +21,11 @@ using render::Rect;
 // What has arrived for one frame, from any rank, possibly before this rank started it.
 struct BspRenderer::Inbox {
     std::map<std::pair<int, int>, PartialImage> images;  // (tile, position) -> image (compositors)
-    std::map<std::tuple<int, int, int>, std::vector<PartialImage>> pieces;  // (tile, to, round): swap
+    std::map<std::tuple<int, int, int>, std::vector<PartialImage>>
+        pieces;  // (tile, to, round): swap
     std::int64_t num_pieces = 0;
-    std::vector<Message> tiles;                          // finished tiles (output rank)
-    std::int64_t placed = 0;                             // TilePlaced notices (output rank)
+    std::vector<Message> tiles;  // finished tiles (output rank)
+    std::int64_t placed = 0;  // TilePlaced notices (output rank)
 };
 
 namespace {
@@ -34,7 +35,8 @@ PartialImage crop(const PartialImage& image, const Rect& region) {
     const Rect r = render::intersect(image.rect, region);
     PartialImage out(r);
     for (int y = r.y0; y < r.y1; ++y) {
-        std::memcpy(out.row(y), image.row(y) + (r.x0 - image.rect.x0) * 4, static_cast<size_t>(r.width()) * 4 * sizeof(float));
+        std::memcpy(out.row(y), image.row(y) + (r.x0 - image.rect.x0) * 4,
+                    static_cast<size_t>(r.width()) * 4 * sizeof(float));
     }
     return out;
 }
@@ -101,15 +103,17 @@ PartialImage composite_plan(std::vector<PartialImage>& images) {
     TESSERA_CHECK(n > 0, "composite_plan() of no images");
     for (int p = n - 1; p >= 0; --p) {
         const PlanNode node = plan_node(n, p);
-        for (int s = 1; s <= node.num_receives; ++s) blend_under(images[static_cast<size_t>(p)], images[static_cast<size_t>(step_sender(p, s))]);
+        for (int s = 1; s <= node.num_receives; ++s)
+            blend_under(images[static_cast<size_t>(p)],
+                        images[static_cast<size_t>(step_sender(p, s))]);
     }
     return std::move(images[0]);
 }
 
 BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                          std::vector<render::BlockData> local_blocks, Transport& transport,
-                         runtime::Scheduler& scheduler, const render::EmbreeDevice& device, BspScheme scheme,
-                         int output_rank)
+                         runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                         BspScheme scheme, int output_rank)
     : scheme_(scheme),
       layout_(std::move(layout)),
       owners_(std::move(owners)),
@@ -137,8 +141,9 @@ void BspRenderer::deliver(Message&& m, int dest) {
 }
 
 std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
-                              const std::vector<std::vector<std::int32_t>>& orders,
-                              std::map<std::pair<int, int>, PartialImage>& held, std::int64_t& steps) {
+                                      const std::vector<std::vector<std::int32_t>>& orders,
+                                      std::map<std::pair<int, int>, PartialImage>& held,
+                                      std::int64_t& steps) {
     const int rank = transport_.rank();
     std::vector<SwapSchedule> plans;
     int rounds = 0;
@@ -146,7 +151,9 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         plans.push_back(swap_schedule(static_cast<int>(orders[t].size()), tiles[t]));
         rounds = std::max(rounds, plans.back().rounds);
     }
-    auto owner = [&](size_t t, int position) { return owners_[static_cast<size_t>(orders[t][static_cast<size_t>(position)])]; };
+    auto owner = [&](size_t t, int position) {
+        return owners_[static_cast<size_t>(orders[t][static_cast<size_t>(position)])];
+    };
     auto send = [&](int tile, int to, int round, PartialImage&& image, int dest, MessageKind kind) {
         Message m;
         m.kind = kind;
@@ -166,7 +173,8 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
             for (const SwapSchedule::Transfer& x : plans[t].transfers[static_cast<size_t>(k - 1)]) {
                 if (owner(t, x.to) == rank) ++expected;
                 if (owner(t, x.from) != rank) continue;
-                send(static_cast<int>(t), x.to, k, crop(held[{static_cast<int>(t), x.from}], x.region), owner(t, x.to),
+                send(static_cast<int>(t), x.to, k,
+                     crop(held[{static_cast<int>(t), x.from}], x.region), owner(t, x.to),
                      MessageKind::Composite);
             }
         }
@@ -174,7 +182,8 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         // Pieces of later rounds may already be here; count only this round's.
         wait_for(frame, [&](Inbox& box) {
             std::int64_t n = 0;
-            for (const auto& [key, v] : box.pieces) n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
+            for (const auto& [key, v] : box.pieces)
+                n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
             return n >= expected;
         });
         {
@@ -206,11 +215,13 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         }
         runtime::TaskGroup group;
         for (const auto& [t, mine] : work) {
-            runtime::TaskInfo info{runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+            runtime::TaskInfo info{
+                runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
             scheduler_.spawn(group, info, [&, t = t, k, mine = mine] {
                 for (const SwapSchedule::Step& st : mine) {
                     PartialImage& h = held.at({static_cast<int>(t), st.participant});
-                    std::vector<PartialImage>& in = got.at({static_cast<int>(t), st.participant, k});
+                    std::vector<PartialImage>& in =
+                        got.at({static_cast<int>(t), st.participant, k});
                     switch (st.role) {
                         case SwapSchedule::Role::Front: {
                             PartialImage front = crop(h, st.keep);
@@ -219,7 +230,8 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
                             break;
                         }
                         case SwapSchedule::Role::Back: {
-                            TESSERA_CHECK(in.size() == 1, "binary swap: {} front pieces", in.size());
+                            TESSERA_CHECK(in.size() == 1, "binary swap: {} front pieces",
+                                          in.size());
                             PartialImage front = std::move(in[0]);
                             blend_under(front, crop(h, st.keep));
                             h = std::move(front);
@@ -244,7 +256,8 @@ std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
         pieces += static_cast<std::int64_t>(plans[t].final_regions.size());
         for (const auto& [q, region] : plans[t].final_regions) {
             if (owner(t, q) != rank) continue;
-            send(static_cast<int>(t), q, 0, crop(held[{static_cast<int>(t), q}], region), output_rank_, MessageKind::Tile);
+            send(static_cast<int>(t), q, 0, crop(held[{static_cast<int>(t), q}], region),
+                 output_rank_, MessageKind::Tile);
         }
     }
     return pieces;
@@ -287,7 +300,8 @@ void BspRenderer::on_message(Message&& m) {
 FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
     const auto start = std::chrono::steady_clock::now();
     const int rank = transport_.rank(), ranks = transport_.num_ranks();
-    if (lut_step_ != fs.step_world || !render::same_transfer_function(lut_tf_, fs.transfer_function)) {
+    if (lut_step_ != fs.step_world ||
+        !render::same_transfer_function(lut_tf_, fs.transfer_function)) {
         lut_ = render::TransferLut(fs.transfer_function, fs.step_world);
         lut_tf_ = fs.transfer_function;
         lut_step_ = fs.step_world;
@@ -328,14 +342,17 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
                 const std::int32_t block = orders[t][p];
                 if (owners_[static_cast<size_t>(block)] != rank) continue;
                 std::unique_ptr<render::BlockAccel>& accel = accels_[block];
-                if (fs.skip_empty_space && !accel) accel = std::make_unique<render::BlockAccel>(device_, local_.at(block), lut_);
-                runtime::TaskInfo info{runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
+                if (fs.skip_empty_space && !accel)
+                    accel = std::make_unique<render::BlockAccel>(device_, local_.at(block), lut_);
+                runtime::TaskInfo info{
+                    runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
                 scheduler_.spawn(group, info, [&, t, p, block, a = accel.get()] {
                     render::MarchStats st;
                     render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
-                    PartialImage image = render::march_block(local_.at(block), fs.skip_empty_space ? a : nullptr, view,
-                                                             render::intersect(footprints[static_cast<size_t>(block)], tiles[t]),
-                                                             lut_, params, st);
+                    PartialImage image = render::march_block(
+                        local_.at(block), fs.skip_empty_space ? a : nullptr, view,
+                        render::intersect(footprints[static_cast<size_t>(block)], tiles[t]), lut_,
+                        params, st);
                     samples += st.samples;
                     ++renders;
                     std::lock_guard lock(rendered_mutex);
@@ -351,50 +368,56 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         tiles_expected = binary_swap(frame, tiles, orders, rendered, swap_steps);
         steps += swap_steps;
     } else {
-    // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
-    std::int64_t expected = 0;
-    for (size_t t = 0; t < tiles.size(); ++t) {
-        if (static_cast<int>(t) % ranks == rank) expected += static_cast<std::int64_t>(orders[t].size());
-    }
-    for (auto& [key, image] : rendered) {
-        const int dest = key.first % ranks;
-        Message m;
-        m.kind = MessageKind::Composite;
-        m.frame = frame;
-        m.tile = key.first;
-        m.position = key.second;
-        m.source_rank = rank;
-        m.image = std::move(image);
-        deliver(std::move(m), dest);
-    }
-    wait_for(frame, [&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
-    // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for all.
-    std::map<std::pair<int, int>, PartialImage> mine;
-    {
-        std::lock_guard lock(mutex_);
-        mine.swap(inbox(frame).images);
-    }
-    {
-        runtime::TaskGroup group;
+        // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
+        std::int64_t expected = 0;
         for (size_t t = 0; t < tiles.size(); ++t) {
-            if (static_cast<int>(t) % ranks != rank || orders[t].empty()) continue;
-            runtime::TaskInfo info{runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
-            std::vector<PartialImage> images(orders[t].size());
-            for (size_t p = 0; p < images.size(); ++p) images[p] = std::move(mine.at({static_cast<int>(t), static_cast<int>(p)}));
-            scheduler_.spawn(group, info, [&, t, images = std::move(images)]() mutable {
-                steps += static_cast<std::int64_t>(images.size()) - 1;
-                Message m;
-                m.kind = MessageKind::Tile;
-                m.frame = frame;
-                m.tile = static_cast<int>(t);
-                m.source_rank = rank;
-                m.image = composite_plan(images);
-                deliver(std::move(m), output_rank_);
-            });
+            if (static_cast<int>(t) % ranks == rank)
+                expected += static_cast<std::int64_t>(orders[t].size());
         }
-        group.wait();
-    }
-    for (const auto& order : orders) tiles_expected += !order.empty();
+        for (auto& [key, image] : rendered) {
+            const int dest = key.first % ranks;
+            Message m;
+            m.kind = MessageKind::Composite;
+            m.frame = frame;
+            m.tile = key.first;
+            m.position = key.second;
+            m.source_rank = rank;
+            m.image = std::move(image);
+            deliver(std::move(m), dest);
+        }
+        wait_for(frame, [&](Inbox& box) {
+            return static_cast<std::int64_t>(box.images.size()) >= expected;
+        });
+        // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for
+        // all.
+        std::map<std::pair<int, int>, PartialImage> mine;
+        {
+            std::lock_guard lock(mutex_);
+            mine.swap(inbox(frame).images);
+        }
+        {
+            runtime::TaskGroup group;
+            for (size_t t = 0; t < tiles.size(); ++t) {
+                if (static_cast<int>(t) % ranks != rank || orders[t].empty()) continue;
+                runtime::TaskInfo info{
+                    runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+                std::vector<PartialImage> images(orders[t].size());
+                for (size_t p = 0; p < images.size(); ++p)
+                    images[p] = std::move(mine.at({static_cast<int>(t), static_cast<int>(p)}));
+                scheduler_.spawn(group, info, [&, t, images = std::move(images)]() mutable {
+                    steps += static_cast<std::int64_t>(images.size()) - 1;
+                    Message m;
+                    m.kind = MessageKind::Tile;
+                    m.frame = frame;
+                    m.tile = static_cast<int>(t);
+                    m.source_rank = rank;
+                    m.image = composite_plan(images);
+                    deliver(std::move(m), output_rank_);
+                });
+            }
+            group.wait();
+        }
+        for (const auto& order : orders) tiles_expected += !order.empty();
     }
     if (rank == output_rank_) {
         std::int64_t copied = 0;
@@ -402,7 +425,8 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
             for (Message& m : box.tiles) {
                 const PartialImage& img = m.image;
                 for (int y = img.rect.y0; y < img.rect.y1; ++y) {
-                    std::memcpy(pixels + (static_cast<size_t>(y) * fs.width + img.rect.x0) * 4, img.row(y),
+                    std::memcpy(pixels + (static_cast<size_t>(y) * fs.width + img.rect.x0) * 4,
+                                img.row(y),
                                 static_cast<size_t>(img.rect.width()) * 4 * sizeof(float));
                 }
                 ++copied;
@@ -425,7 +449,8 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
         result.stats.tiles += !order.empty();
         result.stats.visible_pairs += static_cast<std::int64_t>(order.size());
     }
-    result.stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.stats.seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
 }
 

@@ -36,7 +36,7 @@ namespace tessera::composite {
 enum class BspScheme { DirectSend, BinarySwap };
 
 class BspRenderer {
-public:
+  public:
     // In-situ blocks, as FrameRenderer's first constructor; collective (exchanges the ranges).
     BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                 std::vector<render::BlockData> local_blocks, Transport& transport,
@@ -52,7 +52,7 @@ public:
     FrameResult render_frame(int frame, const FrameSettings& settings);
     int num_empty_blocks(const FrameSettings& settings) const;
 
-private:
+  private:
     struct Inbox;
     Inbox& inbox(int frame);  // caller holds mutex_
     void on_message(Message&& m);
@@ -65,8 +65,9 @@ private:
     // Binary swap after the render phase: rounds, then the final regions to the output rank.
     // Returns the number of final pieces the output rank receives for the frame.
     std::int64_t binary_swap(int frame, const std::vector<render::Rect>& tiles,
-                     const std::vector<std::vector<std::int32_t>>& orders,
-                     std::map<std::pair<int, int>, render::PartialImage>& rendered, std::int64_t& steps);
+                             const std::vector<std::vector<std::int32_t>>& orders,
+                             std::map<std::pair<int, int>, render::PartialImage>& rendered,
+                             std::int64_t& steps);
 
     BspScheme scheme_;
     render::BlockLayout layout_;
@@ -104,7 +105,7 @@ struct SwapSchedule {
     };
     int rounds = 0;
     std::vector<std::vector<Transfer>> transfers;  // [round - 1]
-    std::vector<std::vector<Step>> steps;          // [round - 1]
+    std::vector<std::vector<Step>> steps;  // [round - 1]
     std::vector<std::pair<int, render::Rect>> final_regions;
 };
 SwapSchedule swap_schedule(int n, render::Rect tile);

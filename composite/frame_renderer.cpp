@@ -9,13 +9,13 @@
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
+#include <algorithm>
+#include <array>
 #include <chrono>
 #include <condition_variable>
 #include <cstring>
 #include <stdexcept>
 #include <unordered_map>
-#include <algorithm>
-#include <array>
 
 namespace tessera::composite {
 
@@ -36,7 +36,7 @@ struct FrameRenderer::Node {
     bool busy = false;  // a composite task owns `acc`
     bool done = false;
     bool cancelled = false;  // culled by a node in front: never sends, drops what arrives
-    bool culled = false;     // this node skipped its remaining steps (opacity culling)
+    bool culled = false;  // this node skipped its remaining steps (opacity culling)
     int cull_checked_step = 0;
     runtime::TaskRef render;
     int num_receives = 0;
@@ -67,12 +67,11 @@ struct FrameRenderer::FrameState {
     std::int64_t nodes_left = 0;
     std::int64_t tiles_left = 0;
     float* pixels = nullptr;  // the frame buffer: frame_pixels_ or the transport's window
-    bool window = false;      // pixels is the transport's one-sided window
+    bool window = false;  // pixels is the transport's one-sided window
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
     std::atomic<std::int64_t> render_cancelled{0}, steps_culled{0};
     std::atomic<std::int64_t> loads_left{0};  // this frame's load tasks not yet finished
 };
-
 
 std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame) {
     std::lock_guard lock(frames_mutex_);
@@ -113,8 +112,8 @@ void FrameRenderer::plan_frame(FrameState& s) {
             node.num_receives = plan.num_receives;
             for (const auto& [step, image] : node.held) {
                 TESSERA_CHECK(step >= 1 && step <= node.num_receives,
-                              "frame {} tile {} position {}: early step {} outside [1, {}]", s.frame,
-                              t, p, step, node.num_receives);
+                              "frame {} tile {} position {}: early step {} outside [1, {}]",
+                              s.frame, t, p, step, node.num_receives);
             }
             node.parent = plan.parent;
             node.parent_step = plan.parent_step;
@@ -160,8 +159,10 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
             const auto& order = state->orders[t];
             for (size_t p = 0; p < order.size(); ++p) {
                 if (owners_[static_cast<size_t>(order[p])] == transport_.rank() &&
-                    !state->nodes.at(node_key(static_cast<int>(t), static_cast<int>(p))).cancelled) {
-                    renders.emplace_back(node_key(static_cast<int>(t), static_cast<int>(p)), order[p]);
+                    !state->nodes.at(node_key(static_cast<int>(t), static_cast<int>(p)))
+                         .cancelled) {
+                    renders.emplace_back(node_key(static_cast<int>(t), static_cast<int>(p)),
+                                         order[p]);
                 }
             }
         }
@@ -172,7 +173,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     if (settings.priority) {
         const render::Index3 camera = camera_block(layout_, settings.camera.position);
         std::stable_sort(renders.begin(), renders.end(), [&](const auto& a, const auto& b) {
-            return manhattan_distance(layout_, camera, a.second) < manhattan_distance(layout_, camera, b.second);
+            return manhattan_distance(layout_, camera, a.second) <
+                   manhattan_distance(layout_, camera, b.second);
         });
     }
     auto erase = [&] {
@@ -203,26 +205,29 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         state->loads_left = static_cast<std::int64_t>(misses.size());
         FrameState* sp = state.get();
         for (std::int32_t block : misses) {
-            TaskInfo info{TaskKind::Load, frame, -1, block, manhattan_distance(layout_, camera, block),
-                          settings.priority};
+            TaskInfo info{
+                TaskKind::Load,   frame, -1, block, manhattan_distance(layout_, camera, block),
+                settings.priority};
             loads[block] = scheduler_.spawn(state->group, info, [this, sp, block] {
-                cache_->load(block, [this, sp] { return sp->group.has_failed() || transport_.job_failed(); });
+                cache_->load(block, [this, sp] {
+                    return sp->group.has_failed() || transport_.job_failed();
+                });
                 if (--sp->loads_left == 0) start_prefetch();
             });
         }
         if (misses.empty()) start_prefetch();
         for (const auto& [key, block] : renders) {
             auto it = loads.find(block);
-            spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff), block,
-                         it == loads.end() ? nullptr : &it->second);
+            spawn_render(*state, static_cast<int>(key >> 32), static_cast<int>(key & 0xffffffff),
+                         block, it == loads.end() ? nullptr : &it->second);
         }
         for (Message& m : early_tiles) add_tile(*state, std::move(m));
         std::unique_lock lock(state->mutex);
         while (!(state->nodes_left == 0 && state->tiles_left == 0)) {
             if (state->group.has_failed()) break;
             if (transport_.job_failed()) {
-                state->group.fail(std::make_exception_ptr(
-                    std::runtime_error("the job failed on another rank")));
+                state->group.fail(
+                    std::make_exception_ptr(std::runtime_error("the job failed on another rank")));
                 break;
             }
             state->cv.wait_for(lock, std::chrono::milliseconds(50));
@@ -244,7 +249,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     FrameResult result;
     if (state->window) {
         transport_.close_frame_buffer(frame);
-        const size_t floats = static_cast<size_t>(settings.width) * static_cast<size_t>(settings.height) * 4;
+        const size_t floats =
+            static_cast<size_t>(settings.width) * static_cast<size_t>(settings.height) * 4;
         result.rgba.assign(state->pixels, state->pixels + floats);
     } else if (state->pixels) {
         result.rgba = frame_pixels_;
@@ -276,8 +282,9 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
                                  const runtime::TaskRef* load) {
     FrameState* s = &state;
     const render::Index3 camera = camera_block(layout_, s->settings.camera.position);
-    TaskInfo info{TaskKind::Render, s->frame, tile, block,
-                  manhattan_distance(layout_, camera, block), s->settings.priority};
+    TaskInfo info{
+        TaskKind::Render,    s->frame, tile, block, manhattan_distance(layout_, camera, block),
+        s->settings.priority};
     runtime::TaskRef task = scheduler_.create(s->group, info, [this, s, block, tile, position] {
         // The block stays resident until this use ends, whatever the march throws.
         struct UseGuard {
@@ -287,7 +294,8 @@ void FrameRenderer::spawn_render(FrameState& state, int tile, int position, std:
         } guard{*cache_, block};
         const FrameSettings& fs = s->settings;
         const render::BlockData& data = cache_->data(block);
-        const render::BlockAccel* accel = fs.skip_empty_space ? cache_->accel(block, device_, lut_) : nullptr;
+        const render::BlockAccel* accel =
+            fs.skip_empty_space ? cache_->accel(block, device_, lut_) : nullptr;
         const Rect rect = render::intersect(s->footprints[static_cast<size_t>(block)],
                                             s->tiles[static_cast<size_t>(tile)]);
         render::MarchStats stats;
@@ -371,8 +379,8 @@ void FrameRenderer::run_composite(FrameState& s, std::int64_t key) {
             const PositionRange behind =
                 remaining_positions(n, position, node.next_step, node.num_receives);
             lock.unlock();
-            const Rect region = footprint_of_positions(order, s.footprints, behind.first, behind.last,
-                                                       s.tiles[static_cast<size_t>(tile)]);
+            const Rect region = footprint_of_positions(
+                order, s.footprints, behind.first, behind.last, s.tiles[static_cast<size_t>(tile)]);
             const bool saturated = is_saturated(node.acc, region, s.settings.opacity_threshold);
             lock.lock();
             if (saturated && !node.cancelled) {
@@ -440,7 +448,8 @@ void FrameRenderer::cancel_local(FrameState& s, int tile, int first, int last) {
                   "frame {} tile {}: cancel range [{}, {}) outside {} positions", s.frame, tile,
                   first, last, order.size());
     for (int p = first; p < last; ++p) {
-        if (owners_[static_cast<size_t>(order[static_cast<size_t>(p)])] != transport_.rank()) continue;
+        if (owners_[static_cast<size_t>(order[static_cast<size_t>(p)])] != transport_.rank())
+            continue;
         Node& node = s.nodes.at(node_key(tile, p));
         if (node.done || node.cancelled) continue;
         node.cancelled = true;
@@ -475,7 +484,8 @@ void FrameRenderer::finish_node(FrameState& s, int tile, int position, PartialIm
         m.kind = MessageKind::Composite;
         m.position = parent;
         m.step = parent_step;
-        dest = owners_[static_cast<size_t>(s.orders[static_cast<size_t>(tile)][static_cast<size_t>(parent)])];
+        dest = owners_[static_cast<size_t>(
+            s.orders[static_cast<size_t>(tile)][static_cast<size_t>(parent)])];
     }
     if (dest == transport_.rank()) {
         if (m.kind == MessageKind::Tile) {
@@ -536,8 +546,9 @@ void FrameRenderer::on_message(Message&& m) {
         // Late cancels and late packets of culled work are normal (culling raced with
         // completion); a late tile is not.
         if (m.kind == MessageKind::Tile || m.kind == MessageKind::TilePlaced) {
-            logger("composite")->warn("rank {}: dropped a message for finished frame {} from rank {}",
-                                      transport_.rank(), m.frame, m.source_rank);
+            logger("composite")
+                ->warn("rank {}: dropped a message for finished frame {} from rank {}",
+                       transport_.rank(), m.frame, m.source_rank);
         }
         return;
     }

@@ -48,32 +48,32 @@ struct FrameSettings {
     render::TransferFunction transfer_function;
     double step_world = 1.0;
     float termination_alpha = 1.0f;
-    bool skip_empty_blocks = true;   // TF-aware empty-block skipping
-    bool skip_empty_space = true;    // Embree hull skipping inside blocks
-    bool simd = true;                // AVX2 ray kernel where available (same to float rounding)
-    bool opacity_culling = true;     // skip steps behind saturated pixels, cancel their renders
-    bool priority = true;            // render tasks nearest the camera first (else FIFO)
-    float opacity_threshold = 0.99f; // alpha at which a pixel counts as saturated
+    bool skip_empty_blocks = true;  // TF-aware empty-block skipping
+    bool skip_empty_space = true;  // Embree hull skipping inside blocks
+    bool simd = true;  // AVX2 ray kernel where available (same to float rounding)
+    bool opacity_culling = true;  // skip steps behind saturated pixels, cancel their renders
+    bool priority = true;  // render tasks nearest the camera first (else FIFO)
+    float opacity_threshold = 0.99f;  // alpha at which a pixel counts as saturated
 };
 
 struct FrameStats {
-    double seconds = 0;               // wall time of render_frame on this rank
-    std::int64_t samples = 0;         // trilinear samples taken on this rank
-    std::int64_t render_tasks = 0;    // render tasks run on this rank
-    std::int64_t composite_steps = 0; // blends of a received image performed on this rank
+    double seconds = 0;  // wall time of render_frame on this rank
+    std::int64_t samples = 0;  // trilinear samples taken on this rank
+    std::int64_t render_tasks = 0;  // render tasks run on this rank
+    std::int64_t composite_steps = 0;  // blends of a received image performed on this rank
     std::int64_t render_cancelled = 0;  // render tasks cancelled by opacity culling (this rank)
-    std::int64_t steps_culled = 0;      // compositing steps skipped by opacity culling (this rank)
-    std::int64_t tiles = 0;           // tiles with at least one visible block (whole frame)
-    std::int64_t visible_pairs = 0;   // (tile, block) pairs in all visibility orders
+    std::int64_t steps_culled = 0;  // compositing steps skipped by opacity culling (this rank)
+    std::int64_t tiles = 0;  // tiles with at least one visible block (whole frame)
+    std::int64_t visible_pairs = 0;  // (tile, block) pairs in all visibility orders
     // Block residency (this rank; offline mode, else hits only): composite/block_cache.h.
     std::int64_t cache_hits = 0;
     std::int64_t cache_misses = 0;
-    std::int64_t blocks_loaded = 0;     // reads by this frame's load tasks
-    std::int64_t blocks_prefetched = 0; // reads by prefetch since the previous frame
+    std::int64_t blocks_loaded = 0;  // reads by this frame's load tasks
+    std::int64_t blocks_prefetched = 0;  // reads by prefetch since the previous frame
     std::int64_t evictions = 0;
     std::int64_t bytes_read = 0;
-    std::int64_t resident_bytes = 0;      // after the frame
-    std::int64_t peak_resident_bytes = 0; // since the renderer was made
+    std::int64_t resident_bytes = 0;  // after the frame
+    std::int64_t peak_resident_bytes = 0;  // since the renderer was made
 };
 
 struct FrameResult {
@@ -84,7 +84,7 @@ struct FrameResult {
 };
 
 class FrameRenderer {
-public:
+  public:
     // `owners[id]` is the rank of block `id`; `local_blocks` are this rank's blocks (ghosts
     // included). Collective over the transport: exchanges every block's value range so each rank
     // knows which blocks are empty under any transfer function. The transport, scheduler and
@@ -128,14 +128,14 @@ public:
     const std::vector<std::int32_t>& owners() const { return owners_; }
     int num_empty_blocks(const FrameSettings& settings) const;
 
-private:
+  private:
     struct FrameState;
     struct Node;
 
     // What both public constructors share: members and the owners check.
-    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners, Transport& transport,
-                  runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank,
-                  int first_frame);
+    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                  Transport& transport, runtime::Scheduler& scheduler,
+                  const render::EmbreeDevice& device, int output_rank, int first_frame);
 
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
@@ -163,7 +163,7 @@ private:
     render::BlockLayout layout_;
     std::vector<std::int32_t> owners_;
     std::vector<render::ValueRange> ranges_;  // every block's, from all ranks
-    std::unique_ptr<BlockCache> cache_;       // this rank's blocks
+    std::unique_ptr<BlockCache> cache_;  // this rank's blocks
     Transport& transport_;
     runtime::Scheduler& scheduler_;
     const render::EmbreeDevice& device_;

@@ -19,9 +19,9 @@ using render::same_transfer_function;
 using runtime::TaskInfo;
 using runtime::TaskKind;
 
-FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners, Transport& transport,
-                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device, int output_rank,
-                             int first_frame)
+FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                             Transport& transport, runtime::Scheduler& scheduler,
+                             const render::EmbreeDevice& device, int output_rank, int first_frame)
     : layout_(std::move(layout)),
       owners_(std::move(owners)),
       transport_(transport),
@@ -37,7 +37,8 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
                              std::vector<render::BlockData> local_blocks, Transport& transport,
                              runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
                              int output_rank, int first_frame)
-    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank, first_frame) {
+    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank,
+                    first_frame) {
     for (const render::BlockData& block : local_blocks) {
         TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
                       "block {} handed to rank {} but owned by {}", block.extent.id,
@@ -51,7 +52,8 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
                              const render::VolumeSource& source, std::int64_t max_block_memory,
                              Transport& transport, runtime::Scheduler& scheduler,
                              const render::EmbreeDevice& device, int output_rank, int first_frame)
-    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank, first_frame) {
+    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank,
+                    first_frame) {
     std::vector<std::int32_t> mine;
     for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
         if (owners_[static_cast<size_t>(id)] == transport_.rank()) mine.push_back(id);
@@ -59,9 +61,10 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
     if (max_block_memory > 0 && scheduler_.num_io_workers() == 0) {
         // A load waiting for room would hold a render worker, and with every worker waiting no
         // render could finish to make room.
-        throw InputError(fmt::format("runtime.max_block_memory = {} bytes needs runtime.io_threads >= 1: loads "
-                                     "that wait for memory must not occupy the render threads",
-                                     max_block_memory));
+        throw InputError(
+            fmt::format("runtime.max_block_memory = {} bytes needs runtime.io_threads >= 1: loads "
+                        "that wait for memory must not occupy the render threads",
+                        max_block_memory));
     }
     cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
     exchange_ranges();
@@ -82,7 +85,9 @@ int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
 }
 
 void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
-    if (lut_step_ == settings.step_world && same_transfer_function(lut_tf_, settings.transfer_function)) return;
+    if (lut_step_ == settings.step_world &&
+        same_transfer_function(lut_tf_, settings.transfer_function))
+        return;
     lut_ = render::TransferLut(settings.transfer_function, settings.step_world);
     lut_tf_ = settings.transfer_function;
     lut_step_ = settings.step_world;
@@ -94,7 +99,8 @@ void FrameRenderer::start_prefetch() {
     const FrameSettings& next = *next_settings_;
     // The next frame's blocks: local, visible, not empty (under the next transfer function if it
     // is the current one; otherwise every block counts, which at worst reads a few extra).
-    const bool same_tf = lut_step_ == next.step_world && same_transfer_function(lut_tf_, next.transfer_function);
+    const bool same_tf =
+        lut_step_ == next.step_world && same_transfer_function(lut_tf_, next.transfer_function);
     const render::CameraView view(next.camera, next.width, next.height);
     const render::Index3 camera = camera_block(layout_, next.camera.position);
     std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (distance, block)
@@ -104,24 +110,26 @@ void FrameRenderer::start_prefetch() {
         if (next.skip_empty_blocks && same_tf && lut_.is_transparent(r.min, r.max)) continue;
         if (view.footprint(layout_.extent(id).world).empty()) continue;
         keep[static_cast<size_t>(id)] = true;
-        if (!cache_->is_resident(id)) wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
+        if (!cache_->is_resident(id))
+            wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
     }
     std::stable_sort(wanted.begin(), wanted.end());
     auto shared_keep = std::make_shared<const std::vector<bool>>(std::move(keep));
     std::lock_guard lock(prefetch_mutex_);
     for (const auto& [distance, id] : wanted) {
         TaskInfo info{TaskKind::Prefetch, -1, -1, id, distance, true};
-        prefetch_tasks_.push_back(scheduler_.spawn(prefetch_group_, info, [this, id = id, shared_keep] {
-            if (prefetch_stop_.load()) return;
-            try {
-                cache_->prefetch(id, *shared_keep);
-            } catch (const std::exception& e) {
-                // The frame that needs the block reads it again and reports the error there.
-                logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
-            } catch (...) {
-                logger("composite")->debug("prefetch of block {} failed", id);
-            }
-        }));
+        prefetch_tasks_.push_back(
+            scheduler_.spawn(prefetch_group_, info, [this, id = id, shared_keep] {
+                if (prefetch_stop_.load()) return;
+                try {
+                    cache_->prefetch(id, *shared_keep);
+                } catch (const std::exception& e) {
+                    // The frame that needs the block reads it again and reports the error there.
+                    logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
+                } catch (...) {
+                    logger("composite")->debug("prefetch of block {} failed", id);
+                }
+            }));
     }
 }
 

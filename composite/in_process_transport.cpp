@@ -21,7 +21,7 @@ struct InProcessHub::Shared {
 };
 
 class InProcessHub::Endpoint : public Transport {
-public:
+  public:
     Endpoint(InProcessHub& hub, int rank) : hub_(hub), rank_(rank) {}
 
     int rank() const override { return rank_; }
@@ -31,8 +31,8 @@ public:
     void clear_handler() override { slot_.clear(); }
 
     void send(int dest, Message&& message) override {
-        TESSERA_CHECK(dest >= 0 && dest < num_ranks() && dest != rank_, "bad destination {} from {}",
-                      dest, rank_);
+        TESSERA_CHECK(dest >= 0 && dest < num_ranks() && dest != rank_,
+                      "bad destination {} from {}", dest, rank_);
         const std::int64_t bytes =
             static_cast<std::int64_t>(encoded_size(message));  // what MPI would move
         message.source_rank = rank_;
@@ -54,7 +54,8 @@ public:
             s.cv.notify_all();
         } else {
             s.cv.wait(lock, [&] { return s.generation != generation || s.failed.load(); });
-            if (s.generation == generation) throw std::runtime_error("job failed during all_gather");
+            if (s.generation == generation)
+                throw std::runtime_error("job failed during all_gather");
         }
         return s.last_result;
     }
@@ -80,7 +81,7 @@ public:
         slot_.deliver(std::move(message));
     }
 
-private:
+  private:
     InProcessHub& hub_;
     int rank_;
     detail::HandlerSlot slot_;

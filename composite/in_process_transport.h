@@ -12,14 +12,14 @@
 namespace tessera::composite {
 
 class InProcessHub {
-public:
+  public:
     explicit InProcessHub(int num_ranks);
     ~InProcessHub();
     int num_ranks() const;
     // The endpoint of `rank`; owned by the hub.
     Transport& endpoint(int rank);
 
-private:
+  private:
     class Endpoint;
     friend class Endpoint;
     struct Shared;

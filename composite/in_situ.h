@@ -34,16 +34,16 @@
 namespace tessera::composite {
 
 struct InSituOptions {
-    int threads = 0;           // render workers per rank; 0: the cores of the rank's affinity mask
-    int output_rank = 0;       // the rank that assembles (and returns) the frame
+    int threads = 0;  // render workers per rank; 0: the cores of the rank's affinity mask
+    int output_rank = 0;  // the rank that assembles (and returns) the frame
     bool one_sided_tiles = true;  // finished tiles put into an MPI window on the output rank
 };
 
 // A block the application owns, viewed in place.
 struct AppBlock {
-    std::int32_t id = -1;                // block id in layout() (BlockLayout::id_of(coord))
-    const void* data = nullptr;          // the array's first voxel, global index array_lo
-    render::Index3 array_lo{0, 0, 0};    // global voxel index of data[0]
+    std::int32_t id = -1;  // block id in layout() (BlockLayout::id_of(coord))
+    const void* data = nullptr;  // the array's first voxel, global index array_lo
+    render::Index3 array_lo{0, 0, 0};  // global voxel index of data[0]
     render::Index3 array_dims{0, 0, 0};  // the array's extent, x fastest, contiguous
     // True if at least render::kSimdPaddingBytes readable bytes follow the array's last voxel:
     // then a zero-copy block is marched with the SIMD kernels (their gathers may read a few
@@ -52,7 +52,7 @@ struct AppBlock {
 };
 
 class InSituRenderer {
-public:
+  public:
     // Collective over the communicator (a Fortran handle: MPI_Comm_c2f(comm); 0 = MPI_COMM_WORLD),
     // which Tessera duplicates. MPI must be initialized with MPI_THREAD_MULTIPLE by the
     // application (sub-communicators are fine). Throws InputError for a bad volume or block size.
@@ -92,7 +92,7 @@ public:
     // first. get() rethrows the frame's error.
     std::future<FrameResult> render_async(const FrameSettings& settings);
 
-private:
+  private:
     struct Frame;
     std::vector<render::BlockData> snapshot(bool copy) const;
     FrameResult render_blocks(std::vector<render::BlockData> blocks, const FrameSettings& settings);
@@ -109,6 +109,7 @@ private:
 
 // 8-bit RGB of a premultiplied RGBA frame over `background` (what a PNG shows), rounded to
 // nearest: width*height*3 bytes.
-std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba, std::array<float, 3> background = {0, 0, 0});
+std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba,
+                                  std::array<float, 3> background = {0, 0, 0});
 
 }  // namespace tessera::composite

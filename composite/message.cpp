@@ -19,19 +19,21 @@ constexpr std::uint32_t kMagic = 0x54455353;  // "TESS"
 }  // namespace
 
 std::size_t encoded_size(const Message& m) {
-    return sizeof(Header) +
-           ((m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
-                ? 0
-                : m.image.rgba.size() * sizeof(float));
+    return sizeof(Header) + ((m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
+                                 ? 0
+                                 : m.image.rgba.size() * sizeof(float));
 }
 
 std::vector<std::byte> encode(const Message& m) {
-    Header h{kMagic,         static_cast<std::uint32_t>(m.kind), m.frame, m.tile, m.position, m.step,
-             m.source_rank,  m.image.rect.x0, m.image.rect.y0, m.image.rect.x1, m.image.rect.y1};
-    const size_t pixel_bytes =
-        (m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
-            ? 0
-            : m.image.rgba.size() * sizeof(float);
+    Header h{kMagic,          static_cast<std::uint32_t>(m.kind),
+             m.frame,         m.tile,
+             m.position,      m.step,
+             m.source_rank,   m.image.rect.x0,
+             m.image.rect.y0, m.image.rect.x1,
+             m.image.rect.y1};
+    const size_t pixel_bytes = (m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
+                                   ? 0
+                                   : m.image.rgba.size() * sizeof(float);
     std::vector<std::byte> bytes(sizeof(Header) + pixel_bytes);
     std::memcpy(bytes.data(), &h, sizeof(Header));
     if (pixel_bytes) std::memcpy(bytes.data() + sizeof(Header), m.image.rgba.data(), pixel_bytes);
@@ -47,8 +49,10 @@ Message decode(const std::byte* data, std::size_t size, int peer) {
     Header h;
     std::memcpy(&h, data, sizeof(Header));
     if (h.magic != kMagic || (h.kind < 1 || h.kind > 4)) {
-        throw std::runtime_error(fmt::format("message from rank {} has a bad header (magic {:#x}, "
-                                             "kind {})", peer, h.magic, h.kind));
+        throw std::runtime_error(
+            fmt::format("message from rank {} has a bad header (magic {:#x}, "
+                        "kind {})",
+                        peer, h.magic, h.kind));
     }
     Message m;
     m.kind = static_cast<MessageKind>(h.kind);
@@ -69,7 +73,8 @@ Message decode(const std::byte* data, std::size_t size, int peer) {
     }
     m.image = render::PartialImage(rect);
     if (!m.image.rgba.empty()) {
-        std::memcpy(m.image.rgba.data(), data + sizeof(Header), m.image.rgba.size() * sizeof(float));
+        std::memcpy(m.image.rgba.data(), data + sizeof(Header),
+                    m.image.rgba.size() * sizeof(float));
     }
     return m;
 }

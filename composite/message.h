@@ -29,7 +29,7 @@ struct Message {
     std::int32_t frame = 0;
     std::int32_t tile = 0;
     std::int32_t position = 0;  // receiver's position in the tile's order (Composite)
-    std::int32_t step = 0;      // receiver's step number, 1-based (Composite)
+    std::int32_t step = 0;  // receiver's step number, 1-based (Composite)
     std::int32_t source_rank = -1;
     render::PartialImage image;
 };

@@ -84,7 +84,10 @@ MpiSession::~MpiSession() {
     }
 }
 
-void MpiSession::abort(int exit_code) { MPI_Abort(MPI_COMM_WORLD, exit_code); std::abort(); }
+void MpiSession::abort(int exit_code) {
+    MPI_Abort(MPI_COMM_WORLD, exit_code);
+    std::abort();
+}
 bool MpiSession::is_active() { return g_session_active.load(); }
 void MpiSession::barrier() {
     MPI_Request request;
@@ -110,15 +113,16 @@ struct MpiTransport::Impl {
 
     std::mutex mutex;
     std::condition_variable wake;
-    bool stop = false;                                           // guarded by mutex
-    bool abandon = false;  // unwinding after an error: leave without completing sends; guarded by mutex
+    bool stop = false;  // guarded by mutex
+    bool abandon =
+        false;  // unwinding after an error: leave without completing sends; guarded by mutex
     struct Outgoing {
         int dest;
         std::vector<std::byte> bytes;  // encoded message (two-sided)
-        std::shared_ptr<Message> tile; // a tile to put one-sided, or null
+        std::shared_ptr<Message> tile;  // a tile to put one-sided, or null
         std::int32_t frame = -1, tile_index = -1;  // for the trace
     };
-    std::deque<Outgoing> outbox;                                 // guarded by mutex
+    std::deque<Outgoing> outbox;  // guarded by mutex
     // Messages handed to send() whose MPI_Issend has not completed yet; guarded by mutex.
     // drain() waits on `drained` for it to reach 0.
     std::int64_t unfinished_sends = 0;
@@ -153,7 +157,8 @@ struct MpiTransport::Impl {
     std::mutex trace_mutex;
     std::vector<runtime::TraceEvent> trace;  // guarded by trace_mutex
     // Adds a Send or Receive event from `start` to now (progress thread).
-    void record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer, std::int64_t bytes);
+    void record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer,
+                std::int64_t bytes);
 
     // One-sided tile window (null when two-sided).
     MPI_Win window = MPI_WIN_NULL;
@@ -174,7 +179,8 @@ struct MpiTransport::Impl {
 // Puts `m`'s pixels into the output rank's window if it is open for m.frame. Returns false when
 // it is not (the caller then sends the tile two-sided).
 bool MpiTransport::Impl::put_tile(const Message& m) {
-    check_mpi(MPI_Win_lock(MPI_LOCK_SHARED, output_rank, 0, window), "MPI_Win_lock", rank, output_rank);
+    check_mpi(MPI_Win_lock(MPI_LOCK_SHARED, output_rank, 0, window), "MPI_Win_lock", rank,
+              output_rank);
     std::int64_t header[2] = {-1, 0};  // open frame, frame width
     check_mpi(MPI_Get(header, 2, MPI_INT64_T, output_rank, 0, 2, MPI_INT64_T, window), "MPI_Get",
               rank, output_rank);
@@ -229,8 +235,8 @@ std::int64_t now_ns() {
 
 }  // namespace
 
-void MpiTransport::Impl::record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer,
-                                std::int64_t bytes) {
+void MpiTransport::Impl::record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile,
+                                int peer, std::int64_t bytes) {
     runtime::TraceEvent e;
     e.start_ns = start_ns;
     e.end_ns = now_ns();
@@ -256,7 +262,8 @@ bool MpiTransport::Impl::post_sends() {
         std::vector<std::byte> bytes = std::move(out.bytes);
         // The bytes this message moves: a tile put one-sided moves its pixels and then a
         // TilePlaced header, as many bytes as the Tile message would (what send() counted).
-        const auto moved = static_cast<std::int64_t>(out.tile ? encoded_size(*out.tile) : bytes.size());
+        const auto moved =
+            static_cast<std::int64_t>(out.tile ? encoded_size(*out.tile) : bytes.size());
         if (out.tile) {
             Message& m = *out.tile;
             if (put_tile(m)) m.kind = MessageKind::TilePlaced;  // then encoded as a header only
@@ -278,8 +285,8 @@ bool MpiTransport::Impl::receive_one() {
     int flag = 0;
     MPI_Message handle;
     MPI_Status status;
-    check_mpi(MPI_Improbe(MPI_ANY_SOURCE, kTagMessage, comm, &flag, &handle, &status), "MPI_Improbe",
-              rank, -1);
+    check_mpi(MPI_Improbe(MPI_ANY_SOURCE, kTagMessage, comm, &flag, &handle, &status),
+              "MPI_Improbe", rank, -1);
     if (!flag) return false;
     const std::int64_t start = tracing.load(std::memory_order_relaxed) ? now_ns() : 0;
     int count = 0;
@@ -290,9 +297,11 @@ bool MpiTransport::Impl::receive_one() {
     // sender's sends completed (drain), every message is counted here.
     bytes_received += count;
     ++messages_received;
-    receiving.push_back({MPI_REQUEST_NULL, std::vector<std::byte>(static_cast<size_t>(count)), status.MPI_SOURCE, start});
+    receiving.push_back({MPI_REQUEST_NULL, std::vector<std::byte>(static_cast<size_t>(count)),
+                         status.MPI_SOURCE, start});
     Receiving& r = receiving.back();
-    check_mpi(MPI_Imrecv(r.bytes.data(), count, MPI_BYTE, &handle, &r.request), "MPI_Imrecv", rank, r.source);
+    check_mpi(MPI_Imrecv(r.bytes.data(), count, MPI_BYTE, &handle, &r.request), "MPI_Imrecv", rank,
+              r.source);
     return true;
 }
 
@@ -308,18 +317,21 @@ bool MpiTransport::Impl::complete_receives() {
         Receiving& r = receiving[delivered];
         const std::int64_t start = r.start_ns != 0 ? now_ns() : 0;
         Message m = decode(r.bytes.data(), r.bytes.size(), r.source);
-        TESSERA_CHECK(m.source_rank == r.source, "rank {}: message claims source {} but came from {}", rank,
-                      m.source_rank, r.source);
+        TESSERA_CHECK(m.source_rank == r.source,
+                      "rank {}: message claims source {} but came from {}", rank, m.source_rank,
+                      r.source);
         if (m.kind == MessageKind::TilePlaced) {
             // The tile's pixels came by a one-sided put before this notice: they count as
             // received with it (the sender counted them as sent). The output rank's frame waits
             // for every notice, so these are counted before any drain() after the frame.
-            bytes_received += static_cast<std::int64_t>(m.image.rect.area()) * 4 * static_cast<std::int64_t>(sizeof(float));
+            bytes_received += static_cast<std::int64_t>(m.image.rect.area()) * 4 *
+                              static_cast<std::int64_t>(sizeof(float));
         }
         const int frame = m.frame, tile = m.tile;
         deliver(std::move(m));
         if (start != 0) {
-            record(runtime::TaskKind::Receive, start, frame, tile, r.source, static_cast<std::int64_t>(r.bytes.size()));
+            record(runtime::TaskKind::Receive, start, frame, tile, r.source,
+                   static_cast<std::int64_t>(r.bytes.size()));
         }
     }
     receiving.erase(receiving.begin(), receiving.begin() + static_cast<std::ptrdiff_t>(delivered));
@@ -392,14 +404,16 @@ void MpiTransport::Impl::run() {
         const auto start = std::chrono::steady_clock::now();
         wake.wait_for(lock, wait);
         idle_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
-                       std::chrono::steady_clock::now() - start).count();
+                       std::chrono::steady_clock::now() - start)
+                       .count();
         sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(2000));
     }
 }
 
 MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int output_rank)
     : impl_(std::make_unique<Impl>()) {
-    MPI_Comm base = comm_handle == 0 ? MPI_COMM_WORLD : MPI_Comm_f2c(static_cast<MPI_Fint>(comm_handle));
+    MPI_Comm base =
+        comm_handle == 0 ? MPI_COMM_WORLD : MPI_Comm_f2c(static_cast<MPI_Fint>(comm_handle));
     check_mpi(MPI_Comm_dup(base, &impl_->comm), "MPI_Comm_dup", -1, -1);
     MPI_Comm_set_errhandler(impl_->comm, MPI_ERRORS_RETURN);
     MPI_Comm_rank(impl_->comm, &impl_->rank);
@@ -407,9 +421,10 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
     impl_->output_rank = output_rank;
     if (window_floats > 0 && impl_->size > 1) {
         impl_->window_floats = window_floats;
-        const MPI_Aint bytes = impl_->rank == output_rank
-                                   ? static_cast<MPI_Aint>(Impl::kHeaderBytes + window_floats * sizeof(float))
-                                   : 0;
+        const MPI_Aint bytes =
+            impl_->rank == output_rank
+                ? static_cast<MPI_Aint>(Impl::kHeaderBytes + window_floats * sizeof(float))
+                : 0;
         void* base_ptr = nullptr;
         check_mpi(MPI_Win_allocate(bytes, 1, MPI_INFO_NULL, impl_->comm, &base_ptr, &impl_->window),
                   "MPI_Win_allocate", impl_->rank, output_rank);
@@ -418,7 +433,8 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
             auto* header = static_cast<std::int64_t*>(base_ptr);
             header[0] = -1;  // no frame open
             header[1] = 0;
-            impl_->window_base = reinterpret_cast<float*>(static_cast<std::byte*>(base_ptr) + Impl::kHeaderBytes);
+            impl_->window_base =
+                reinterpret_cast<float*>(static_cast<std::byte*>(base_ptr) + Impl::kHeaderBytes);
             // Touch every page now (set-up), not in the first frame: first-touch faults of the
             // shared-memory window cost ~0.15 s for a 1080p frame here.
             std::memset(impl_->window_base, 0, window_floats * sizeof(float));
@@ -428,9 +444,11 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
         try {
             impl->run();
         } catch (const std::exception& e) {
-            logger("composite")->critical("rank {}: MPI progress agent failed: {}", impl->rank, e.what());
+            logger("composite")
+                ->critical("rank {}: MPI progress agent failed: {}", impl->rank, e.what());
             logger("composite")->flush();
-            std::fprintf(stderr, "tessera: rank %d: MPI progress agent failed: %s\n", impl->rank, e.what());
+            std::fprintf(stderr, "tessera: rank %d: MPI progress agent failed: %s\n", impl->rank,
+                         e.what());
             MpiSession::abort(1);
         }
     });
@@ -460,8 +478,8 @@ int MpiTransport::num_ranks() const { return impl_->size; }
 void MpiTransport::set_handler(Handler handler) { impl_->handler.set(std::move(handler)); }
 
 void MpiTransport::send(int dest, Message&& message) {
-    TESSERA_CHECK(dest >= 0 && dest < impl_->size && dest != impl_->rank, "rank {}: bad destination {}",
-                  impl_->rank, dest);
+    TESSERA_CHECK(dest >= 0 && dest < impl_->size && dest != impl_->rank,
+                  "rank {}: bad destination {}", impl_->rank, dest);
     message.source_rank = impl_->rank;
     Impl::Outgoing out{dest, {}, nullptr, message.frame, message.tile};
     // Counted here, when the caller hands the message over, not when the agent posts it: the
@@ -470,7 +488,8 @@ void MpiTransport::send(int dest, Message&& message) {
     // which is exactly encoded_size() of the Tile message too (checked in post_sends).
     impl_->bytes_sent += static_cast<std::int64_t>(encoded_size(message));
     ++impl_->messages_sent;
-    if (message.kind == MessageKind::Tile && impl_->window != MPI_WIN_NULL && dest == impl_->output_rank) {
+    if (message.kind == MessageKind::Tile && impl_->window != MPI_WIN_NULL &&
+        dest == impl_->output_rank) {
         out.tile = std::make_shared<Message>(std::move(message));  // put by the progress agent
     } else {
         out.bytes = encode(message);
@@ -497,8 +516,9 @@ std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<s
     int my_count = static_cast<int>(mine.size());
     std::vector<int> counts(static_cast<size_t>(impl_->size));
     MPI_Request request;
-    check_mpi(MPI_Iallgather(&my_count, 1, MPI_INT, counts.data(), 1, MPI_INT, impl_->comm, &request),
-              "MPI_Iallgather", impl_->rank, -1);
+    check_mpi(
+        MPI_Iallgather(&my_count, 1, MPI_INT, counts.data(), 1, MPI_INT, impl_->comm, &request),
+        "MPI_Iallgather", impl_->rank, -1);
     wait_without_spinning(request, "MPI_Iallgather", impl_->rank);
     std::vector<int> offsets(counts.size(), 0);
     int total = 0;
@@ -526,17 +546,19 @@ TransportStats MpiTransport::stats() const {
 }
 
 float* MpiTransport::open_frame_buffer(int frame, int width, int height) {
-    const std::size_t floats = static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 4;
+    const std::size_t floats =
+        static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 4;
     if (impl_->window_base == nullptr || floats > impl_->window_floats) return nullptr;
     // Exclusive: no peer's put can overlap the zeroing and the publication of the frame number.
     check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
               impl_->rank, impl_->rank);
     std::fill(impl_->window_base, impl_->window_base + floats, 0.0f);
-    auto* header = reinterpret_cast<std::int64_t*>(reinterpret_cast<std::byte*>(impl_->window_base) -
-                                                   Impl::kHeaderBytes);
+    auto* header = reinterpret_cast<std::int64_t*>(
+        reinterpret_cast<std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
     header[0] = frame;
     header[1] = width;
-    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank, impl_->rank);
+    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
+              impl_->rank);
     return impl_->window_base;
 }
 
@@ -546,11 +568,12 @@ void MpiTransport::close_frame_buffer(int frame) {
     // epoch makes those writes visible to our loads.
     check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
               impl_->rank, impl_->rank);
-    auto* header = reinterpret_cast<std::int64_t*>(reinterpret_cast<std::byte*>(impl_->window_base) -
-                                                   Impl::kHeaderBytes);
+    auto* header = reinterpret_cast<std::int64_t*>(
+        reinterpret_cast<std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
     TESSERA_CHECK(header[0] == frame, "closing frame {} but frame {} is open", frame, header[0]);
     header[0] = -1;
-    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank, impl_->rank);
+    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
+              impl_->rank);
 }
 
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }

@@ -25,7 +25,7 @@
 namespace tessera::composite {
 
 class MpiSession {
-public:
+  public:
     // Calls MPI_Init_thread unless MPI is already initialized (then it only checks the thread
     // level). Throws std::runtime_error if MPI_THREAD_MULTIPLE is not provided.
     MpiSession(int* argc, char*** argv);
@@ -46,19 +46,20 @@ public:
     double all_sum(double value);
     double all_max(double value);
 
-private:
+  private:
     bool owns_ = false;
     int rank_ = 0, size_ = 1;
 };
 
 class MpiTransport : public Transport {
-public:
+  public:
     // `comm_handle` is an MPI_Comm converted with MPI_Comm_c2f; 0 means MPI_COMM_WORLD.
     // Duplicates it; collective over it. With window_floats > 0, finished tiles go to
     // `output_rank` by one-sided puts (passive target) into a window of that many floats that
     // holds its frame buffer; otherwise (and whenever the output rank has not opened the frame's
     // buffer yet) as two-sided Tile messages.
-    explicit MpiTransport(long long comm_handle = 0, std::size_t window_floats = 0, int output_rank = 0);
+    explicit MpiTransport(long long comm_handle = 0, std::size_t window_floats = 0,
+                          int output_rank = 0);
     // Completes outstanding sends and stops the progress agent. Collective (ends with a barrier on
     // the private communicator so no rank leaves while a peer still sends to it), except while an
     // exception unwinds: then it only stops the agent, and the caller must abort the job.
@@ -86,7 +87,7 @@ public:
     // Seconds the progress agent slept waiting for work since construction.
     double idle_seconds() const;
 
-private:
+  private:
     struct Impl;
     std::unique_ptr<Impl> impl_;
 };

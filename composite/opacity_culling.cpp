@@ -29,7 +29,8 @@ render::Rect footprint_of_positions(const std::vector<std::int32_t>& order,
 PositionRange remaining_positions(int n, int position, int next_step, int num_receives) {
     if (next_step > num_receives) return {};
     const std::int64_t first = position + (std::int64_t(1) << (next_step - 1));
-    const std::int64_t last = std::min<std::int64_t>(n, position + (std::int64_t(1) << num_receives));
+    const std::int64_t last =
+        std::min<std::int64_t>(n, position + (std::int64_t(1) << num_receives));
     return {static_cast<int>(first), static_cast<int>(std::max(first, last))};
 }
 

@@ -17,8 +17,8 @@ namespace tessera::composite {
 struct PlanNode {
     int position = 0;
     int num_receives = 0;  // steps 1..num_receives
-    int parent = -1;       // position this node sends to; -1 for position 0 (the root)
-    int parent_step = 0;   // the step number of this node's image at the parent
+    int parent = -1;  // position this node sends to; -1 for position 0 (the root)
+    int parent_step = 0;  // the step number of this node's image at the parent
 };
 
 // Height of the tree: ceil(log2 n), 0 for n <= 1.

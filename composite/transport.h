@@ -27,7 +27,7 @@ struct TransportStats {
 };
 
 class Transport {
-public:
+  public:
     using Handler = std::function<void(Message&&)>;
 
     virtual ~Transport() = default;
@@ -75,8 +75,8 @@ public:
     virtual void enable_trace() {}
     virtual std::vector<runtime::TraceEvent> take_trace() { return {}; }
 
-    // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame buffer
-    // that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this
+    // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame
+    // buffer that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this
     // transport has none (then tiles come as Tile messages). Peers then deliver TilePlaced
     // messages after their writes completed. Valid until close_frame_buffer(frame).
     virtual float* open_frame_buffer(int frame, int width, int height) { return nullptr; }

@@ -32,7 +32,8 @@ Index3 camera_block(const render::BlockLayout& layout, render::Vec3 eye) {
 
 std::int64_t manhattan_distance(const render::BlockLayout& layout, Index3 camera, std::int32_t id) {
     const Index3 b = layout.extent(id).coord;
-    return std::llabs(b[0] - camera[0]) + std::llabs(b[1] - camera[1]) + std::llabs(b[2] - camera[2]);
+    return std::llabs(b[0] - camera[0]) + std::llabs(b[1] - camera[1]) +
+           std::llabs(b[2] - camera[2]);
 }
 
 std::vector<std::vector<std::int32_t>> visibility_orders(
@@ -46,7 +47,8 @@ std::vector<std::vector<std::int32_t>> visibility_orders(
     // Sort the candidates once; appending in that order keeps every tile's list sorted.
     std::vector<std::pair<std::int64_t, std::int32_t>> keyed;
     keyed.reserve(candidates.size());
-    for (std::int32_t id : candidates) keyed.emplace_back(manhattan_distance(layout, camera, id), id);
+    for (std::int32_t id : candidates)
+        keyed.emplace_back(manhattan_distance(layout, camera, id), id);
     std::sort(keyed.begin(), keyed.end());
     for (const auto& [distance, id] : keyed) {
         const Rect f = footprints[static_cast<size_t>(id)];

@@ -31,7 +31,7 @@ std::int64_t manhattan_distance(const render::BlockLayout& layout, render::Index
 // `footprints[id]` is the block's pixel footprint (only read for candidates).
 std::vector<std::vector<std::int32_t>> visibility_orders(
     const render::BlockLayout& layout, const std::vector<render::Rect>& footprints,
-    const std::vector<std::int32_t>& candidates, const std::vector<render::Rect>& tiles,
-    int tile_w, int tile_h, render::Vec3 eye);
+    const std::vector<std::int32_t>& candidates, const std::vector<render::Rect>& tiles, int tile_w,
+    int tile_h, render::Vec3 eye);
 
 }  // namespace tessera::composite

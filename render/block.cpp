@@ -49,7 +49,8 @@ VoxelStorage::VoxelStorage(std::size_t bytes, bool zero) : size_(bytes) {
     void* p = ::mmap(nullptr, span, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
     if (p == MAP_FAILED) throw std::bad_alloc();
     auto* base = static_cast<std::byte*>(p);
-    auto* aligned = reinterpret_cast<std::byte*>(round_up(reinterpret_cast<std::uintptr_t>(base), kHuge));
+    auto* aligned =
+        reinterpret_cast<std::byte*>(round_up(reinterpret_cast<std::uintptr_t>(base), kHuge));
     if (aligned > base) ::munmap(base, static_cast<std::size_t>(aligned - base));
     const std::size_t tail = static_cast<std::size_t>(base + span - (aligned + allocated_));
     if (tail > 0) ::munmap(aligned + allocated_, tail);
@@ -86,12 +87,14 @@ void compute_ranges(BlockData& block) {
     Index3 d = e.voxel_dims();
     const T* voxels = reinterpret_cast<const T*>(block.data);
     auto at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
-        return static_cast<float>(voxels[(i - e.voxel_lo[0]) +
-                                         d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]))]);
+        return static_cast<float>(
+            voxels[(i - e.voxel_lo[0]) +
+                   d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]))]);
     };
     Index3 cells{e.cell_hi[0] - e.cell_lo[0], e.cell_hi[1] - e.cell_lo[1],
                  e.cell_hi[2] - e.cell_lo[2]};
-    for (int a = 0; a < 3; ++a) block.macro_grid[a] = (cells[a] + kMacroCellSize - 1) / kMacroCellSize;
+    for (int a = 0; a < 3; ++a)
+        block.macro_grid[a] = (cells[a] + kMacroCellSize - 1) / kMacroCellSize;
     const float inf = std::numeric_limits<float>::infinity();
     block.macro_ranges.assign(
         static_cast<size_t>(block.macro_grid[0] * block.macro_grid[1] * block.macro_grid[2]),
@@ -102,9 +105,11 @@ void compute_ranges(BlockData& block) {
         std::int64_t mk1 = std::min((k - e.cell_lo[2]) / kMacroCellSize, block.macro_grid[2] - 1);
         for (std::int64_t j = e.cell_lo[1]; j <= e.cell_hi[1]; ++j) {
             std::int64_t mj0 = std::max<std::int64_t>((j - e.cell_lo[1] - 1) / kMacroCellSize, 0);
-            std::int64_t mj1 = std::min((j - e.cell_lo[1]) / kMacroCellSize, block.macro_grid[1] - 1);
+            std::int64_t mj1 =
+                std::min((j - e.cell_lo[1]) / kMacroCellSize, block.macro_grid[1] - 1);
             for (std::int64_t i = e.cell_lo[0]; i <= e.cell_hi[0]; ++i) {
-                std::int64_t mi0 = std::max<std::int64_t>((i - e.cell_lo[0] - 1) / kMacroCellSize, 0);
+                std::int64_t mi0 =
+                    std::max<std::int64_t>((i - e.cell_lo[0] - 1) / kMacroCellSize, 0);
                 std::int64_t mi1 =
                     std::min((i - e.cell_lo[0]) / kMacroCellSize, block.macro_grid[0] - 1);
                 float v = at(i, j, k);
@@ -133,7 +138,8 @@ void compute_ranges(BlockData& block) {
 
 Index3 macro_grid_of(const BlockExtent& e) {
     Index3 grid;
-    for (int a = 0; a < 3; ++a) grid[a] = (e.cell_hi[a] - e.cell_lo[a] + kMacroCellSize - 1) / kMacroCellSize;
+    for (int a = 0; a < 3; ++a)
+        grid[a] = (e.cell_hi[a] - e.cell_lo[a] + kMacroCellSize - 1) / kMacroCellSize;
     return grid;
 }
 
@@ -150,9 +156,15 @@ std::int64_t block_memory_bytes(const BlockExtent& extent, ScalarType type) {
 
 void compute_value_ranges(BlockData& block) {
     switch (block.type) {
-        case ScalarType::UInt8: compute_ranges<std::uint8_t>(block); break;
-        case ScalarType::UInt16: compute_ranges<std::uint16_t>(block); break;
-        case ScalarType::Float32: compute_ranges<float>(block); break;
+        case ScalarType::UInt8:
+            compute_ranges<std::uint8_t>(block);
+            break;
+        case ScalarType::UInt16:
+            compute_ranges<std::uint16_t>(block);
+            break;
+        case ScalarType::Float32:
+            compute_ranges<float>(block);
+            break;
     }
 }
 

@@ -23,7 +23,7 @@ inline constexpr std::int64_t kMacroCellSize = 8;
 // chunks, and unmapped when freed (block.cpp says why). size() excludes the padding. With
 // zero = false only the padding is zeroed (for a reader that fills every voxel at once).
 class VoxelStorage {
-public:
+  public:
     explicit VoxelStorage(std::size_t bytes, bool zero = true);
     ~VoxelStorage();
     VoxelStorage(const VoxelStorage&) = delete;
@@ -32,7 +32,7 @@ public:
     const std::byte* data() const { return data_; }
     std::size_t size() const { return size_; }
 
-private:
+  private:
     std::byte* data_ = nullptr;
     std::size_t size_ = 0;
     std::size_t allocated_ = 0;
@@ -63,7 +63,8 @@ struct BlockData {
     std::vector<ValueRange> macro_ranges;
 };
 
-// Allocates owned storage for `extent`'s voxels (zero-filled unless zero = false), with SIMD padding.
+// Allocates owned storage for `extent`'s voxels (zero-filled unless zero = false), with SIMD
+// padding.
 BlockData allocate_block(const BlockExtent& extent, ScalarType type, bool zero = true);
 
 // The macro grid of `extent` (macro-cells per axis, as compute_value_ranges sets it).

@@ -20,12 +20,12 @@ inline constexpr std::int64_t kGhostVoxels = 1;
 
 struct BlockExtent {
     std::int32_t id = -1;
-    Index3 coord{0, 0, 0};     // block grid coordinate
-    Index3 cell_lo{0, 0, 0};   // first owned cell
-    Index3 cell_hi{0, 0, 0};   // one past the last owned cell
+    Index3 coord{0, 0, 0};  // block grid coordinate
+    Index3 cell_lo{0, 0, 0};  // first owned cell
+    Index3 cell_hi{0, 0, 0};  // one past the last owned cell
     Index3 voxel_lo{0, 0, 0};  // first stored voxel (ghosts included)
     Index3 voxel_hi{0, 0, 0};  // one past the last stored voxel
-    Box3 world;                // [cell_lo*s, cell_hi*s)
+    Box3 world;  // [cell_lo*s, cell_hi*s)
 
     Index3 voxel_dims() const {
         return {voxel_hi[0] - voxel_lo[0], voxel_hi[1] - voxel_lo[1], voxel_hi[2] - voxel_lo[2]};
@@ -33,10 +33,11 @@ struct BlockExtent {
 };
 
 class BlockLayout {
-public:
+  public:
     // Throws InputError naming `source` if a block size is < 1. Block sizes larger than the volume
     // give one block along that axis.
-    BlockLayout(const VolumeDesc& desc, Index3 block_size, const std::string& source = "block_size");
+    BlockLayout(const VolumeDesc& desc, Index3 block_size,
+                const std::string& source = "block_size");
 
     const VolumeDesc& volume() const { return desc_; }
     Index3 block_size() const { return block_size_; }
@@ -51,7 +52,7 @@ public:
     // World-space width of a full block along each axis (block_size * spacing).
     Vec3 block_world_size() const;
 
-private:
+  private:
     VolumeDesc desc_;
     Index3 block_size_;
     Index3 grid_;

@@ -33,7 +33,8 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     const detail::LutView lut_view{lut.data(), lut.packed(), lut.scale(), lut.offset(),
                                    float(TransferLut::kLutSize - 1)};
     // The AVX2 kernel indexes voxels with 32-bit offsets and reads past the last voxel.
-    const std::int64_t bytes = vd[0] * vd[1] * vd[2] * static_cast<std::int64_t>(scalar_size(block.type));
+    const std::int64_t bytes =
+        vd[0] * vd[1] * vd[2] * static_cast<std::int64_t>(scalar_size(block.type));
     detail::RayKernel kernel = nullptr;
     // Widest first: AVX-512, then AVX2, then the portable scalar kernel.
     if (params.simd && block.padded && bytes < (std::int64_t(1) << 30)) {
@@ -48,7 +49,8 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
     // voxel: positions are o + k*d whatever a range begins at, so skipping samples never moves
     // the others (bit-identical images with and without skipping).
     float o[3];
-    for (int a = 0; a < 3; ++a) o[a] = static_cast<float>(eye[a] / spacing[a] - double(e.voxel_lo[a]));
+    for (int a = 0; a < 3; ++a)
+        o[a] = static_cast<float>(eye[a] / spacing[a] - double(e.voxel_lo[a]));
     std::int64_t samples = 0, rays = 0;
     // Rays are marched in packets of kPacket x kPacket pixels, kStride samples per turn, so
     // neighbouring rays reuse each other's cache lines (a ray alone streams through the block),
@@ -97,7 +99,8 @@ PartialImage march_block(const BlockData& block, const BlockAccel* accel, const 
                     detail::RayState& st = states[i];
                     if (st.done) continue;
                     const std::int64_t k = st.k < 0 ? segs[i].begin : st.k;
-                    kernel(segs[i], lut_view, params.termination_alpha, (k / kStride + 1) * kStride, st);
+                    kernel(segs[i], lut_view, params.termination_alpha, (k / kStride + 1) * kStride,
+                           st);
                     live += !st.done;
                 }
             }

@@ -20,15 +20,15 @@
 namespace tessera::render {
 
 struct MarchParams {
-    double step_world = 1.0;          // distance between samples along a ray, world units (> 0)
+    double step_world = 1.0;  // distance between samples along a ray, world units (> 0)
     float termination_alpha = 1.0f;  // stop a ray once alpha >= this; values > 1 never stop
-    bool simd = true;                 // use a SIMD kernel where the CPU has one (same to rounding)
-    int max_simd_width = 16;          // 16: AVX-512 if available, else AVX2; 8: AVX2 at most
+    bool simd = true;  // use a SIMD kernel where the CPU has one (same to rounding)
+    int max_simd_width = 16;  // 16: AVX-512 if available, else AVX2; 8: AVX2 at most
 };
 
 struct MarchStats {
     std::int64_t samples = 0;  // trilinear samples taken
-    std::int64_t rays = 0;     // pixels whose ray owned at least one sample of the block
+    std::int64_t rays = 0;  // pixels whose ray owned at least one sample of the block
 };
 
 // Renders `block` for the pixels of `rect` (clipped to the image by the caller). `accel` may be

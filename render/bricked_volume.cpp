@@ -28,16 +28,20 @@ std::int64_t align_up(std::int64_t v) { return (v + kAlignment - 1) / kAlignment
 
 std::uint32_t type_code(ScalarType t) {
     switch (t) {
-        case ScalarType::UInt8: return 0;
-        case ScalarType::UInt16: return 1;
-        case ScalarType::Float32: return 2;
+        case ScalarType::UInt8:
+            return 0;
+        case ScalarType::UInt16:
+            return 1;
+        case ScalarType::Float32:
+            return 2;
     }
     return 0;
 }
 
 // Little-endian field access on a byte buffer (this code runs on little-endian hosts only,
 // checked at compile time below, so memcpy is the encoding).
-static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the .tsb reader assumes a little-endian host");
+static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__,
+              "the .tsb reader assumes a little-endian host");
 template <typename T>
 T get(const std::vector<std::byte>& b, std::int64_t at) {
     T v;
@@ -62,14 +66,17 @@ std::int64_t macro_bytes_of(const BlockExtent& e) {
 int open_file(const std::string& path) {
     struct stat info {};
     if (::stat(path.c_str(), &info) != 0) {
-        throw InputError(fmt::format("{}: cannot open bricked volume: {}", path, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot open bricked volume: {}", path, std::strerror(errno)));
     }
     if (S_ISDIR(info.st_mode)) {
-        throw InputError(fmt::format("{}: is a directory; expected a bricked volume file (.tsb)", path));
+        throw InputError(
+            fmt::format("{}: is a directory; expected a bricked volume file (.tsb)", path));
     }
     const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd < 0) {
-        throw InputError(fmt::format("{}: cannot open bricked volume: {}", path, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot open bricked volume: {}", path, std::strerror(errno)));
     }
     return fd;
 }
@@ -84,8 +91,10 @@ struct Header {
 
 Header parse_header(const std::string& path, const std::vector<std::byte>& b) {
     if (std::memcmp(b.data(), kMagic, 8) != 0) {
-        throw InputError(fmt::format("{}: not a Tessera bricked volume (no TESSBRIK magic); write one "
-                                     "with `tessera convert`", path));
+        throw InputError(
+            fmt::format("{}: not a Tessera bricked volume (no TESSBRIK magic); write one "
+                        "with `tessera convert`",
+                        path));
     }
     const auto version = get<std::uint32_t>(b, 8);
     if (version != kVersion) {
@@ -95,10 +104,12 @@ Header parse_header(const std::string& path, const std::vector<std::byte>& b) {
     Header h;
     const auto type = get<std::uint32_t>(b, 12);
     if (type > 2) {
-        throw InputError(fmt::format("{}: scalar type code {}; expected 0 (uint8), 1 (uint16) or 2 (float32)",
-                                     path, type));
+        throw InputError(fmt::format(
+            "{}: scalar type code {}; expected 0 (uint8), 1 (uint16) or 2 (float32)", path, type));
     }
-    h.desc.type = type == 0 ? ScalarType::UInt8 : type == 1 ? ScalarType::UInt16 : ScalarType::Float32;
+    h.desc.type = type == 0   ? ScalarType::UInt8
+                  : type == 1 ? ScalarType::UInt16
+                              : ScalarType::Float32;
     for (int a = 0; a < 3; ++a) {
         h.desc.dims[a] = get<std::int64_t>(b, 16 + 8 * a);
         h.desc.spacing[a] = get<double>(b, 40 + 8 * a);
@@ -106,19 +117,21 @@ Header parse_header(const std::string& path, const std::vector<std::byte>& b) {
     }
     for (int a = 0; a < 3; ++a) {
         if (h.desc.dims[a] < 2 || h.desc.dims[a] > (std::int64_t(1) << 31)) {
-            throw InputError(fmt::format("{}: header dims {}x{}x{}; expected 2 to 2^31 voxels per axis", path,
-                                         h.desc.dims[0], h.desc.dims[1], h.desc.dims[2]));
+            throw InputError(
+                fmt::format("{}: header dims {}x{}x{}; expected 2 to 2^31 voxels per axis", path,
+                            h.desc.dims[0], h.desc.dims[1], h.desc.dims[2]));
         }
         if (h.block_size[a] < 1) {
-            throw InputError(fmt::format("{}: header block size {}x{}x{}; expected at least 1 cell per axis",
-                                         path, h.block_size[0], h.block_size[1], h.block_size[2]));
+            throw InputError(
+                fmt::format("{}: header block size {}x{}x{}; expected at least 1 cell per axis",
+                            path, h.block_size[0], h.block_size[1], h.block_size[2]));
         }
     }
     validate(h.desc, path);
     const auto ghosts = get<std::uint32_t>(b, 88);
     if (ghosts != kGhostVoxels) {
-        throw InputError(fmt::format("{}: {} ghost voxels per side; this build reads files with {}", path,
-                                     ghosts, kGhostVoxels));
+        throw InputError(fmt::format("{}: {} ghost voxels per side; this build reads files with {}",
+                                     path, ghosts, kGhostVoxels));
     }
     h.num_blocks = get<std::int64_t>(b, 96);
     h.data_offset = get<std::int64_t>(b, 104);
@@ -128,15 +141,17 @@ Header parse_header(const std::string& path, const std::vector<std::byte>& b) {
 }  // namespace
 
 BrickedVolume::BrickedVolume(std::string path)
-    : path_(std::move(path)), layout_(VolumeDesc{{2, 2, 2}, {1, 1, 1}, ScalarType::UInt8}, {1, 1, 1}) {
+    : path_(std::move(path)),
+      layout_(VolumeDesc{{2, 2, 2}, {1, 1, 1}, ScalarType::UInt8}, {1, 1, 1}) {
     fd_ = open_file(path_);
     try {
         struct stat info {};
         ::fstat(fd_, &info);
         const auto file_bytes = static_cast<std::int64_t>(info.st_size);
         if (file_bytes < kHeaderBytes) {
-            throw InputError(fmt::format("{}: {} bytes; too short for a bricked volume header ({} bytes)",
-                                         path_, file_bytes, kHeaderBytes));
+            throw InputError(
+                fmt::format("{}: {} bytes; too short for a bricked volume header ({} bytes)", path_,
+                            file_bytes, kHeaderBytes));
         }
         std::vector<std::byte> head(static_cast<size_t>(kHeaderBytes));
         detail::read_exact(fd_, head.data(), kHeaderBytes, 0, path_);
@@ -144,18 +159,21 @@ BrickedVolume::BrickedVolume(std::string path)
         desc_ = h.desc;
         layout_ = BlockLayout(desc_, h.block_size, path_ + " block size");
         if (h.num_blocks != layout_.num_blocks()) {
-            throw InputError(fmt::format("{}: header says {} blocks; dims {}x{}x{} with block size {}x{}x{} "
-                                         "give {}", path_, h.num_blocks, desc_.dims[0], desc_.dims[1],
-                                         desc_.dims[2], h.block_size[0], h.block_size[1],
-                                         h.block_size[2], layout_.num_blocks()));
+            throw InputError(fmt::format(
+                "{}: header says {} blocks; dims {}x{}x{} with block size {}x{}x{} "
+                "give {}",
+                path_, h.num_blocks, desc_.dims[0], desc_.dims[1], desc_.dims[2], h.block_size[0],
+                h.block_size[1], h.block_size[2], layout_.num_blocks()));
         }
         const std::int64_t table_end = kHeaderBytes + kEntryBytes * h.num_blocks;
         if (file_bytes < table_end) {
-            throw InputError(fmt::format("{}: truncated: {} bytes, but the block table ends at byte {}",
-                                         path_, file_bytes, table_end));
+            throw InputError(
+                fmt::format("{}: truncated: {} bytes, but the block table ends at byte {}", path_,
+                            file_bytes, table_end));
         }
         std::vector<std::byte> table(static_cast<size_t>(kEntryBytes * h.num_blocks));
-        detail::read_exact(fd_, table.data(), static_cast<std::int64_t>(table.size()), kHeaderBytes, path_);
+        detail::read_exact(fd_, table.data(), static_cast<std::int64_t>(table.size()), kHeaderBytes,
+                           path_);
         entries_.resize(static_cast<size_t>(h.num_blocks));
         for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
             Entry& e = entries_[static_cast<size_t>(id)];
@@ -165,18 +183,21 @@ BrickedVolume::BrickedVolume(std::string path)
             e.range = {get<float>(table, at + 16), get<float>(table, at + 20)};
             const std::int64_t expected = voxel_bytes_of(layout_.extent(id), desc_.type);
             if (e.bytes != expected) {
-                throw InputError(fmt::format("{}: block {} holds {} bytes; its extent with ghosts needs {}",
-                                             path_, id, e.bytes, expected));
+                throw InputError(
+                    fmt::format("{}: block {} holds {} bytes; its extent with ghosts needs {}",
+                                path_, id, e.bytes, expected));
             }
             const std::int64_t tail = e.bytes + macro_bytes_of(layout_.extent(id));
             // Compared as offset > size - tail, so that a corrupt huge offset cannot overflow.
             if (e.offset < table_end || e.offset > file_bytes - tail) {
-                throw InputError(fmt::format("{}: truncated or corrupt: block {} at byte {} needs {} bytes but the "
-                                             "file has {} bytes", path_, id, e.offset, tail, file_bytes));
+                throw InputError(fmt::format(
+                    "{}: truncated or corrupt: block {} at byte {} needs {} bytes but the "
+                    "file has {} bytes",
+                    path_, id, e.offset, tail, file_bytes));
             }
             if (!(e.range.min <= e.range.max)) {
-                throw InputError(fmt::format("{}: block {} value range [{}, {}] is not ordered", path_, id,
-                                             e.range.min, e.range.max));
+                throw InputError(fmt::format("{}: block {} value range [{}, {}] is not ordered",
+                                             path_, id, e.range.min, e.range.max));
             }
         }
     } catch (...) {
@@ -209,23 +230,27 @@ BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
         block.range = e.range;
         block.macro_grid = macro_grid_of(extent);
         block.macro_ranges.resize(static_cast<size_t>(macro_bytes_of(extent)) / sizeof(ValueRange));
-        iovec parts[2] = {{block.storage->data(), static_cast<size_t>(e.bytes)},
-                          {block.macro_ranges.data(), block.macro_ranges.size() * sizeof(ValueRange)}};
+        iovec parts[2] = {
+            {block.storage->data(), static_cast<size_t>(e.bytes)},
+            {block.macro_ranges.data(), block.macro_ranges.size() * sizeof(ValueRange)}};
         const std::int64_t total = e.bytes + static_cast<std::int64_t>(parts[1].iov_len);
         std::int64_t done = 0;
         while (done < total) {
             const ssize_t n = ::preadv(fd_, parts, 2, static_cast<off_t>(e.offset + done));
             if (n < 0 && errno == EINTR) continue;
             if (n <= 0) {
-                throw InputError(fmt::format("{}: short read at byte {} (block {}): {}; the file is truncated or "
-                                             "changed while reading", path_, e.offset + done, extent.id,
-                                             n < 0 ? std::strerror(errno) : "end of file"));
+                throw InputError(fmt::format(
+                    "{}: short read at byte {} (block {}): {}; the file is truncated or "
+                    "changed while reading",
+                    path_, e.offset + done, extent.id,
+                    n < 0 ? std::strerror(errno) : "end of file"));
             }
             done += n;
             // Advance the vectors past what was read (rare: preadv of a regular file reads all).
             std::int64_t skip = n;
             for (iovec& p : parts) {
-                const auto take = std::min<std::int64_t>(skip, static_cast<std::int64_t>(p.iov_len));
+                const auto take =
+                    std::min<std::int64_t>(skip, static_cast<std::int64_t>(p.iov_len));
                 p.iov_base = static_cast<std::byte*>(p.iov_base) + take;
                 p.iov_len -= static_cast<size_t>(take);
                 skip -= take;
@@ -246,7 +271,8 @@ BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
         // Stored block i holds voxels [i*bs - g, (i+1)*bs + 1 + g): it may hold voxel v if
         // i*bs <= v + g and v < (i+1)*bs + 1 + g.
         first[a] = std::max<std::int64_t>(0, (extent.voxel_lo[a] - 1 - kGhostVoxels) / bs[a]);
-        last[a] = std::min<std::int64_t>(layout_.grid()[a] - 1, (extent.voxel_hi[a] - 1 + kGhostVoxels) / bs[a]);
+        last[a] = std::min<std::int64_t>(layout_.grid()[a] - 1,
+                                         (extent.voxel_hi[a] - 1 + kGhostVoxels) / bs[a]);
     }
     for (std::int64_t k = first[2]; k <= last[2]; ++k) {
         for (std::int64_t j = first[1]; j <= last[1]; ++j) {
@@ -262,16 +288,20 @@ BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
                 if (empty) continue;
                 const Entry& e = entries_[static_cast<size_t>(s.id)];
                 buffer.resize(static_cast<size_t>(e.bytes));
-                detail::read_exact(fd_, buffer.data(), e.bytes, e.offset, fmt::format("{} (block {})", path_, s.id));
+                detail::read_exact(fd_, buffer.data(), e.bytes, e.offset,
+                                   fmt::format("{} (block {})", path_, s.id));
                 const Index3 sd = s.voxel_dims();
                 const std::int64_t row = (hi[0] - lo[0]) * vb;
                 for (std::int64_t z = lo[2]; z < hi[2]; ++z) {
                     for (std::int64_t y = lo[1]; y < hi[1]; ++y) {
-                        const std::int64_t src = (lo[0] - s.voxel_lo[0]) +
-                                                 sd[0] * ((y - s.voxel_lo[1]) + sd[1] * (z - s.voxel_lo[2]));
-                        const std::int64_t dst = (lo[0] - extent.voxel_lo[0]) +
-                                                 d[0] * ((y - extent.voxel_lo[1]) + d[1] * (z - extent.voxel_lo[2]));
-                        std::memcpy(out + dst * vb, buffer.data() + src * vb, static_cast<size_t>(row));
+                        const std::int64_t src =
+                            (lo[0] - s.voxel_lo[0]) +
+                            sd[0] * ((y - s.voxel_lo[1]) + sd[1] * (z - s.voxel_lo[2]));
+                        const std::int64_t dst =
+                            (lo[0] - extent.voxel_lo[0]) +
+                            d[0] * ((y - extent.voxel_lo[1]) + d[1] * (z - extent.voxel_lo[2]));
+                        std::memcpy(out + dst * vb, buffer.data() + src * vb,
+                                    static_cast<size_t>(row));
                     }
                 }
             }
@@ -297,7 +327,8 @@ BrickedWriter::BrickedWriter(std::string path, const VolumeDesc& desc, Index3 bl
     written_.assign(static_cast<size_t>(layout_.num_blocks()), false);
     fd_ = ::open(temp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
     if (fd_ < 0) {
-        throw InputError(fmt::format("{}: cannot create {}: {}", path_, temp_path_, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot create {}: {}", path_, temp_path_, std::strerror(errno)));
     }
 }
 
@@ -313,18 +344,21 @@ void BrickedWriter::write_block(const BlockData& block) {
     TESSERA_CHECK(e.voxel_lo == block.extent.voxel_lo && e.voxel_hi == block.extent.voxel_hi,
                   "block {} extent does not match the writer's layout", id);
     TESSERA_CHECK(block.type == desc_.type, "block {} type differs from the volume's", id);
-    TESSERA_CHECK(block.macro_grid == macro_grid_of(e), "block {} has no macro ranges computed", id);
+    TESSERA_CHECK(block.macro_grid == macro_grid_of(e), "block {} has no macro ranges computed",
+                  id);
     const std::int64_t voxel_bytes = voxel_bytes_of(e, desc_.type);
-    detail::write_exact(fd_, block.data, voxel_bytes, offsets_[static_cast<size_t>(id)], temp_path_);
-    detail::write_exact(fd_, block.macro_ranges.data(), macro_bytes_of(e), offsets_[static_cast<size_t>(id)] + voxel_bytes,
+    detail::write_exact(fd_, block.data, voxel_bytes, offsets_[static_cast<size_t>(id)],
                         temp_path_);
+    detail::write_exact(fd_, block.macro_ranges.data(), macro_bytes_of(e),
+                        offsets_[static_cast<size_t>(id)] + voxel_bytes, temp_path_);
     std::lock_guard lock(mutex_);
     ranges_[static_cast<size_t>(id)] = block.range;
     written_[static_cast<size_t>(id)] = true;
 }
 
 void BrickedWriter::commit() {
-    std::vector<std::byte> head(static_cast<size_t>(kHeaderBytes + kEntryBytes * layout_.num_blocks()));
+    std::vector<std::byte> head(
+        static_cast<size_t>(kHeaderBytes + kEntryBytes * layout_.num_blocks()));
     std::memcpy(head.data(), kMagic, 8);
     put<std::uint32_t>(head, 8, kVersion);
     put<std::uint32_t>(head, 12, type_code(desc_.type));
@@ -339,7 +373,8 @@ void BrickedWriter::commit() {
     {
         std::lock_guard lock(mutex_);
         for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
-            TESSERA_CHECK(written_[static_cast<size_t>(id)], "commit() before block {} was written", id);
+            TESSERA_CHECK(written_[static_cast<size_t>(id)], "commit() before block {} was written",
+                          id);
             const std::int64_t at = kHeaderBytes + kEntryBytes * id;
             put<std::int64_t>(head, at, offsets_[static_cast<size_t>(id)]);
             put<std::int64_t>(head, at + 8, voxel_bytes_of(layout_.extent(id), desc_.type));

@@ -34,7 +34,7 @@
 namespace tessera::render {
 
 class BrickedVolume : public VolumeSource {
-public:
+  public:
     // Opens and validates `path`: magic, version, type, dims, spacing, block size, ghost width,
     // block table against the layout, and that every block lies inside the file. Throws
     // InputError naming the file and the bad field for any problem (missing file, a directory,
@@ -53,7 +53,7 @@ public:
     std::optional<ValueRange> stored_range(const BlockExtent& extent) const override;
     std::string name() const override { return path_; }
 
-private:
+  private:
     struct Entry {
         std::int64_t offset = 0;
         std::int64_t bytes = 0;
@@ -73,7 +73,7 @@ private:
 // so a crash never leaves a partial file under the final name; destroying an uncommitted writer
 // removes the temporary file.
 class BrickedWriter {
-public:
+  public:
     // Throws InputError naming `path` if the temporary file cannot be created.
     BrickedWriter(std::string path, const VolumeDesc& desc, Index3 block_size);
     ~BrickedWriter();
@@ -87,7 +87,7 @@ public:
     // Every block must have been written (checked).
     void commit();
 
-private:
+  private:
     std::string path_;
     std::string temp_path_;
     VolumeDesc desc_;
@@ -95,7 +95,7 @@ private:
     std::vector<std::int64_t> offsets_;
     std::mutex mutex_;
     std::vector<ValueRange> ranges_;  // guarded by mutex_
-    std::vector<bool> written_;       // guarded by mutex_
+    std::vector<bool> written_;  // guarded by mutex_
     int fd_ = -1;
     bool committed_ = false;
 };

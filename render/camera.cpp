@@ -20,8 +20,8 @@ Vec3 rotate(Vec3 v, Vec3 axis, double radians) {
 
 void validate(const Camera& camera, const std::string& source) {
     if (!(camera.fov_deg > 0 && camera.fov_deg < 180)) {
-        throw InputError(fmt::format("{}.fov_deg = {}; expected a value in (0, 180)", source,
-                                     camera.fov_deg));
+        throw InputError(
+            fmt::format("{}.fov_deg = {}; expected a value in (0, 180)", source, camera.fov_deg));
     }
     if (!finite(camera.position) || !finite(camera.look_at) || !finite(camera.up)) {
         throw InputError(fmt::format("{}: position {}, look_at {}, up {}; expected finite values",
@@ -33,18 +33,21 @@ void validate(const Camera& camera, const std::string& source) {
                                      source, camera.position));
     }
     if (length(camera.up) == 0 || length(cross(normalize(view), normalize(camera.up))) < 1e-9) {
-        throw InputError(fmt::format(
-            "{}.up = {} is zero or parallel to the view direction {}; expected a vector that is not",
-            source, camera.up, view));
+        throw InputError(
+            fmt::format("{}.up = {} is zero or parallel to the view direction {}; expected a "
+                        "vector that is not",
+                        source, camera.up, view));
     }
 }
 
 void validate(const Orbit& orbit, const std::string& source) {
     if (orbit.frames < 1) {
-        throw InputError(fmt::format("{}.frames = {}; expected an integer >= 1", source, orbit.frames));
+        throw InputError(
+            fmt::format("{}.frames = {}; expected an integer >= 1", source, orbit.frames));
     }
     if (!finite(orbit.axis) || length(orbit.axis) == 0) {
-        throw InputError(fmt::format("{}.axis = {}; expected a non-zero vector", source, orbit.axis));
+        throw InputError(
+            fmt::format("{}.axis = {}; expected a non-zero vector", source, orbit.axis));
     }
     if (orbit.elevation_deg && !(*orbit.elevation_deg > -90 && *orbit.elevation_deg < 90)) {
         throw InputError(fmt::format("{}.elevation_deg = {}; expected a value in (-90, 90)", source,
@@ -61,7 +64,8 @@ Camera orbit_camera(const Camera& base, const Orbit& orbit, int frame) {
         Vec3 planar = offset - axis * dot(offset, axis);
         if (length(planar) < 1e-12 * distance) {
             // Looking along the axis: any azimuth will do; pick one perpendicular to it.
-            planar = std::abs(axis.x) < 0.9 ? cross(axis, Vec3{1, 0, 0}) : cross(axis, Vec3{0, 1, 0});
+            planar =
+                std::abs(axis.x) < 0.9 ? cross(axis, Vec3{1, 0, 0}) : cross(axis, Vec3{0, 1, 0});
         }
         double e = *orbit.elevation_deg * kPi / 180;
         offset = (normalize(planar) * std::cos(e) + axis * std::sin(e)) * distance;

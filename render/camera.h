@@ -36,7 +36,7 @@ void validate(const Orbit& orbit, const std::string& source);
 Camera orbit_camera(const Camera& base, const Orbit& orbit, int frame);
 
 class CameraView {
-public:
+  public:
     CameraView(const Camera& camera, int width, int height);
 
     Vec3 eye() const { return eye_; }
@@ -53,7 +53,7 @@ public:
     // whole image if part of the box lies behind the eye.
     Rect footprint(const Box3& box) const;
 
-private:
+  private:
     Vec3 eye_, forward_, right_, up_;
     double half_width_ = 0, half_height_ = 0;
     int width_ = 0, height_ = 0;

@@ -25,8 +25,9 @@ void on_embree_error(void*, RTCError code, const char* message) {
 void check_device(RTCDevice device, const char* what) {
     RTCError code = rtcGetDeviceError(device);
     if (code != RTC_ERROR_NONE) {
-        std::string message = g_embree_error.empty() ? fmt::format("error {}", static_cast<int>(code))
-                                                      : g_embree_error;
+        std::string message = g_embree_error.empty()
+                                  ? fmt::format("error {}", static_cast<int>(code))
+                                  : g_embree_error;
         g_embree_error.clear();
         throw std::runtime_error(fmt::format("{} failed: {}", what, message));
     }
@@ -53,8 +54,8 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
     num_cells_ = static_cast<std::int64_t>(block.macro_ranges.size());
     for (int a = 0; a < 3; ++a) {
         const BlockExtent& e = block.extent;
-        macro_per_world_[a] = double(e.cell_hi[a] - e.cell_lo[a]) / (e.world.hi[a] - e.world.lo[a]) /
-                              double(kMacroCellSize);
+        macro_per_world_[a] = double(e.cell_hi[a] - e.cell_lo[a]) /
+                              (e.world.hi[a] - e.world.lo[a]) / double(kMacroCellSize);
     }
     opaque_.assign(block.macro_ranges.size() + 3, 0);  // 3 bytes of padding for 32-bit gathers
     for (size_t m = 0; m < block.macro_ranges.size(); ++m) {
@@ -89,7 +90,8 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
                     for (int side = 0; side < 2; ++side) {
                         std::int64_t n[3] = {i, j, k};
                         n[axis] += side ? 1 : -1;
-                        if (n[axis] < 0 || n[axis] >= g[axis] || opaque_at(n[0], n[1], n[2])) continue;
+                        if (n[axis] < 0 || n[axis] >= g[axis] || opaque_at(n[0], n[1], n[2]))
+                            continue;
                         int u = (axis + 1) % 3, v = (axis + 2) % 3;
                         float w = plane(axis, m[axis] + side);
                         float u0 = plane(u, m[u]), u1 = plane(u, m[u] + 1);
@@ -113,10 +115,12 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
     RTCScene scene = rtcNewScene(rtc_device);
     rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
     RTCGeometry geometry = rtcNewGeometry(rtc_device, RTC_GEOMETRY_TYPE_QUAD);
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-        geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), vertices.size() / 3));
-    auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-        geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(unsigned), indices.size() / 4));
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                           RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                                           vertices.size() / 3));
+    auto* ib = static_cast<unsigned*>(
+        rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4,
+                                4 * sizeof(unsigned), indices.size() / 4));
     check_device(rtc_device, "rtcSetNewGeometryBuffer");
     std::copy(vertices.begin(), vertices.end(), vb);
     std::copy(indices.begin(), indices.end(), ib);
@@ -145,7 +149,9 @@ bool BlockAccel::macro_is_opaque_at(Vec3 p) const {
     return opaque_[static_cast<size_t>(m[0] + g[0] * (m[1] + g[1] * m[2]))] != 0;
 }
 
-void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const { clip(eye, &dir, dt, &range, 1); }
+void BlockAccel::clip(Vec3 eye, Vec3 dir, double dt, SampleRange& range) const {
+    clip(eye, &dir, dt, &range, 1);
+}
 
 void BlockAccel::clip(Vec3 eye, const Vec3* dirs, double dt, SampleRange* ranges, int count) const {
     TESSERA_CHECK(count >= 0 && count <= 16, "clip: {} rays in a packet of 16", count);
@@ -165,8 +171,10 @@ void BlockAccel::clip(Vec3 eye, const Vec3* dirs, double dt, SampleRange* ranges
         if (macro_is_opaque_at(eye + dirs[i] * t_first[i])) continue;
         valid[i] = -1;
         any = true;
-        hits.ray.org_x[i] = float(eye.x), hits.ray.org_y[i] = float(eye.y), hits.ray.org_z[i] = float(eye.z);
-        hits.ray.dir_x[i] = float(dirs[i].x), hits.ray.dir_y[i] = float(dirs[i].y), hits.ray.dir_z[i] = float(dirs[i].z);
+        hits.ray.org_x[i] = float(eye.x), hits.ray.org_y[i] = float(eye.y),
+        hits.ray.org_z[i] = float(eye.z);
+        hits.ray.dir_x[i] = float(dirs[i].x), hits.ray.dir_y[i] = float(dirs[i].y),
+        hits.ray.dir_z[i] = float(dirs[i].z);
         hits.ray.tnear[i] = float(t_first[i]);
         hits.ray.tfar[i] = float(t_last[i] + dt);
         hits.ray.time[i] = 0;

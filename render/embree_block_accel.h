@@ -23,19 +23,19 @@ namespace tessera::render {
 // One Embree device per process. Thread-safe after construction. Throws std::runtime_error with
 // Embree's message if the device cannot be created.
 class EmbreeDevice {
-public:
+  public:
     EmbreeDevice();
     ~EmbreeDevice();
     EmbreeDevice(const EmbreeDevice&) = delete;
     EmbreeDevice& operator=(const EmbreeDevice&) = delete;
     void* handle() const { return device_; }
 
-private:
+  private:
     void* device_ = nullptr;
 };
 
 class BlockAccel {
-public:
+  public:
     // Classifies the macro-cells of `block` with `lut` and builds the hull's BVH. The block and
     // the device must outlive the accel. Any thread may build; queries are thread-safe.
     BlockAccel(const EmbreeDevice& device, const BlockData& block, const TransferLut& lut);
@@ -61,7 +61,7 @@ public:
     // renderer uses for its 4x4 pixel packets); empty ranges are left alone.
     void clip(Vec3 eye, const Vec3* dirs, double dt, SampleRange* ranges, int count) const;
 
-private:
+  private:
     bool macro_is_opaque_at(Vec3 p) const;
 
     const BlockData& block_;

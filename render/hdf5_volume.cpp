@@ -26,16 +26,16 @@ std::mutex& hdf5_mutex() {
 // Takes the HDF5 lock and turns off HDF5's printing of errors to stderr (library code never
 // prints; failures become InputErrors with hdf5_error()'s text).
 class Hdf5Lock {
-public:
+  public:
     Hdf5Lock() : lock_(hdf5_mutex()) { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
 
-private:
+  private:
     std::lock_guard<std::mutex> lock_;
 };
 
 // An owned HDF5 identifier, closed with `close` (under the HDF5 lock, which its owner holds).
 class Hid {
-public:
+  public:
     Hid(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
     ~Hid() {
         if (id_ >= 0) close_(id_);
@@ -50,7 +50,7 @@ public:
         return id;
     }
 
-private:
+  private:
     hid_t id_;
     herr_t (*close_)(hid_t);
 };
@@ -109,9 +109,12 @@ ScalarType load_type(hid_t type, const std::string& where) {
 
 hid_t memory_type(ScalarType type) {
     switch (type) {
-        case ScalarType::UInt8: return H5T_NATIVE_UINT8;
-        case ScalarType::UInt16: return H5T_NATIVE_UINT16;
-        case ScalarType::Float32: return H5T_NATIVE_FLOAT;
+        case ScalarType::UInt8:
+            return H5T_NATIVE_UINT8;
+        case ScalarType::UInt16:
+            return H5T_NATIVE_UINT16;
+        case ScalarType::Float32:
+            return H5T_NATIVE_FLOAT;
     }
     return H5T_NATIVE_FLOAT;
 }

@@ -20,7 +20,7 @@
 namespace tessera::render {
 
 class Hdf5Volume : public VolumeSource {
-public:
+  public:
     // Opens `path` read-only and checks `dataset`. Throws InputError naming the file and the
     // dataset for a missing file, a directory, a file HDF5 cannot open (not HDF5, truncated), a
     // missing dataset or a group, a dataset that is not 3D, an unsupported type (64-bit
@@ -37,7 +37,7 @@ public:
     std::string name() const override { return path_; }
     const std::string& dataset() const { return dataset_; }
 
-private:
+  private:
     std::string path_;
     std::string dataset_;
     VolumeDesc desc_;

@@ -62,8 +62,8 @@ inline Rect unite(Rect a, Rect b) {
 
 // True if `inner` lies within `outer` (an empty inner lies within anything).
 inline bool contains(Rect outer, Rect inner) {
-    return inner.empty() || (inner.x0 >= outer.x0 && inner.y0 >= outer.y0 &&
-                             inner.x1 <= outer.x1 && inner.y1 <= outer.y1);
+    return inner.empty() || (inner.x0 >= outer.x0 && inner.y0 >= outer.y0 && inner.x1 <= outer.x1 &&
+                             inner.y1 <= outer.y1);
 }
 
 }  // namespace tessera::render

@@ -84,15 +84,24 @@ Header read_header(const std::string& path) {
 
 std::optional<FileScalar> file_scalar(int datatype) {
     switch (datatype) {
-        case DT_INT8: return FileScalar::Int8;
-        case DT_UINT8: return FileScalar::UInt8;
-        case DT_INT16: return FileScalar::Int16;
-        case DT_UINT16: return FileScalar::UInt16;
-        case DT_INT32: return FileScalar::Int32;
-        case DT_UINT32: return FileScalar::UInt32;
-        case DT_FLOAT32: return FileScalar::Float32;
-        case DT_FLOAT64: return FileScalar::Float64;
-        default: return std::nullopt;
+        case DT_INT8:
+            return FileScalar::Int8;
+        case DT_UINT8:
+            return FileScalar::UInt8;
+        case DT_INT16:
+            return FileScalar::Int16;
+        case DT_UINT16:
+            return FileScalar::UInt16;
+        case DT_INT32:
+            return FileScalar::Int32;
+        case DT_UINT32:
+            return FileScalar::UInt32;
+        case DT_FLOAT32:
+            return FileScalar::Float32;
+        case DT_FLOAT64:
+            return FileScalar::Float64;
+        default:
+            return std::nullopt;
     }
 }
 

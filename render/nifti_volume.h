@@ -25,7 +25,7 @@ class VoxelFile;
 }
 
 class NiftiVolume : public VolumeSource {
-public:
+  public:
     // Reads and checks the header of `path` (and inflates .gz data). Throws InputError naming
     // the file and the bad value for a missing file, a directory, a file nifticlib cannot read,
     // ANALYZE or ASCII files, a datatype other than those above (complex, RGB, 64-bit integers,
@@ -43,7 +43,7 @@ public:
     // True when scl_slope / scl_inter apply (the volume is then Float32).
     bool is_scaled() const { return is_scaled_; }
 
-private:
+  private:
     std::string path_;
     VolumeDesc desc_;
     bool is_scaled_ = false;

@@ -205,7 +205,7 @@ Header read_header(int fd, const std::string& path) {
 
 // The header's fields, interpreted.
 class HeaderReader {
-public:
+  public:
     HeaderReader(const Header& header, const std::string& path) : header_(header), path_(path) {}
 
     const Field* find(const std::string& name) const {
@@ -229,7 +229,7 @@ public:
     }
     const std::string& path() const { return path_; }
 
-private:
+  private:
     const Header& header_;
     const std::string& path_;
 };

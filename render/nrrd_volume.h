@@ -25,7 +25,7 @@ class VoxelFile;
 }
 
 class NrrdVolume : public VolumeSource {
-public:
+  public:
     // Reads and checks the header of `path` (and inflates gzip data). Throws InputError naming
     // the file (and the header line) for a missing file, a directory, a malformed header, an
     // unsupported type, dimension, encoding or "data file" form (LIST, printf patterns), a
@@ -40,7 +40,7 @@ public:
     BlockData load_block(const BlockExtent& extent) const override;
     std::string name() const override { return path_; }
 
-private:
+  private:
     std::string path_;
     VolumeDesc desc_;
     std::unique_ptr<detail::VoxelFile> file_;

@@ -10,14 +10,15 @@
 namespace tessera::render {
 
 struct PartialImage {
-    Rect rect;               // in frame pixel coordinates; may be empty
+    Rect rect;  // in frame pixel coordinates; may be empty
     std::vector<float> rgba;  // rect.width() * rect.height() * 4, row-major, premultiplied
 
     PartialImage() = default;
-    explicit PartialImage(Rect r)
-        : rect(r), rgba(static_cast<std::size_t>(r.area()) * 4, 0.0f) {}
+    explicit PartialImage(Rect r) : rect(r), rgba(static_cast<std::size_t>(r.area()) * 4, 0.0f) {}
 
-    float* row(int y) { return rgba.data() + static_cast<std::size_t>(y - rect.y0) * rect.width() * 4; }
+    float* row(int y) {
+        return rgba.data() + static_cast<std::size_t>(y - rect.y0) * rect.width() * 4;
+    }
     const float* row(int y) const {
         return rgba.data() + static_cast<std::size_t>(y - rect.y0) * rect.width() * 4;
     }

@@ -74,7 +74,8 @@ void fill(BlockData& block, const VolumeDesc& desc) {
     for (std::int64_t k = 0; k < d[2]; ++k) {
         double w = static_cast<double>(e.voxel_lo[2] + k) / static_cast<double>(desc.dims[2] - 1);
         for (std::int64_t j = 0; j < d[1]; ++j) {
-            double v = static_cast<double>(e.voxel_lo[1] + j) / static_cast<double>(desc.dims[1] - 1);
+            double v =
+                static_cast<double>(e.voxel_lo[1] + j) / static_cast<double>(desc.dims[1] - 1);
             for (std::int64_t i = 0; i < d[0]; ++i) {
                 double u =
                     static_cast<double>(e.voxel_lo[0] + i) / static_cast<double>(desc.dims[0] - 1);
@@ -105,7 +106,7 @@ float ProceduralVolume::field(double u, double v, double w) {
     double turbulence = fbm(9.0 * u, 9.0 * v, 9.0 * w - 2.0 * height, 3u);
     double edge = radius * (1.0 + (0.25 + 0.6 * height) * turbulence);
     if (edge <= 0 || r >= edge) return 0.0f;
-    double profile = 1.0 - (r / edge) * (r / edge);           // 1 on the axis, 0 at the edge
+    double profile = 1.0 - (r / edge) * (r / edge);  // 1 on the axis, 0 at the edge
     double decay = std::exp(-1.2 * height);  // the jet weakens downstream
     double detail = 0.65 + 0.35 * fbm(17.0 * u, 17.0 * v, 17.0 * w, 5u);
     double value = 1.3 * std::sqrt(profile) * decay * detail;
@@ -115,9 +116,15 @@ float ProceduralVolume::field(double u, double v, double w) {
 BlockData ProceduralVolume::load_block(const BlockExtent& extent) const {
     BlockData block = allocate_block(extent, desc_.type);
     switch (desc_.type) {
-        case ScalarType::UInt8: fill<std::uint8_t>(block, desc_); break;
-        case ScalarType::UInt16: fill<std::uint16_t>(block, desc_); break;
-        case ScalarType::Float32: fill<float>(block, desc_); break;
+        case ScalarType::UInt8:
+            fill<std::uint8_t>(block, desc_);
+            break;
+        case ScalarType::UInt16:
+            fill<std::uint16_t>(block, desc_);
+            break;
+        case ScalarType::Float32:
+            fill<float>(block, desc_);
+            break;
     }
     compute_value_ranges(block);
     return block;

@@ -11,7 +11,7 @@
 namespace tessera::render {
 
 class ProceduralVolume : public VolumeSource {
-public:
+  public:
     // Throws InputError if desc is invalid (see validate()).
     explicit ProceduralVolume(VolumeDesc desc);
 
@@ -22,7 +22,7 @@ public:
     // The field at normalized position (u, v, w) in [0, 1]^3, in [0, 1].
     static float field(double u, double v, double w);
 
-private:
+  private:
     VolumeDesc desc_;
 };
 

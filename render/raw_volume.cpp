@@ -29,7 +29,8 @@ RawVolume::RawVolume(std::string path, VolumeDesc desc, std::int64_t header_byte
     validate(desc_, path_);
     struct stat info {};
     if (::stat(path_.c_str(), &info) != 0) {
-        throw InputError(fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
     }
     if (S_ISDIR(info.st_mode)) {
         throw InputError(fmt::format("{}: is a directory; expected a volume file", path_));
@@ -44,7 +45,8 @@ RawVolume::RawVolume(std::string path, VolumeDesc desc, std::int64_t header_byte
     }
     fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd_ < 0) {
-        throw InputError(fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
     }
 }
 
@@ -64,9 +66,11 @@ BlockData RawVolume::load_block(const BlockExtent& extent) const {
     const std::int64_t file_row_bytes = desc_.dims[0] * voxel_bytes;
     std::vector<std::byte> slice(static_cast<size_t>(d[1] * file_row_bytes));
     for (std::int64_t k = 0; k < d[2]; ++k) {
-        std::int64_t voxel = desc_.dims[0] * (extent.voxel_lo[1] + desc_.dims[1] * (extent.voxel_lo[2] + k));
+        std::int64_t voxel =
+            desc_.dims[0] * (extent.voxel_lo[1] + desc_.dims[1] * (extent.voxel_lo[2] + k));
         detail::read_exact(fd_, slice.data(), static_cast<std::int64_t>(slice.size()),
-                           header_bytes_ + voxel * voxel_bytes, fmt::format("{} (block {})", path_, extent.id));
+                           header_bytes_ + voxel * voxel_bytes,
+                           fmt::format("{} (block {})", path_, extent.id));
         for (std::int64_t j = 0; j < d[1]; ++j) {
             std::memcpy(out + (j + d[1] * k) * row_bytes,
                         slice.data() + j * file_row_bytes + extent.voxel_lo[0] * voxel_bytes,
@@ -86,10 +90,12 @@ BlockData RawVolume::load_block(const BlockExtent& extent) const {
 RawWriter::RawWriter(std::string path, const VolumeDesc& desc)
     : path_(std::move(path)), temp_(fmt::format("{}.tmp.{}", path_, ::getpid())), desc_(desc) {
     fd_ = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd_ < 0) throw InputError(fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
+    if (fd_ < 0)
+        throw InputError(
+            fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
     if (::ftruncate(fd_, static_cast<off_t>(desc.size_bytes())) != 0) {
-        throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_, desc.size_bytes(),
-                                     std::strerror(errno)));
+        throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_,
+                                     desc.size_bytes(), std::strerror(errno)));
     }
 }
 
@@ -104,19 +110,22 @@ void RawWriter::write_block(const BlockData& b) {
     const std::int64_t row = d[0] * vb;
     for (std::int64_t k = 0; k < d[2]; ++k) {
         for (std::int64_t j = 0; j < d[1]; ++j) {
-            const std::int64_t voxel = b.extent.voxel_lo[0] +
-                desc_.dims[0] * (b.extent.voxel_lo[1] + j + desc_.dims[1] * (b.extent.voxel_lo[2] + k));
+            const std::int64_t voxel =
+                b.extent.voxel_lo[0] + desc_.dims[0] * (b.extent.voxel_lo[1] + j +
+                                                        desc_.dims[1] * (b.extent.voxel_lo[2] + k));
             detail::write_exact(fd_, b.data + (j + d[1] * k) * row, row, voxel * vb, temp_);
         }
     }
 }
 
 void RawWriter::commit() {
-    if (::fsync(fd_) != 0) throw InputError(fmt::format("{}: fsync failed: {}", temp_, std::strerror(errno)));
+    if (::fsync(fd_) != 0)
+        throw InputError(fmt::format("{}: fsync failed: {}", temp_, std::strerror(errno)));
     ::close(fd_);
     fd_ = -1;
     if (std::rename(temp_.c_str(), path_.c_str()) != 0) {
-        throw InputError(fmt::format("{}: cannot rename {} into place: {}", path_, temp_, std::strerror(errno)));
+        throw InputError(
+            fmt::format("{}: cannot rename {} into place: {}", path_, temp_, std::strerror(errno)));
     }
     committed_ = true;
 }

@@ -1,7 +1,7 @@
 #pragma once
 // A raw volume file: voxels x fastest, no header (or a header of `header_bytes` skipped).
-// Blocks are read with strided pread() of their sub-extent (one read per z-slice of the block's rows), so a rank
-// reads only its own blocks and never the whole file.
+// Blocks are read with strided pread() of their sub-extent (one read per z-slice of the block's
+// rows), so a rank reads only its own blocks and never the whole file.
 
 #include "render/volume_source.h"
 
@@ -19,7 +19,7 @@ struct RawName {
 std::optional<RawName> parse_raw_name(const std::string& path);
 
 class RawVolume : public VolumeSource {
-public:
+  public:
     // Opens `path` and checks that its size is header_bytes + dims x type. Throws InputError
     // naming the file for a missing file, a directory, or a size mismatch.
     RawVolume(std::string path, VolumeDesc desc, std::int64_t header_bytes = 0,
@@ -32,7 +32,7 @@ public:
     BlockData load_block(const BlockExtent& extent) const override;
     std::string name() const override { return path_; }
 
-private:
+  private:
     std::string path_;
     VolumeDesc desc_;
     std::int64_t header_bytes_;
@@ -45,7 +45,7 @@ private:
 // values), then commit(). Written under "<path>.tmp.<pid>" and renamed by commit(), so a crash
 // never leaves a partial file under the final name; an uncommitted writer removes it.
 class RawWriter {
-public:
+  public:
     // Throws InputError naming `path` if the temporary file cannot be created or sized.
     RawWriter(std::string path, const VolumeDesc& desc);
     ~RawWriter();
@@ -54,7 +54,7 @@ public:
     void write_block(const BlockData& block);
     void commit();
 
-private:
+  private:
     std::string path_, temp_;
     VolumeDesc desc_;
     int fd_ = -1;

@@ -60,23 +60,28 @@ template <typename T>
 __attribute__((target("avx2"))) void prefetch_turn(const RaySegment& s, std::int64_t from) {
     constexpr float kSpacing = float(kTurnSamples / 16);
     const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
-    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)), slice = s.stride_z * std::int64_t(sizeof(T));
+    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)),
+                       slice = s.stride_z * std::int64_t(sizeof(T));
     for (int half = 0; half < 2; ++half) {
         const __m256 fk = _mm256_add_ps(_mm256_set1_ps(float(from) + 8 * half * kSpacing),
                                         _mm256_mul_ps(lane, _mm256_set1_ps(kSpacing)));
         __m256i index[3];
         for (int a = 0; a < 3; ++a) {
-            const __m256 x = _mm256_add_ps(_mm256_set1_ps(s.o[a]), _mm256_mul_ps(fk, _mm256_set1_ps(s.d[a])));
-            index[a] = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(x), _mm256_set1_epi32(s.lo[a])),
-                                        _mm256_set1_epi32(s.hi[a]));
+            const __m256 x =
+                _mm256_add_ps(_mm256_set1_ps(s.o[a]), _mm256_mul_ps(fk, _mm256_set1_ps(s.d[a])));
+            index[a] = _mm256_min_epi32(
+                _mm256_max_epi32(_mm256_cvttps_epi32(x), _mm256_set1_epi32(s.lo[a])),
+                _mm256_set1_epi32(s.hi[a]));
         }
         const __m256i base = _mm256_add_epi32(
-            index[0], _mm256_add_epi32(_mm256_mullo_epi32(index[1], _mm256_set1_epi32(int(s.stride_y))),
-                                       _mm256_mullo_epi32(index[2], _mm256_set1_epi32(int(s.stride_z)))));
+            index[0],
+            _mm256_add_epi32(_mm256_mullo_epi32(index[1], _mm256_set1_epi32(int(s.stride_y))),
+                             _mm256_mullo_epi32(index[2], _mm256_set1_epi32(int(s.stride_z)))));
         alignas(32) std::int32_t at[8];
         _mm256_store_si256(reinterpret_cast<__m256i*>(at), base);
         for (int j = 0; j < 8; ++j) {
-            const char* p = reinterpret_cast<const char*>(s.data) + std::int64_t(at[j]) * std::int64_t(sizeof(T));
+            const char* p = reinterpret_cast<const char*>(s.data) +
+                            std::int64_t(at[j]) * std::int64_t(sizeof(T));
             __builtin_prefetch(p);
             __builtin_prefetch(p + row);
             __builtin_prefetch(p + slice);
@@ -89,8 +94,10 @@ template <typename T>
 __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutView& lut, float stop,
                                                std::int64_t limit, RayState& st) {
     const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
-    const __m256 ox = _mm256_set1_ps(s.o[0]), oy = _mm256_set1_ps(s.o[1]), oz = _mm256_set1_ps(s.o[2]);
-    const __m256 dx = _mm256_set1_ps(s.d[0]), dy = _mm256_set1_ps(s.d[1]), dz = _mm256_set1_ps(s.d[2]);
+    const __m256 ox = _mm256_set1_ps(s.o[0]), oy = _mm256_set1_ps(s.o[1]),
+                 oz = _mm256_set1_ps(s.o[2]);
+    const __m256 dx = _mm256_set1_ps(s.d[0]), dy = _mm256_set1_ps(s.d[1]),
+                 dz = _mm256_set1_ps(s.d[2]);
     const __m256i lo_x = _mm256_set1_epi32(s.lo[0]), hi_x = _mm256_set1_epi32(s.hi[0]);
     const __m256i lo_y = _mm256_set1_epi32(s.lo[1]), hi_y = _mm256_set1_epi32(s.hi[1]);
     const __m256i lo_z = _mm256_set1_epi32(s.lo[2]), hi_z = _mm256_set1_epi32(s.hi[2]);
@@ -121,7 +128,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     // Limits are multiples of 8, so chunks stay aligned across calls.
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
-    std::int64_t skipped = 0;    // samples of skipped chunks: not classified, not counted
+    std::int64_t skipped = 0;  // samples of skipped chunks: not classified, not counted
     std::int64_t next_test = k;  // first chunk whose macro-cells are looked up
     const __m256i mgx = _mm256_set1_epi32(s.macro_x), mgy = _mm256_set1_epi32(s.macro_y);
     const __m256i byte_mask = _mm256_set1_epi32(0xff);
@@ -145,14 +152,18 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
             // macro-cells adds exactly nothing, so its gathers are skipped.
             const __m256i cell = _mm256_add_epi32(
                 _mm256_srli_epi32(_mm256_sub_epi32(ix, lo_x), 3),
-                _mm256_mullo_epi32(mgx, _mm256_add_epi32(_mm256_srli_epi32(_mm256_sub_epi32(iy, lo_y), 3),
-                                                         _mm256_mullo_epi32(mgy, _mm256_srli_epi32(_mm256_sub_epi32(iz, lo_z), 3)))));
-            const __m256i flags = _mm256_and_si256(
-                _mm256_mask_i32gather_epi32(_mm256_setzero_si256(), reinterpret_cast<const int*>(s.opaque), cell,
-                                            _mm256_castps_si256(valid), 1),
-                byte_mask);
-            const int occupied = _mm256_movemask_ps(_mm256_castsi256_ps(
-                _mm256_andnot_si256(_mm256_cmpeq_epi32(flags, _mm256_setzero_si256()), _mm256_castps_si256(valid))));
+                _mm256_mullo_epi32(
+                    mgx,
+                    _mm256_add_epi32(_mm256_srli_epi32(_mm256_sub_epi32(iy, lo_y), 3),
+                                     _mm256_mullo_epi32(
+                                         mgy, _mm256_srli_epi32(_mm256_sub_epi32(iz, lo_z), 3)))));
+            const __m256i flags =
+                _mm256_and_si256(_mm256_mask_i32gather_epi32(_mm256_setzero_si256(),
+                                                             reinterpret_cast<const int*>(s.opaque),
+                                                             cell, _mm256_castps_si256(valid), 1),
+                                 byte_mask);
+            const int occupied = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_andnot_si256(
+                _mm256_cmpeq_epi32(flags, _mm256_setzero_si256()), _mm256_castps_si256(valid))));
             const int valid_bits = _mm256_movemask_ps(valid);
             if (occupied == 0) {
                 skipped += __builtin_popcount(static_cast<unsigned>(valid_bits));
@@ -162,9 +173,12 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
             }
             next_test = occupied == valid_bits ? k + 32 : k + 8;
         }
-        const __m256 fx = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), zero), unit);
-        const __m256 fy = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(y, _mm256_cvtepi32_ps(iy)), zero), unit);
-        const __m256 fz = _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(z, _mm256_cvtepi32_ps(iz)), zero), unit);
+        const __m256 fx =
+            _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(x, _mm256_cvtepi32_ps(ix)), zero), unit);
+        const __m256 fy =
+            _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(y, _mm256_cvtepi32_ps(iy)), zero), unit);
+        const __m256 fz =
+            _mm256_min_ps(_mm256_max_ps(_mm256_sub_ps(z, _mm256_cvtepi32_ps(iz)), zero), unit);
         const __m256i base = _mm256_add_epi32(
             ix, _mm256_add_epi32(_mm256_mullo_epi32(iy, sy), _mm256_mullo_epi32(iz, sz)));
         const __m256i b010 = _mm256_add_epi32(base, sy), b001 = _mm256_add_epi32(base, sz);
@@ -190,7 +204,8 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 c1 = lerp(lerp(v001, v101, fx), lerp(v011, v111, fx), fy);
         const __m256 v = lerp(c0, c1, fz);
         const __m256 f = _mm256_min_ps(
-            _mm256_max_ps(_mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(v, lut_offset), lut_scale), half), zero),
+            _mm256_max_ps(
+                _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(v, lut_offset), lut_scale), half), zero),
             lut_max);
         const __m256i entry = _mm256_slli_epi32(_mm256_cvttps_epi32(f), 2);
         const __m256 cr = _mm256_i32gather_ps(table, entry, 4);
@@ -205,13 +220,15 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift4), unit, 0x0f));
         const __m256 before_chunk = _mm256_set1_ps(transmittance);
         const __m256 after = _mm256_mul_ps(before_chunk, p);  // transmittance after each sample
-        const int stop_mask =
-            _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(floor_t), _CMP_LE_OQ), valid));
+        const int stop_mask = _mm256_movemask_ps(
+            _mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(floor_t), _CMP_LE_OQ), valid));
         int used = count;
         if (stop_mask) used = __builtin_ctz(static_cast<unsigned>(stop_mask)) + 1;
-        const __m256 keep = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(used), lane_index));
+        const __m256 keep =
+            _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(used), lane_index));
         // Weight of sample j: the transmittance before it.
-        const __m256 before = _mm256_blend_ps(_mm256_permutevar8x32_ps(after, shift1), before_chunk, 0x01);
+        const __m256 before =
+            _mm256_blend_ps(_mm256_permutevar8x32_ps(after, shift1), before_chunk, 0x01);
         const __m256 w = _mm256_and_ps(before, _mm256_and_ps(keep, valid));
         r += hsum(_mm256_mul_ps(w, cr));
         g += hsum(_mm256_mul_ps(w, cg));
@@ -242,9 +259,12 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
 RayKernel avx2_kernel(ScalarType type) {
     if (!__builtin_cpu_supports("avx2")) return nullptr;
     switch (type) {
-        case ScalarType::UInt8: return march_ray<std::uint8_t>;
-        case ScalarType::UInt16: return march_ray<std::uint16_t>;
-        case ScalarType::Float32: return march_ray<float>;
+        case ScalarType::UInt8:
+            return march_ray<std::uint8_t>;
+        case ScalarType::UInt16:
+            return march_ray<std::uint16_t>;
+        case ScalarType::Float32:
+            return march_ray<float>;
     }
     return nullptr;
 }

@@ -24,7 +24,8 @@ namespace tessera::render::detail {
 namespace {
 
 template <typename T>
-TESSERA_AVX512 inline void gather_pair(const std::byte* data, __m512i index, __m512& first, __m512& second) {
+TESSERA_AVX512 inline void gather_pair(const std::byte* data, __m512i index, __m512& first,
+                                       __m512& second) {
     constexpr int bits = 8 * sizeof(T);
     const __m512i mask = _mm512_set1_epi32((1 << bits) - 1);
     const __m512i offset = sizeof(T) == 1 ? index : _mm512_add_epi32(index, index);
@@ -48,10 +49,12 @@ TESSERA_AVX512 inline float sum_lanes(__m512 v) {
 
 // Lanes j >= n take v[j - n], lanes below take `fill`.
 TESSERA_AVX512 inline __m512 shift_up(__m512 v, int n, __m512 fill) {
-    const __m512i index = _mm512_sub_epi32(
-        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), _mm512_set1_epi32(n));
+    const __m512i index =
+        _mm512_sub_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                         _mm512_set1_epi32(n));
     const __mmask16 keep = static_cast<__mmask16>(0xffffu << n);
-    return _mm512_mask_permutexvar_ps(fill, keep, _mm512_max_epi32(index, _mm512_setzero_si512()), v);
+    return _mm512_mask_permutexvar_ps(fill, keep, _mm512_max_epi32(index, _mm512_setzero_si512()),
+                                      v);
 }
 
 // Prefetches the stencil rows of samples [from, from + kTurnSamples), at 16 evenly spaced samples
@@ -61,21 +64,27 @@ template <typename T>
 TESSERA_AVX512 void prefetch_turn(const RaySegment& s, std::int64_t from) {
     constexpr float kSpacing = float(kTurnSamples / 16);
     const __m512 lane = _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    const __m512 fk = _mm512_add_ps(_mm512_set1_ps(float(from)), _mm512_mul_ps(lane, _mm512_set1_ps(kSpacing)));
+    const __m512 fk =
+        _mm512_add_ps(_mm512_set1_ps(float(from)), _mm512_mul_ps(lane, _mm512_set1_ps(kSpacing)));
     __m512i index[3];
     for (int a = 0; a < 3; ++a) {
-        const __m512 x = _mm512_add_ps(_mm512_set1_ps(s.o[a]), _mm512_mul_ps(fk, _mm512_set1_ps(s.d[a])));
-        index[a] = _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(x), _mm512_set1_epi32(s.lo[a])),
-                                    _mm512_set1_epi32(s.hi[a]));
+        const __m512 x =
+            _mm512_add_ps(_mm512_set1_ps(s.o[a]), _mm512_mul_ps(fk, _mm512_set1_ps(s.d[a])));
+        index[a] =
+            _mm512_min_epi32(_mm512_max_epi32(_mm512_cvttps_epi32(x), _mm512_set1_epi32(s.lo[a])),
+                             _mm512_set1_epi32(s.hi[a]));
     }
     const __m512i base = _mm512_add_epi32(
-        index[0], _mm512_add_epi32(_mm512_mullo_epi32(index[1], _mm512_set1_epi32(int(s.stride_y))),
-                                   _mm512_mullo_epi32(index[2], _mm512_set1_epi32(int(s.stride_z)))));
+        index[0],
+        _mm512_add_epi32(_mm512_mullo_epi32(index[1], _mm512_set1_epi32(int(s.stride_y))),
+                         _mm512_mullo_epi32(index[2], _mm512_set1_epi32(int(s.stride_z)))));
     alignas(64) std::int32_t at[16];
     _mm512_store_si512(at, base);
-    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)), slice = s.stride_z * std::int64_t(sizeof(T));
+    const std::int64_t row = s.stride_y * std::int64_t(sizeof(T)),
+                       slice = s.stride_z * std::int64_t(sizeof(T));
     for (int j = 0; j < 16; ++j) {
-        const char* p = reinterpret_cast<const char*>(s.data) + std::int64_t(at[j]) * std::int64_t(sizeof(T));
+        const char* p =
+            reinterpret_cast<const char*>(s.data) + std::int64_t(at[j]) * std::int64_t(sizeof(T));
         __builtin_prefetch(p);
         __builtin_prefetch(p + row);
         __builtin_prefetch(p + slice);
@@ -89,12 +98,12 @@ TESSERA_AVX512 inline void lookup(const std::uint64_t* packed, __m512i entry, __
                                   __m512& b, __m512& a) {
     // Halves 0..31 come from lanes 0..7, 32..63 from lanes 8..15; lane j's channel c sits at
     // 4j + c (j < 8) or 32 + 4(j - 8) + c.
-    alignas(64) static constexpr std::int16_t kRg[32] = {
-        0, 4, 8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48, 52, 56, 60,
-        1, 5, 9, 13, 17, 21, 25, 29, 33, 37, 41, 45, 49, 53, 57, 61};
-    alignas(64) static constexpr std::int16_t kBa[32] = {
-        2, 6, 10, 14, 18, 22, 26, 30, 34, 38, 42, 46, 50, 54, 58, 62,
-        3, 7, 11, 15, 19, 23, 27, 31, 35, 39, 43, 47, 51, 55, 59, 63};
+    alignas(64) static constexpr std::int16_t kRg[32] = {0,  4,  8,  12, 16, 20, 24, 28, 32, 36, 40,
+                                                         44, 48, 52, 56, 60, 1,  5,  9,  13, 17, 21,
+                                                         25, 29, 33, 37, 41, 45, 49, 53, 57, 61};
+    alignas(64) static constexpr std::int16_t kBa[32] = {2,  6,  10, 14, 18, 22, 26, 30, 34, 38, 42,
+                                                         46, 50, 54, 58, 62, 3,  7,  11, 15, 19, 23,
+                                                         27, 31, 35, 39, 43, 47, 51, 55, 59, 63};
     const auto* base = reinterpret_cast<const long long*>(packed);
     const __m512i low = _mm512_i32gather_epi64(_mm512_castsi512_si256(entry), base, 8);
     const __m512i high = _mm512_i32gather_epi64(_mm512_extracti64x4_epi64(entry, 1), base, 8);
@@ -107,11 +116,13 @@ TESSERA_AVX512 inline void lookup(const std::uint64_t* packed, __m512i entry, __
 }
 
 template <typename T>
-TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t limit,
-                              RayState& st) {
+TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float stop,
+                              std::int64_t limit, RayState& st) {
     const __m512 lane = _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    const __m512 ox = _mm512_set1_ps(s.o[0]), oy = _mm512_set1_ps(s.o[1]), oz = _mm512_set1_ps(s.o[2]);
-    const __m512 dx = _mm512_set1_ps(s.d[0]), dy = _mm512_set1_ps(s.d[1]), dz = _mm512_set1_ps(s.d[2]);
+    const __m512 ox = _mm512_set1_ps(s.o[0]), oy = _mm512_set1_ps(s.o[1]),
+                 oz = _mm512_set1_ps(s.o[2]);
+    const __m512 dx = _mm512_set1_ps(s.d[0]), dy = _mm512_set1_ps(s.d[1]),
+                 dz = _mm512_set1_ps(s.d[2]);
     const __m512i lo_x = _mm512_set1_epi32(s.lo[0]), hi_x = _mm512_set1_epi32(s.hi[0]);
     const __m512i lo_y = _mm512_set1_epi32(s.lo[1]), hi_y = _mm512_set1_epi32(s.hi[1]);
     const __m512i lo_z = _mm512_set1_epi32(s.lo[2]), hi_z = _mm512_set1_epi32(s.hi[2]);
@@ -155,10 +166,13 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
             // (zero opacity, zero premultiplied colour): skip its voxel and table gathers.
             const __m512i cell = _mm512_add_epi32(
                 _mm512_srli_epi32(_mm512_sub_epi32(ix, lo_x), 3),
-                _mm512_mullo_epi32(mgx, _mm512_add_epi32(_mm512_srli_epi32(_mm512_sub_epi32(iy, lo_y), 3),
-                                                         _mm512_mullo_epi32(mgy, _mm512_srli_epi32(_mm512_sub_epi32(iz, lo_z), 3)))));
-            const __m512i flags = _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), valid, cell,
-                                                              reinterpret_cast<const int*>(s.opaque), 1);
+                _mm512_mullo_epi32(
+                    mgx,
+                    _mm512_add_epi32(_mm512_srli_epi32(_mm512_sub_epi32(iy, lo_y), 3),
+                                     _mm512_mullo_epi32(
+                                         mgy, _mm512_srli_epi32(_mm512_sub_epi32(iz, lo_z), 3)))));
+            const __m512i flags = _mm512_mask_i32gather_epi32(
+                _mm512_setzero_si512(), valid, cell, reinterpret_cast<const int*>(s.opaque), 1);
             const __mmask16 occupied = _mm512_mask_test_epi32_mask(valid, flags, byte_mask);
             if (occupied == 0) {
                 skipped += __builtin_popcount(valid);
@@ -170,9 +184,12 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
             // a tenth of a chunk; testing less only ever marches more, so no bit changes).
             next_test = occupied == valid ? k + 64 : k + 16;
         }
-        const __m512 fx = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(x, _mm512_cvtepi32_ps(ix)), zero), unit);
-        const __m512 fy = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(y, _mm512_cvtepi32_ps(iy)), zero), unit);
-        const __m512 fz = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(z, _mm512_cvtepi32_ps(iz)), zero), unit);
+        const __m512 fx =
+            _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(x, _mm512_cvtepi32_ps(ix)), zero), unit);
+        const __m512 fy =
+            _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(y, _mm512_cvtepi32_ps(iy)), zero), unit);
+        const __m512 fz =
+            _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(z, _mm512_cvtepi32_ps(iz)), zero), unit);
         const __m512i base = _mm512_add_epi32(
             ix, _mm512_add_epi32(_mm512_mullo_epi32(iy, sy), _mm512_mullo_epi32(iz, sz)));
         const __m512i b010 = _mm512_add_epi32(base, sy), b001 = _mm512_add_epi32(base, sz);
@@ -198,7 +215,8 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         const __m512 c1 = lerp(lerp(v001, v101, fx), lerp(v011, v111, fx), fy);
         const __m512 v = lerp(c0, c1, fz);
         const __m512 fi = _mm512_min_ps(
-            _mm512_max_ps(_mm512_add_ps(_mm512_mul_ps(_mm512_sub_ps(v, lut_offset), lut_scale), half), zero),
+            _mm512_max_ps(
+                _mm512_add_ps(_mm512_mul_ps(_mm512_sub_ps(v, lut_offset), lut_scale), half), zero),
             lut_max);
         __m512 cr, cg, cb, ca;
         lookup(lut.packed, _mm512_cvttps_epi32(fi), cr, cg, cb, ca);
@@ -253,9 +271,12 @@ RayKernel avx512_kernel(ScalarType type) {
         return nullptr;
     }
     switch (type) {
-        case ScalarType::UInt8: return march_ray<std::uint8_t>;
-        case ScalarType::UInt16: return march_ray<std::uint16_t>;
-        case ScalarType::Float32: return march_ray<float>;
+        case ScalarType::UInt8:
+            return march_ray<std::uint8_t>;
+        case ScalarType::UInt16:
+            return march_ray<std::uint16_t>;
+        case ScalarType::Float32:
+            return march_ray<float>;
     }
     return nullptr;
 }

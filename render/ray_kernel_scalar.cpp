@@ -6,7 +6,8 @@ namespace tessera::render::detail {
 namespace {
 
 template <typename T>
-void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t limit, RayState& st) {
+void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t limit,
+               RayState& st) {
     const T* data = reinterpret_cast<const T*>(s.data);
     float r = st.r, g = st.g, b = st.b, alpha = st.alpha;
     std::int64_t k = st.k < 0 ? s.begin : st.k;
@@ -20,7 +21,9 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t
         const int iy = std::clamp(static_cast<int>(y), s.lo[1], s.hi[1]);
         const int iz = std::clamp(static_cast<int>(z), s.lo[2], s.hi[2]);
         if (s.opaque &&
-            s.opaque[((ix - s.lo[0]) >> 3) + s.macro_x * (((iy - s.lo[1]) >> 3) + s.macro_y * ((iz - s.lo[2]) >> 3))] == 0) {
+            s.opaque[((ix - s.lo[0]) >> 3) +
+                     s.macro_x * (((iy - s.lo[1]) >> 3) + s.macro_y * ((iz - s.lo[2]) >> 3))] ==
+                0) {
             ++skipped;  // adds exactly nothing
             continue;
         }
@@ -63,9 +66,12 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t
 
 RayKernel scalar_kernel(ScalarType type) {
     switch (type) {
-        case ScalarType::UInt8: return march_ray<std::uint8_t>;
-        case ScalarType::UInt16: return march_ray<std::uint16_t>;
-        case ScalarType::Float32: return march_ray<float>;
+        case ScalarType::UInt8:
+            return march_ray<std::uint8_t>;
+        case ScalarType::UInt16:
+            return march_ray<std::uint16_t>;
+        case ScalarType::Float32:
+            return march_ray<float>;
     }
     return nullptr;
 }

@@ -13,7 +13,7 @@ namespace tessera::render {
 
 struct SampleRange {
     std::int64_t begin = 0;  // first sample index k
-    std::int64_t end = 0;    // one past the last
+    std::int64_t end = 0;  // one past the last
     bool empty() const { return begin >= end; }
 };
 

@@ -117,7 +117,8 @@ TransferLut::TransferLut(const TransferFunction& tf, double step_world) {
         std::uint64_t packed = 0;
         for (int channel = 0; channel < 4; ++channel) {
             const std::uint16_t half = detail::half_from_float(static_cast<float>(rgba[channel]));
-            table_[static_cast<size_t>(i)][static_cast<size_t>(channel)] = detail::float_from_half(half);
+            table_[static_cast<size_t>(i)][static_cast<size_t>(channel)] =
+                detail::float_from_half(half);
             packed |= std::uint64_t(half) << (16 * channel);
         }
         packed_[static_cast<size_t>(i)] = packed;
@@ -142,7 +143,8 @@ bool same_transfer_function(const TransferFunction& a, const TransferFunction& b
         if (p.x != q.x || p.r != q.r || p.g != q.g || p.b != q.b) return false;
     }
     for (size_t i = 0; i < a.opacity.size(); ++i) {
-        if (a.opacity[i].x != b.opacity[i].x || a.opacity[i].alpha != b.opacity[i].alpha) return false;
+        if (a.opacity[i].x != b.opacity[i].x || a.opacity[i].alpha != b.opacity[i].alpha)
+            return false;
     }
     return true;
 }

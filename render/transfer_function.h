@@ -52,7 +52,7 @@ bool same_transfer_function(const TransferFunction& a, const TransferFunction& b
 // and packed as four halves in 64 bits: the packed table is 32 KiB and fits the L1 cache, and
 // one 64-bit gather fetches a whole entry. Every kernel reads the same values.
 class TransferLut {
-public:
+  public:
     static constexpr int kLutSize = 4096;
 
     TransferLut() = default;
@@ -75,7 +75,7 @@ public:
     // margin for interpolation rounding) has zero opacity. O(1).
     bool is_transparent(float lo, float hi) const;
 
-private:
+  private:
     std::vector<std::array<float, 4>> table_;
     std::vector<std::uint64_t> packed_;
     std::vector<std::int32_t> opaque_prefix_;  // count of entries with alpha > 0 in [0, i)

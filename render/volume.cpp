@@ -8,9 +8,12 @@ namespace tessera::render {
 
 std::string_view to_string(ScalarType type) {
     switch (type) {
-        case ScalarType::UInt8: return "uint8";
-        case ScalarType::UInt16: return "uint16";
-        case ScalarType::Float32: return "float32";
+        case ScalarType::UInt8:
+            return "uint8";
+        case ScalarType::UInt16:
+            return "uint16";
+        case ScalarType::Float32:
+            return "float32";
     }
     return "?";
 }
@@ -24,9 +27,12 @@ std::optional<ScalarType> parse_scalar_type(std::string_view name) {
 
 std::size_t scalar_size(ScalarType type) {
     switch (type) {
-        case ScalarType::UInt8: return 1;
-        case ScalarType::UInt16: return 2;
-        case ScalarType::Float32: return 4;
+        case ScalarType::UInt8:
+            return 1;
+        case ScalarType::UInt16:
+            return 2;
+        case ScalarType::Float32:
+            return 4;
     }
     return 0;
 }
@@ -34,12 +40,13 @@ std::size_t scalar_size(ScalarType type) {
 void validate(const VolumeDesc& desc, const std::string& source) {
     for (int a = 0; a < 3; ++a) {
         if (desc.dims[a] < 2) {
-            throw InputError(fmt::format("{}: dims = [{}, {}, {}]; expected at least 2 voxels per axis",
-                                         source, desc.dims[0], desc.dims[1], desc.dims[2]));
+            throw InputError(
+                fmt::format("{}: dims = [{}, {}, {}]; expected at least 2 voxels per axis", source,
+                            desc.dims[0], desc.dims[1], desc.dims[2]));
         }
         if (!(desc.spacing[a] > 0) || !std::isfinite(desc.spacing[a])) {
-            throw InputError(fmt::format("{}: spacing = {}; expected finite values > 0", source,
-                                         desc.spacing));
+            throw InputError(
+                fmt::format("{}: spacing = {}; expected finite values > 0", source, desc.spacing));
         }
     }
 }

@@ -12,7 +12,7 @@
 namespace tessera::render {
 
 class VolumeSource {
-public:
+  public:
     virtual ~VolumeSource() = default;
     virtual const VolumeDesc& desc() const = 0;
     // Reads (or generates) the voxels of `extent` (ghosts included) with value ranges computed.

@@ -12,7 +12,8 @@
 namespace tessera {
 
 // Called once by TESSERA_CHECK on failure, after logging. Never returns.
-[[noreturn]] void check_failed(const char* file, int line, const char* expr, const std::string& msg);
+[[noreturn]] void check_failed(const char* file, int line, const char* expr,
+                               const std::string& msg);
 
 // Installs a function that check_failed calls before std::abort() (e.g. MPI_Abort). Thread-safe;
 // nullptr restores the default.
@@ -20,11 +21,11 @@ void set_abort_hook(void (*hook)());
 
 }  // namespace tessera
 
-#define TESSERA_CHECK(cond, ...)                                                           \
-    do {                                                                                   \
-        if (!(cond)) {                                                                     \
+#define TESSERA_CHECK(cond, ...)                                                            \
+    do {                                                                                    \
+        if (!(cond)) {                                                                      \
             ::tessera::check_failed(__FILE__, __LINE__, #cond, ::fmt::format(__VA_ARGS__)); \
-        }                                                                                  \
+        }                                                                                   \
     } while (false)
 
 #ifdef NDEBUG

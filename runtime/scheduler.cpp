@@ -39,9 +39,9 @@ struct Worker {
     explicit Worker(int index_in) : index(index_in), rng(static_cast<unsigned>(index_in) + 1) {}
     const int index;
     WorkStealingDeque<TaskState*> deque;  // pushed and popped by this worker only
-    std::minstd_rand rng;                 // this worker only: victim order
-    std::mutex trace_mutex;               // uncontended except while take_trace() runs
-    std::vector<TraceEvent> trace;        // guarded by trace_mutex
+    std::minstd_rand rng;  // this worker only: victim order
+    std::mutex trace_mutex;  // uncontended except while take_trace() runs
+    std::vector<TraceEvent> trace;  // guarded by trace_mutex
     std::thread thread;
 };
 
@@ -92,11 +92,11 @@ struct Scheduler::Impl {
     std::vector<std::unique_ptr<Worker>> workers;  // fixed while the workers run
 
     std::mutex injection_mutex;
-    std::deque<TaskState*> injection;            // guarded by injection_mutex
+    std::deque<TaskState*> injection;  // guarded by injection_mutex
     std::atomic<std::size_t> injection_size{0};  // hint, written under injection_mutex
 
     std::mutex lane_mutex;
-    std::vector<LaneEntry> lane;            // guarded by lane_mutex; a RunsLater heap
+    std::vector<LaneEntry> lane;  // guarded by lane_mutex; a RunsLater heap
     std::atomic<std::size_t> lane_size{0};  // hint, written under lane_mutex
     std::atomic<std::uint64_t> next_sequence{0};
 
@@ -122,7 +122,8 @@ Scheduler::Impl::Impl(Config config_in) : config(config_in) {
                                     std::to_string(config.num_io_workers) + "; expected 0 or more");
     }
     for (int i = 0; i < n; ++i) workers.push_back(std::make_unique<Worker>(i));
-    for (int i = 0; i < config.num_io_workers; ++i) io_workers.push_back(std::make_unique<Worker>(n + i));
+    for (int i = 0; i < config.num_io_workers; ++i)
+        io_workers.push_back(std::make_unique<Worker>(n + i));
     try {
         for (auto& worker : workers) {
             Worker* w = worker.get();

@@ -50,7 +50,7 @@ int available_cores();  // defined in runtime/detail/task_state.h
 // A handle to a task. Cheap to copy; keeps the task's bookkeeping alive (not its result: tasks
 // return nothing). Default-constructed handles are empty.
 class TaskRef {
-public:
+  public:
     TaskRef() = default;
     bool empty() const { return state_ == nullptr; }
     // True once the task has run to completion or was cancelled. Thread-safe.
@@ -58,7 +58,7 @@ public:
     // True if the task was cancelled (or its group failed) before it started. Thread-safe.
     bool was_cancelled() const;
 
-private:
+  private:
     friend class Scheduler;
     explicit TaskRef(std::shared_ptr<TaskState> state) : state_(std::move(state)) {}
     std::shared_ptr<TaskState> state_;
@@ -69,7 +69,7 @@ private:
 // group that has not started is then skipped (as if cancelled), and wait() rethrows it.
 // A TaskGroup must outlive its tasks: destroying it with tasks outstanding is a bug (checked).
 class TaskGroup {
-public:
+  public:
     TaskGroup() = default;
     TaskGroup(const TaskGroup&) = delete;
     TaskGroup& operator=(const TaskGroup&) = delete;
@@ -90,7 +90,7 @@ public:
     // Number of tasks created and not yet done. Thread-safe (a snapshot).
     std::int64_t outstanding() const { return outstanding_.load(std::memory_order_acquire); }
 
-private:
+  private:
     friend class Scheduler;
     void add_outstanding();
     void finish_one();
@@ -103,7 +103,7 @@ private:
 };
 
 class Scheduler {
-public:
+  public:
     struct Config {
         // Number of worker threads; 0 means std::thread::hardware_concurrency().
         int num_workers = 0;
@@ -157,7 +157,7 @@ public:
     // no tasks run (e.g. after TaskGroup::wait()), or accept that running tasks are missing.
     std::vector<TraceEvent> take_trace();
 
-private:
+  private:
     struct Impl;
     std::unique_ptr<Impl> impl_;
 };

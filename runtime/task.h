@@ -9,10 +9,21 @@ namespace tessera::runtime {
 
 // What a task does. The trace and the stats group tasks by kind.
 // Load and Prefetch tasks are reads: they run on the scheduler's I/O workers when it has some.
-enum class TaskKind : std::uint8_t { Generic, Render, Composite, Load, Assemble, Send, Receive, Prefetch };
+enum class TaskKind : std::uint8_t {
+    Generic,
+    Render,
+    Composite,
+    Load,
+    Assemble,
+    Send,
+    Receive,
+    Prefetch
+};
 
 // True for the kinds that run on I/O workers (Load, Prefetch).
-constexpr bool is_io_kind(TaskKind kind) { return kind == TaskKind::Load || kind == TaskKind::Prefetch; }
+constexpr bool is_io_kind(TaskKind kind) {
+    return kind == TaskKind::Load || kind == TaskKind::Prefetch;
+}
 
 // Short lowercase name of a kind ("render", "composite", ...), for traces and logs.
 std::string_view to_string(TaskKind kind);

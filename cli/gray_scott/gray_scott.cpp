@@ -12,8 +12,8 @@
 #include "composite/in_situ.h"
 #include "runtime/input_error.h"
 
-#include <mpi.h>
 #include <OpenImageIO/imageio.h>
+#include <mpi.h>
 
 #include <algorithm>
 #include <chrono>
@@ -32,22 +32,23 @@ using tessera::composite::InSituRenderer;
 using tessera::render::Index3;
 
 struct Options {
-    int n = 96;              // grid points per axis
+    int n = 96;  // grid points per axis
     int steps = 2000;
-    int every = 250;         // render every this many steps (0: never)
-    int blocks_per_rank = 1; // Tessera blocks per rank's slab
+    int every = 250;  // render every this many steps (0: never)
+    int blocks_per_rank = 1;  // Tessera blocks per rank's slab
     int width = 640, height = 480;
     std::string out = "gray_scott";  // directory for frame_%04d.png
-    int dump_step = -1;      // write the field as raw + a tessera config at this step, and an EXR
+    int dump_step = -1;  // write the field as raw + a tessera config at this step, and an EXR
     bool measure_idle = false;
     bool async = false;
 };
 
 [[noreturn]] void usage(const char* what) {
-    std::fprintf(stderr,
-                 "gray_scott: %s\nusage: gray_scott [--n N] [--steps S] [--every E] [--blocks-per-rank B] "
-                 "[--size WxH] [--out DIR] [--dump-step S] [--async] [--measure-idle]\n",
-                 what);
+    std::fprintf(
+        stderr,
+        "gray_scott: %s\nusage: gray_scott [--n N] [--steps S] [--every E] [--blocks-per-rank B] "
+        "[--size WxH] [--out DIR] [--dump-step S] [--async] [--measure-idle]\n",
+        what);
     std::exit(2);
 }
 
@@ -63,22 +64,33 @@ Options parse(int argc, char** argv) {
             const std::string v = value();
             char* end = nullptr;
             const long x = std::strtol(v.c_str(), &end, 10);
-            if (*end || x < lo || x > 1 << 20) usage((a + " " + v + ": expected an integer >= " + std::to_string(lo)).c_str());
+            if (*end || x < lo || x > 1 << 20)
+                usage((a + " " + v + ": expected an integer >= " + std::to_string(lo)).c_str());
             return static_cast<int>(x);
         };
-        if (a == "--n") o.n = number(8);
-        else if (a == "--steps") o.steps = number(0);
-        else if (a == "--every") o.every = number(0);
-        else if (a == "--blocks-per-rank") o.blocks_per_rank = number(1);
-        else if (a == "--out") o.out = value();
-        else if (a == "--dump-step") o.dump_step = number(0);
-        else if (a == "--async") o.async = true;
-        else if (a == "--measure-idle") o.measure_idle = true;
+        if (a == "--n")
+            o.n = number(8);
+        else if (a == "--steps")
+            o.steps = number(0);
+        else if (a == "--every")
+            o.every = number(0);
+        else if (a == "--blocks-per-rank")
+            o.blocks_per_rank = number(1);
+        else if (a == "--out")
+            o.out = value();
+        else if (a == "--dump-step")
+            o.dump_step = number(0);
+        else if (a == "--async")
+            o.async = true;
+        else if (a == "--measure-idle")
+            o.measure_idle = true;
         else if (a == "--size") {
             const std::string v = value();
-            if (std::sscanf(v.c_str(), "%dx%d", &o.width, &o.height) != 2 || o.width < 1 || o.height < 1)
+            if (std::sscanf(v.c_str(), "%dx%d", &o.width, &o.height) != 2 || o.width < 1 ||
+                o.height < 1)
                 usage(("--size " + v + ": expected WxH").c_str());
-        } else usage(("unknown option " + a).c_str());
+        } else
+            usage(("unknown option " + a).c_str());
     }
     return o;
 }
@@ -89,7 +101,8 @@ struct Slab {
     int n = 0, z0 = 0, z1 = 0, lo = 0, hi = 0;  // [lo, hi): planes stored
     std::vector<float> u, v, u2, v2;
     std::size_t at(int x, int y, int z) const {
-        return static_cast<std::size_t>(x) + static_cast<std::size_t>(n) * (y + static_cast<std::size_t>(n) * (z - lo));
+        return static_cast<std::size_t>(x) +
+               static_cast<std::size_t>(n) * (y + static_cast<std::size_t>(n) * (z - lo));
     }
 };
 
@@ -125,14 +138,17 @@ void exchange(Slab& s, int rank, int ranks) {
     auto post = [&](std::vector<float>& f, int z, int count, int peer, bool send, int tag) {
         req.emplace_back();
         float* p = f.data() + s.at(0, 0, z);
-        if (send) MPI_Isend(p, count * plane, MPI_FLOAT, peer, tag, MPI_COMM_WORLD, &req.back());
-        else MPI_Irecv(p, count * plane, MPI_FLOAT, peer, tag, MPI_COMM_WORLD, &req.back());
+        if (send)
+            MPI_Isend(p, count * plane, MPI_FLOAT, peer, tag, MPI_COMM_WORLD, &req.back());
+        else
+            MPI_Irecv(p, count * plane, MPI_FLOAT, peer, tag, MPI_COMM_WORLD, &req.back());
     };
     for (int f = 0; f < 2; ++f) {
         std::vector<float>& field = f == 0 ? s.u : s.v;
         if (rank > 0) {
-            post(field, s.z0, std::min(2, s.z1 - s.z0), rank - 1, true, 10 + f);  // my first planes: their high ghosts
-            post(field, s.z0 - 1, 1, rank - 1, false, 20 + f);                     // their last plane: my low ghost
+            post(field, s.z0, std::min(2, s.z1 - s.z0), rank - 1, true,
+                 10 + f);  // my first planes: their high ghosts
+            post(field, s.z0 - 1, 1, rank - 1, false, 20 + f);  // their last plane: my low ghost
         }
         if (rank + 1 < ranks) {
             post(field, s.z1 - 1, 1, rank + 1, true, 20 + f);
@@ -151,9 +167,12 @@ void step(Slab& s) {
             for (int x = 0; x < n; ++x) {
                 auto lap = [&](const std::vector<float>& f) {
                     const float c = f[s.at(x, y, z)];
-                    const float xm = f[s.at(x > 0 ? x - 1 : x, y, z)], xp = f[s.at(x + 1 < n ? x + 1 : x, y, z)];
-                    const float ym = f[s.at(x, y > 0 ? y - 1 : y, z)], yp = f[s.at(x, y + 1 < n ? y + 1 : y, z)];
-                    const float zm = f[s.at(x, y, z > 0 ? z - 1 : z)], zp = f[s.at(x, y, z + 1 < n ? z + 1 : z)];
+                    const float xm = f[s.at(x > 0 ? x - 1 : x, y, z)],
+                                xp = f[s.at(x + 1 < n ? x + 1 : x, y, z)];
+                    const float ym = f[s.at(x, y > 0 ? y - 1 : y, z)],
+                                yp = f[s.at(x, y + 1 < n ? y + 1 : y, z)];
+                    const float zm = f[s.at(x, y, z > 0 ? z - 1 : z)],
+                                zp = f[s.at(x, y, z + 1 < n ? z + 1 : z)];
                     return ((xm + xp) + (ym + yp)) + (zm + zp) - 6.0f * c;
                 };
                 const std::size_t i = s.at(x, y, z);
@@ -167,7 +186,8 @@ void step(Slab& s) {
 
 tessera::render::TransferFunction v_transfer_function() {
     tessera::render::TransferFunction tf;
-    tf.color = {{0.0, 0.1, 0.1, 0.4}, {0.15, 0.1, 0.5, 0.9}, {0.25, 0.9, 0.9, 0.3}, {0.4, 1.0, 0.3, 0.1}};
+    tf.color = {
+        {0.0, 0.1, 0.1, 0.4}, {0.15, 0.1, 0.5, 0.9}, {0.25, 0.9, 0.9, 0.3}, {0.4, 1.0, 0.3, 0.1}};
     tf.opacity = {{0.0, 0.0}, {0.08, 0.0}, {0.2, 0.08}, {0.4, 0.5}};
     tf.unit_distance = 1.0;
     return tf;
@@ -178,7 +198,8 @@ void write_image(const std::string& path, const FrameResult& frame, int width, i
     std::unique_ptr<OIIO::ImageOutput> out = OIIO::ImageOutput::create(path);
     if (!out) throw std::runtime_error(path + ": " + OIIO::geterror());
     const bool exr = path.size() > 4 && path.compare(path.size() - 4, 4, ".exr") == 0;
-    OIIO::ImageSpec spec(width, height, exr ? 4 : 3, exr ? OIIO::TypeDesc::FLOAT : OIIO::TypeDesc::UINT8);
+    OIIO::ImageSpec spec(width, height, exr ? 4 : 3,
+                         exr ? OIIO::TypeDesc::FLOAT : OIIO::TypeDesc::UINT8);
     std::vector<std::uint8_t> rgb = tessera::composite::to_rgb8(frame.rgba);
     const std::string tmp = path + ".tmp";
     if (!out->open(tmp, spec) ||
@@ -191,7 +212,8 @@ void write_image(const std::string& path, const FrameResult& frame, int width, i
 }
 
 // The field as a raw file (each rank writes its planes) and a tessera config with the same scene.
-void dump(const Slab& s, const FrameSettings& fs, const Options& o, const Index3& block_size, int rank) {
+void dump(const Slab& s, const FrameSettings& fs, const Options& o, const Index3& block_size,
+          int rank) {
     const std::string raw = o.out + "/v_" + std::to_string(o.n) + "x" + std::to_string(o.n) + "x" +
                             std::to_string(o.n) + "_float32.raw";
     if (rank == 0) std::ofstream(raw, std::ios::binary | std::ios::trunc);
@@ -209,17 +231,21 @@ void dump(const Slab& s, const FrameSettings& fs, const Options& o, const Index3
     c << "[volume]\npath = \"" << raw << "\"\n[transfer_function]\ncolor = [";
     const auto& tf = fs.transfer_function;
     for (size_t i = 0; i < tf.color.size(); ++i) {
-        c << (i ? ", " : "") << fmt::format("[{}, {}, {}, {}]", tf.color[i].x, tf.color[i].r, tf.color[i].g, tf.color[i].b);
+        c << (i ? ", " : "")
+          << fmt::format("[{}, {}, {}, {}]", tf.color[i].x, tf.color[i].r, tf.color[i].g,
+                         tf.color[i].b);
     }
     c << "]\nopacity = [";
     for (size_t i = 0; i < tf.opacity.size(); ++i) {
         c << (i ? ", " : "") << fmt::format("[{}, {}]", tf.opacity[i].x, tf.opacity[i].alpha);
     }
-    c << "]\nunit_distance = " << fmt::format("{}", tf.unit_distance) << "\n[camera]\nposition = "
-      << v3(fs.camera.position) << "\nlook_at = " << v3(fs.camera.look_at) << "\nup = " << v3(fs.camera.up)
+    c << "]\nunit_distance = " << fmt::format("{}", tf.unit_distance)
+      << "\n[camera]\nposition = " << v3(fs.camera.position)
+      << "\nlook_at = " << v3(fs.camera.look_at) << "\nup = " << v3(fs.camera.up)
       << "\nfov_deg = " << fmt::format("{}", fs.camera.fov_deg) << "\n[image]\nwidth = " << fs.width
       << "\nheight = " << fs.height << "\n[decomposition]\ntile_size = [" << fs.tile_width << ", "
-      << fs.tile_height << "]\nblock_size = [" << block_size[0] << ", " << block_size[1] << ", " << block_size[2]
+      << fs.tile_height << "]\nblock_size = [" << block_size[0] << ", " << block_size[1] << ", "
+      << block_size[2]
       << "]\n[render]\ntermination_alpha = " << fmt::format("{}", fs.termination_alpha)
       << "\nopacity_threshold = " << fmt::format("{}", fs.opacity_threshold) << "\n";
 }
@@ -240,9 +266,10 @@ int main(int argc, char** argv) {
     int code = 0;
     try {
         const Options o = parse(argc, argv);
-        if (o.n % ranks != 0 || (o.n / ranks) % o.blocks_per_rank != 0 || o.n / ranks / o.blocks_per_rank < 2) {
-            usage(("--n " + std::to_string(o.n) + " must split into " + std::to_string(ranks) + " ranks x " +
-                   std::to_string(o.blocks_per_rank) + " blocks of at least 2 planes")
+        if (o.n % ranks != 0 || (o.n / ranks) % o.blocks_per_rank != 0 ||
+            o.n / ranks / o.blocks_per_rank < 2) {
+            usage(("--n " + std::to_string(o.n) + " must split into " + std::to_string(ranks) +
+                   " ranks x " + std::to_string(o.blocks_per_rank) + " blocks of at least 2 planes")
                       .c_str());
         }
         Slab s;
@@ -257,11 +284,15 @@ int main(int argc, char** argv) {
                 const auto t0 = std::chrono::steady_clock::now();
                 exchange(s, rank, ranks);
                 step(s);
-                if (times) times->push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+                if (times)
+                    times->push_back(
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+                            .count());
             }
         };
         const int bz = o.n / ranks / o.blocks_per_rank;
-        const tessera::render::VolumeDesc desc{{o.n, o.n, o.n}, {1, 1, 1}, tessera::render::ScalarType::Float32};
+        const tessera::render::VolumeDesc desc{
+            {o.n, o.n, o.n}, {1, 1, 1}, tessera::render::ScalarType::Float32};
         if (o.measure_idle) {
             // Step times without Tessera, with a renderer made and idle (its workers and MPI
             // progress thread exist but no frame renders), and without again; after a warm-up.
@@ -275,9 +306,12 @@ int main(int argc, char** argv) {
             run_steps(o.steps, &after);
             const double a = median(before), b = median(idle), c = median(after);
             if (rank == 0) {
-                std::printf("gray_scott: %d ranks, %d^3, %d steps each: median step %.3f ms without Tessera, "
-                            "%.3f ms with Tessera initialized and idle, %.3f ms without again: ratio %.3f\n",
-                            ranks, o.n, o.steps, a * 1e3, b * 1e3, c * 1e3, b / (0.5 * (a + c)));
+                std::printf(
+                    "gray_scott: %d ranks, %d^3, %d steps each: median step %.3f ms without "
+                    "Tessera, "
+                    "%.3f ms with Tessera initialized and idle, %.3f ms without again: ratio "
+                    "%.3f\n",
+                    ranks, o.n, o.steps, a * 1e3, b * 1e3, c * 1e3, b / (0.5 * (a + c)));
             }
             MPI_Finalize();
             return 0;
@@ -301,8 +335,8 @@ int main(int argc, char** argv) {
             for (int b = 0; b < o.blocks_per_rank; ++b) {
                 const int id = rank * o.blocks_per_rank + b;
                 const tessera::render::BlockExtent& e = renderer.layout().extent(id);
-                blocks.push_back({id, s.v.data() + s.at(0, 0, static_cast<int>(e.voxel_lo[2])), e.voxel_lo,
-                                  e.voxel_dims(), true});
+                blocks.push_back({id, s.v.data() + s.at(0, 0, static_cast<int>(e.voxel_lo[2])),
+                                  e.voxel_lo, e.voxel_dims(), true});
             }
             renderer.set_blocks(std::move(blocks));  // the fields swap every step: hand over again
         };
@@ -313,7 +347,8 @@ int main(int argc, char** argv) {
                 if (pending_frame < 0) return;
                 FrameResult r = pending.get();
                 if (renderer.is_output_rank()) {
-                    write_image(o.out + fmt::format("/frame_{:04d}.png", pending_frame), r, o.width, o.height);
+                    write_image(o.out + fmt::format("/frame_{:04d}.png", pending_frame), r, o.width,
+                                o.height);
                 }
                 pending_frame = -1;
             };
@@ -328,7 +363,8 @@ int main(int argc, char** argv) {
                     finish();
                     FrameResult r = renderer.render(fs);
                     dump(s, fs, o, renderer.layout().block_size(), rank);
-                    if (renderer.is_output_rank()) write_image(o.out + "/dump.exr", r, o.width, o.height);
+                    if (renderer.is_output_rank())
+                        write_image(o.out + "/dump.exr", r, o.width, o.height);
                     continue;
                 }
                 if (o.async) {
@@ -338,7 +374,8 @@ int main(int argc, char** argv) {
                 } else {
                     FrameResult r = renderer.render(fs);
                     if (renderer.is_output_rank()) {
-                        write_image(o.out + fmt::format("/frame_{:04d}.png", index), r, o.width, o.height);
+                        write_image(o.out + fmt::format("/frame_{:04d}.png", index), r, o.width,
+                                    o.height);
                     }
                 }
                 if (rank == 0) std::printf("gray_scott: step %d, frame %d\n", t, index);

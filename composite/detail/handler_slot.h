@@ -15,7 +15,7 @@
 namespace tessera::composite::detail {
 
 class HandlerSlot {
-public:
+  public:
     using Handler = std::function<void(Message&&)>;
 
     // Installs the handler and delivers the messages kept so far, on the calling thread.
@@ -55,7 +55,7 @@ public:
         handler_ = nullptr;  // no call in progress, and none can start
     }
 
-private:
+  private:
     void done_one() {
         std::lock_guard lock(mutex_);
         --delivering_;
@@ -64,9 +64,9 @@ private:
 
     std::mutex mutex_;
     std::condition_variable idle_;
-    Handler handler_;            // read outside the lock only while delivering_ > 0
+    Handler handler_;  // read outside the lock only while delivering_ > 0
     std::vector<Message> early_;
-    bool accepting_ = false;     // a handler is set and not being cleared
+    bool accepting_ = false;  // a handler is set and not being cleared
     int delivering_ = 0;
 };
 

@@ -18,7 +18,8 @@ inline std::uint16_t half_from_float(float value) {
     if (magnitude >= 0x7f800000u) {  // inf or NaN
         return static_cast<std::uint16_t>(sign | 0x7c00u | (magnitude > 0x7f800000u ? 0x200u : 0u));
     }
-    if (magnitude >= 0x477ff000u) return static_cast<std::uint16_t>(sign | 0x7c00u);  // rounds past 65504
+    if (magnitude >= 0x477ff000u)
+        return static_cast<std::uint16_t>(sign | 0x7c00u);  // rounds past 65504
     if (magnitude < 0x38800000u) {  // below 2^-14: a subnormal half (or zero)
         // value = m * 2^(e - 150) with the implicit bit in m, and a subnormal half is h * 2^-24,
         // so h = m >> (126 - e), rounded; below 2^-25 everything rounds to zero.

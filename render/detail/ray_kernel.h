@@ -14,7 +14,7 @@ namespace tessera::render::detail {
 struct RaySegment {
     const std::byte* data;
     std::int64_t stride_y, stride_z;  // in voxels
-    int lo[3], hi[3];                 // valid base indices of a trilinear stencil
+    int lo[3], hi[3];  // valid base indices of a trilinear stencil
     float o[3], d[3];
     std::int64_t begin, end;
     // Per macro-cell flags (BlockAccel::opaque_cells, readable 3 bytes past the last), or null:
@@ -25,7 +25,7 @@ struct RaySegment {
 };
 
 struct LutView {
-    const float* table;           // kLutSize entries of premultiplied RGBA
+    const float* table;  // kLutSize entries of premultiplied RGBA
     const std::uint64_t* packed;  // the same entries as four halves (TransferLut::packed)
     float scale, offset, max_index;
 };
@@ -41,9 +41,9 @@ constexpr std::int64_t kTurnSamples = 64;
 // are absolute sample indices, so the arithmetic does not depend on where a range begins.
 struct RayState {
     float r = 0, g = 0, b = 0;
-    float alpha = 0;          // scalar kernel's accumulator; final alpha when done
+    float alpha = 0;  // scalar kernel's accumulator; final alpha when done
     float transmittance = 1;  // AVX2 kernel's accumulator
-    std::int64_t k = -1;      // next sample; -1 before the first call
+    std::int64_t k = -1;  // next sample; -1 before the first call
     std::int64_t samples = 0;
     bool done = false;
 };

@@ -50,14 +50,22 @@ void convert_row(const std::byte* src, std::int64_t n, bool swap,
 void convert_row(FileScalar type, const std::byte* src, std::int64_t n, bool swap,
                  const std::optional<LinearScale>& scale, std::byte* dst) {
     switch (type) {
-        case FileScalar::Int8: return convert_row<std::int8_t>(src, n, swap, scale, dst);
-        case FileScalar::UInt8: return convert_row<std::uint8_t>(src, n, swap, scale, dst);
-        case FileScalar::Int16: return convert_row<std::int16_t>(src, n, swap, scale, dst);
-        case FileScalar::UInt16: return convert_row<std::uint16_t>(src, n, swap, scale, dst);
-        case FileScalar::Int32: return convert_row<std::int32_t>(src, n, swap, scale, dst);
-        case FileScalar::UInt32: return convert_row<std::uint32_t>(src, n, swap, scale, dst);
-        case FileScalar::Float32: return convert_row<float>(src, n, swap, scale, dst);
-        case FileScalar::Float64: return convert_row<double>(src, n, swap, scale, dst);
+        case FileScalar::Int8:
+            return convert_row<std::int8_t>(src, n, swap, scale, dst);
+        case FileScalar::UInt8:
+            return convert_row<std::uint8_t>(src, n, swap, scale, dst);
+        case FileScalar::Int16:
+            return convert_row<std::int16_t>(src, n, swap, scale, dst);
+        case FileScalar::UInt16:
+            return convert_row<std::uint16_t>(src, n, swap, scale, dst);
+        case FileScalar::Int32:
+            return convert_row<std::int32_t>(src, n, swap, scale, dst);
+        case FileScalar::UInt32:
+            return convert_row<std::uint32_t>(src, n, swap, scale, dst);
+        case FileScalar::Float32:
+            return convert_row<float>(src, n, swap, scale, dst);
+        case FileScalar::Float64:
+            return convert_row<double>(src, n, swap, scale, dst);
     }
 }
 
@@ -119,14 +127,22 @@ std::int64_t gz_read_some(gzFile gz, std::byte* dst, std::size_t size, const std
 
 std::string_view to_string(FileScalar type) {
     switch (type) {
-        case FileScalar::Int8: return "int8";
-        case FileScalar::UInt8: return "uint8";
-        case FileScalar::Int16: return "int16";
-        case FileScalar::UInt16: return "uint16";
-        case FileScalar::Int32: return "int32";
-        case FileScalar::UInt32: return "uint32";
-        case FileScalar::Float32: return "float32";
-        case FileScalar::Float64: return "float64";
+        case FileScalar::Int8:
+            return "int8";
+        case FileScalar::UInt8:
+            return "uint8";
+        case FileScalar::Int16:
+            return "int16";
+        case FileScalar::UInt16:
+            return "uint16";
+        case FileScalar::Int32:
+            return "int32";
+        case FileScalar::UInt32:
+            return "uint32";
+        case FileScalar::Float32:
+            return "float32";
+        case FileScalar::Float64:
+            return "float64";
     }
     return "?";
 }
@@ -134,22 +150,29 @@ std::string_view to_string(FileScalar type) {
 std::size_t scalar_size(FileScalar type) {
     switch (type) {
         case FileScalar::Int8:
-        case FileScalar::UInt8: return 1;
+        case FileScalar::UInt8:
+            return 1;
         case FileScalar::Int16:
-        case FileScalar::UInt16: return 2;
+        case FileScalar::UInt16:
+            return 2;
         case FileScalar::Int32:
         case FileScalar::UInt32:
-        case FileScalar::Float32: return 4;
-        case FileScalar::Float64: return 8;
+        case FileScalar::Float32:
+            return 4;
+        case FileScalar::Float64:
+            return 8;
     }
     return 0;
 }
 
 ScalarType load_type(FileScalar type) {
     switch (type) {
-        case FileScalar::UInt8: return ScalarType::UInt8;
-        case FileScalar::UInt16: return ScalarType::UInt16;
-        default: return ScalarType::Float32;
+        case FileScalar::UInt8:
+            return ScalarType::UInt8;
+        case FileScalar::UInt16:
+            return ScalarType::UInt16;
+        default:
+            return ScalarType::Float32;
     }
 }
 
@@ -210,10 +233,12 @@ void write_exact(int fd, const void* src, std::int64_t size, std::int64_t offset
     const auto* p = static_cast<const std::byte*>(src);
     std::int64_t done = 0;
     while (done < size) {
-        const ssize_t n = ::pwrite(fd, p + done, static_cast<size_t>(size - done), static_cast<off_t>(offset + done));
+        const ssize_t n = ::pwrite(fd, p + done, static_cast<size_t>(size - done),
+                                   static_cast<off_t>(offset + done));
         if (n < 0 && errno == EINTR) continue;
         if (n <= 0) {
-            throw InputError(fmt::format("{}: write failed at byte {}: {}", destination, offset + done,
+            throw InputError(fmt::format("{}: write failed at byte {}: {}", destination,
+                                         offset + done,
                                          n < 0 ? std::strerror(errno) : "no progress"));
         }
         done += n;

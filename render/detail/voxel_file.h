@@ -36,7 +36,7 @@ ScalarType load_type(FileScalar type);
 
 // An owned file descriptor, closed on destruction.
 class UniqueFd {
-public:
+  public:
     UniqueFd() = default;
     explicit UniqueFd(int fd) : fd_(fd) {}
     ~UniqueFd();
@@ -49,7 +49,7 @@ public:
         return fd;
     }
 
-private:
+  private:
     int fd_ = -1;
 };
 
@@ -97,7 +97,7 @@ struct VoxelLayout {
 // Reads blocks of a voxel array from an open file. Immutable after construction, so
 // load_block() may be called from any number of threads at once (pread() shares no offset).
 class VoxelFile {
-public:
+  public:
     // Takes ownership of `fd`. Throws InputError naming `source` unless the file holds exactly
     // layout.offset + the voxels' bytes (`offset_what` says what the offset bytes are, e.g.
     // "header bytes", for the message).
@@ -109,7 +109,7 @@ public:
     // InputError naming the source on a short read.
     BlockData load_block(const BlockExtent& extent) const;
 
-private:
+  private:
     UniqueFd fd_;
     std::string source_;
     VoxelLayout layout_;

@@ -73,7 +73,7 @@ inline void EpochNotifier::wait(std::uint64_t seen) {
 }
 
 inline void EpochNotifier::notify() {
-    epoch_.fetch_add(1, std::memory_order_seq_cst);                 // E1
+    epoch_.fetch_add(1, std::memory_order_seq_cst);  // E1
     if (num_waiting_.load(std::memory_order_seq_cst) == 0) return;  // E2
     { std::lock_guard<std::mutex> lock(mutex_); }  // the sleeper is blocked once we get it
     cv_.notify_one();

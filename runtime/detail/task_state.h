@@ -36,7 +36,7 @@ struct TaskState {
     // resets `fn` (to free its captures early and break TaskRef cycles through captures).
     std::function<void()> fn;
     TaskInfo info;
-    TaskGroup* group = nullptr;       // not owned; never dereferenced after group->finish_one()
+    TaskGroup* group = nullptr;  // not owned; never dereferenced after group->finish_one()
     const void* scheduler = nullptr;  // the Scheduler::Impl that created the task (for checks)
 
     // Written by submit() before the task can become ready; read by whoever makes it ready.
@@ -52,7 +52,7 @@ struct TaskState {
     // so an edge added concurrently with completion is either released by it or not added at
     // all (successors_closed). Held only for a push_back or a swap.
     std::mutex successors_mutex;
-    bool successors_closed = false;                      // guarded by successors_mutex
+    bool successors_closed = false;  // guarded by successors_mutex
     std::vector<std::shared_ptr<TaskState>> successors;  // guarded by successors_mutex
 
     // The queues hold raw pointers; this reference keeps a queued task alive even if every

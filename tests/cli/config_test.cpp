@@ -65,11 +65,14 @@ TEST_CASE("a --set override replaces any key and gets the same validation", "[cl
 }
 
 TEST_CASE("an unknown key in [camera] is rejected with its line number", "[cli][config]") {
-    std::string path = write_config("unknown", std::string(kMinimal) + "[camera]\nfov_deg = 30\nzoom = 2\n");
-    CHECK_THAT(error_of(path), Catch::Contains(path + ":7:1") && Catch::Contains("unknown key camera.zoom"));
+    std::string path =
+        write_config("unknown", std::string(kMinimal) + "[camera]\nfov_deg = 30\nzoom = 2\n");
+    CHECK_THAT(error_of(path),
+               Catch::Contains(path + ":7:1") && Catch::Contains("unknown key camera.zoom"));
 }
 
-TEST_CASE("a value of the wrong type is rejected naming the key, value and expected type", "[cli][config]") {
+TEST_CASE("a value of the wrong type is rejected naming the key, value and expected type",
+          "[cli][config]") {
     std::string path = write_config("type", std::string(kMinimal) + "[image]\nwidth = 1.5\n");
     CHECK_THAT(error_of(path), Catch::Contains(":6:9") && Catch::Contains("image.width = 1.5") &&
                                    Catch::Contains("expected an integer"));
@@ -82,19 +85,22 @@ TEST_CASE("bad sizes and ranges are rejected, never clamped", "[cli][config]") {
     std::string path = write_config("ranges", kMinimal);
     CHECK_THAT(error_of(path, {"decomposition.block_size=[0,8,8]"}),
                Catch::Contains("block_size = [0, 8, 8]") && Catch::Contains("positive integers"));
-    CHECK_THAT(error_of(path, {"decomposition.tile_size=[-4,8]"}), Catch::Contains("tile_size = [-4, 8]"));
+    CHECK_THAT(error_of(path, {"decomposition.tile_size=[-4,8]"}),
+               Catch::Contains("tile_size = [-4, 8]"));
     CHECK_THAT(error_of(path, {"image.height=0"}), Catch::Contains("image.height = 0"));
     CHECK_THAT(error_of(path, {"camera.fov_deg=0"}), Catch::Contains("camera.fov_deg = 0"));
     CHECK_THAT(error_of(path, {"render.step=0"}), Catch::Contains("render.step = 0"));
     CHECK_THAT(error_of(path, {"runtime.threads=-1"}), Catch::Contains("runtime.threads = -1"));
-    CHECK_THAT(error_of(path, {"render.termination_alpha=1.5"}), Catch::Contains("termination_alpha = 1.5"));
+    CHECK_THAT(error_of(path, {"render.termination_alpha=1.5"}),
+               Catch::Contains("termination_alpha = 1.5"));
     CHECK_THAT(error_of(path, {"decomposition.distribution=\"random\""}),
                Catch::Contains("\"random\"") && Catch::Contains("round-robin"));
     CHECK_THAT(error_of(path, {"transfer_function.points=[[0, 0, 0, 0, 1.4]]"}),
                Catch::Contains("opacity[0].alpha = 1.4"));
 }
 
-TEST_CASE("a volume needs exactly one of path or procedural, and a raw name gives dims", "[cli][config]") {
+TEST_CASE("a volume needs exactly one of path or procedural, and a raw name gives dims",
+          "[cli][config]") {
     std::string both = write_config("both", R"([volume]
 path = "x_4x4x4_uint8.raw"
 procedural = { dims = [4, 4, 4] }
@@ -111,7 +117,8 @@ points = [[0, 0, 0, 0, 0]]
     Config c = load_config(raw, {});
     CHECK(c.volume.desc.dims == render::Index3{301, 370, 316});
     CHECK(c.volume.desc.spacing.x == 0.5);
-    CHECK(std::filesystem::path(c.volume.path).parent_path() == std::filesystem::temp_directory_path());
+    CHECK(std::filesystem::path(c.volume.path).parent_path() ==
+          std::filesystem::temp_directory_path());
     std::string noname = write_config("noname", R"([volume]
 path = "brain.raw"
 [transfer_function]
@@ -129,52 +136,69 @@ TEST_CASE("the shipped configs parse", "[cli][config]") {
     }
 }
 
-TEST_CASE("offline keys: volume.mode, runtime.max_block_memory with units, runtime.io_threads", "[cli][config]") {
+TEST_CASE("offline keys: volume.mode, runtime.max_block_memory with units, runtime.io_threads",
+          "[cli][config]") {
     std::string path = write_config("offline", kMinimal);
     Config c = load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"256 MiB\"",
                                   "runtime.io_threads=3"});
     CHECK(c.volume.offline);
     CHECK(c.max_block_memory == 256LL << 20);
     CHECK(c.io_threads == 3);
-    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000"}).max_block_memory == 1000);
-    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"1.5 GiB\""}).max_block_memory ==
-          (3LL << 29));
+    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000"})
+              .max_block_memory == 1000);
+    CHECK(load_config(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"1.5 GiB\""})
+              .max_block_memory == (3LL << 29));
     CHECK_FALSE(load_config(path, {}).volume.offline);
     CHECK(load_config(path, {}).io_threads == 2);
     CHECK_THAT(error_of(path, {"volume.mode=\"lazy\""}),
-               Catch::Contains("volume.mode = \"lazy\"; expected \"in-situ\"") && Catch::Contains("\"offline\""));
+               Catch::Contains("volume.mode = \"lazy\"; expected \"in-situ\"") &&
+                   Catch::Contains("\"offline\""));
     CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=\"256 MB\""}),
-               Catch::Contains("runtime.max_block_memory = \"256 MB\"; expected bytes") && Catch::Contains("MiB"));
+               Catch::Contains("runtime.max_block_memory = \"256 MB\"; expected bytes") &&
+                   Catch::Contains("MiB"));
     CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=-5"}),
                Catch::Contains("runtime.max_block_memory = -5; expected bytes >= 0"));
     CHECK_THAT(error_of(path, {"runtime.max_block_memory=\"1 GiB\""}),
                Catch::Contains("--set runtime.max_block_memory=\"1 GiB\"") &&
                    Catch::Contains("bounds the blocks of volume.mode = \"offline\""));
-    CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000000", "runtime.io_threads=0"}),
+    CHECK_THAT(error_of(path, {"volume.mode=\"offline\"", "runtime.max_block_memory=1000000",
+                               "runtime.io_threads=0"}),
                Catch::Contains("needs runtime.io_threads >= 1"));
-    CHECK_THAT(error_of(path, {"runtime.io_threads=65"}), Catch::Contains("runtime.io_threads = 65; expected an integer in [0, 64]"));
+    CHECK_THAT(error_of(path, {"runtime.io_threads=65"}),
+               Catch::Contains("runtime.io_threads = 65; expected an integer in [0, 64]"));
 }
 
-TEST_CASE("volume.format comes from the name or the key, and headers are the only source of dims", "[cli][config]") {
+TEST_CASE("volume.format comes from the name or the key, and headers are the only source of dims",
+          "[cli][config]") {
     const char* rest = R"(
 [transfer_function]
 points = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]
 )";
-    std::string unknown = write_config("format_unknown", std::string("[volume]\npath = \"volume.dat\"\n") + rest);
-    CHECK_THAT(error_of(unknown), Catch::Contains("volume.path = ") && Catch::Contains("volume.dat") &&
+    std::string unknown =
+        write_config("format_unknown", std::string("[volume]\npath = \"volume.dat\"\n") + rest);
+    CHECK_THAT(error_of(unknown), Catch::Contains("volume.path = ") &&
+                                      Catch::Contains("volume.dat") &&
                                       Catch::Contains("the format is not clear from the name") &&
                                       Catch::Contains("set volume.format"));
     CHECK_THAT(error_of(unknown, {"volume.format=\"tiff\""}),
-               Catch::Contains("volume.format = \"tiff\"; expected \"raw\", \"nrrd\", \"nifti\", \"hdf5\" or \"bricked\""));
+               Catch::Contains("volume.format = \"tiff\"; expected \"raw\", \"nrrd\", \"nifti\", "
+                               "\"hdf5\" or \"bricked\""));
     // A header format with dims in the config: refused, the header says them.
-    std::string nrrd = write_config("format_nrrd", std::string("[volume]\npath = \"x.nrrd\"\ndims = [4, 4, 4]\n") + rest);
-    CHECK_THAT(error_of(nrrd), Catch::Contains("volume.dims is read from the nrrd file's header; remove it"));
+    std::string nrrd = write_config(
+        "format_nrrd", std::string("[volume]\npath = \"x.nrrd\"\ndims = [4, 4, 4]\n") + rest);
+    CHECK_THAT(error_of(nrrd),
+               Catch::Contains("volume.dims is read from the nrrd file's header; remove it"));
     std::string h5 = write_config("format_h5", std::string("[volume]\npath = \"x.h5\"\n") + rest);
     CHECK_THAT(error_of(h5), Catch::Contains("is an HDF5 file: set volume.dataset"));
-    std::string raw = write_config("format_raw", std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\ndataset = \"/v\"\n") + rest);
-    CHECK_THAT(error_of(raw), Catch::Contains("volume.dataset = \"/v\" applies to HDF5 files only"));
+    std::string raw = write_config(
+        "format_raw",
+        std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\ndataset = \"/v\"\n") + rest);
+    CHECK_THAT(error_of(raw),
+               Catch::Contains("volume.dataset = \"/v\" applies to HDF5 files only"));
     CHECK_THAT(error_of(write_config("format_proc", kMinimal), {"volume.format=\"raw\""}),
                Catch::Contains("volume.format applies to volume files only"));
-    CHECK(load_config(write_config("format_raw_ok", std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\n") + rest), {})
+    CHECK(load_config(write_config("format_raw_ok",
+                                   std::string("[volume]\npath = \"v_4x4x4_uint8.raw\"\n") + rest),
+                      {})
               .volume.format == VolumeFormat::Raw);
 }

@@ -10,7 +10,8 @@ using namespace tessera::composite;
 using render::PartialImage;
 using render::Rect;
 
-TEST_CASE("blending under shows the back image through the front's transparency", "[composite][blend]") {
+TEST_CASE("blending under shows the back image through the front's transparency",
+          "[composite][blend]") {
     PartialImage front({0, 0, 2, 1});
     front.rgba = {0.5f, 0, 0, 0.5f, 0, 0, 0, 0};
     PartialImage back({0, 0, 2, 1});
@@ -30,22 +31,23 @@ TEST_CASE("blending grows the front image to the union of both rectangles", "[co
     for (float& v : back.rgba) v = 0.5f;
     blend_under(front, back);
     CHECK(front.rect == render::Rect{2, 1, 6, 4});
-    CHECK(front.row(1)[0] == 0.0f);                        // (2,1): neither
-    CHECK(front.row(1)[(3 - 2) * 4] == 0.5f);               // (3,1): back only
-    CHECK(front.row(2)[0] == 0.25f);                        // (2,2): front only
+    CHECK(front.row(1)[0] == 0.0f);  // (2,1): neither
+    CHECK(front.row(1)[(3 - 2) * 4] == 0.5f);  // (3,1): back only
+    CHECK(front.row(2)[0] == 0.25f);  // (2,2): front only
     CHECK(front.row(2)[(3 - 2) * 4] == Approx(0.25f + 0.75f * 0.5f));  // both
     CHECK(front.row(3)[(5 - 2) * 4] == 0.0f);
 }
 
-TEST_CASE("the background shows through in proportion to transparency, rounded to nearest", "[composite][blend]") {
+TEST_CASE("the background shows through in proportion to transparency, rounded to nearest",
+          "[composite][blend]") {
     float rgba[8] = {0, 0, 0, 0, 0.5f, 0.25f, 0, 0.5f};
     std::uint8_t rgb[6];
     over_background_rgb8(rgba, 2, {1.0f, 0.0f, 0.2f}, rgb);
     CHECK(rgb[0] == 255);
     CHECK(rgb[2] == 51);
     CHECK(rgb[3] == 255);  // 0.5 + 0.5*1
-    CHECK(rgb[4] == 64);   // 0.25 -> 63.75
-    CHECK(rgb[5] == 26);   // 0.1 -> 25.5
+    CHECK(rgb[4] == 64);  // 0.25 -> 63.75
+    CHECK(rgb[5] == 26);  // 0.1 -> 25.5
 }
 
 TEST_CASE("the SIMD blend kernel gives exactly the scalar kernel's pixels", "[composite][blend]") {
@@ -61,7 +63,8 @@ TEST_CASE("the SIMD blend kernel gives exactly the scalar kernel's pixels", "[co
     REQUIRE(front == expected);
 }
 
-TEST_CASE("cropping to the content keeps every non-zero pixel and blends bit-identically", "[composite][blend]") {
+TEST_CASE("cropping to the content keeps every non-zero pixel and blends bit-identically",
+          "[composite][blend]") {
     std::mt19937 rng(11);
     std::uniform_real_distribution<float> u(0.0f, 1.0f);
     std::uniform_int_distribution<int> pos(0, 40);
@@ -75,7 +78,8 @@ TEST_CASE("cropping to the content keeps every non-zero pixel and blends bit-ide
             const int x = r.x0 + pos(rng), y = r.y0 + pos(rng) % r.height();
             float* p = image.row(y) + (x - r.x0) * 4;
             const float a = u(rng);
-            p[0] = a * u(rng), p[1] = b == 1 ? 0.0f : a * u(rng), p[2] = a * u(rng), p[3] = b == 2 ? 0.0f : a;
+            p[0] = a * u(rng), p[1] = b == 1 ? 0.0f : a * u(rng), p[2] = a * u(rng),
+            p[3] = b == 2 ? 0.0f : a;
         }
         const PartialImage original = image;
         PartialImage cropped = crop_to_content(std::move(image));
@@ -91,7 +95,8 @@ TEST_CASE("cropping to the content keeps every non-zero pixel and blends bit-ide
                 const bool content = p[0] != 0 || p[1] != 0 || p[2] != 0 || p[3] != 0;
                 if (!content) continue;
                 REQUIRE(render::contains(cropped.rect, Rect{x, y, x + 1, y + 1}));
-                REQUIRE(std::memcmp(cropped.row(y) + (x - cropped.rect.x0) * 4, p, 4 * sizeof(float)) == 0);
+                REQUIRE(std::memcmp(cropped.row(y) + (x - cropped.rect.x0) * 4, p,
+                                    4 * sizeof(float)) == 0);
                 top |= y == cropped.rect.y0, bottom |= y == cropped.rect.y1 - 1;
                 left |= x == cropped.rect.x0, right |= x == cropped.rect.x1 - 1;
             }
@@ -104,7 +109,8 @@ TEST_CASE("cropping to the content keeps every non-zero pixel and blends bit-ide
         blend_under(front, original);
         blend_under(front_cropped, cropped);
         REQUIRE(front.rect == front_cropped.rect);
-        REQUIRE(std::memcmp(front.rgba.data(), front_cropped.rgba.data(), front.rgba.size() * sizeof(float)) == 0);
+        REQUIRE(std::memcmp(front.rgba.data(), front_cropped.rgba.data(),
+                            front.rgba.size() * sizeof(float)) == 0);
         PartialImage over = original, over_cropped = cropped;
         PartialImage back(Rect{10, 4, 60, 44});
         for (float& v : back.rgba) v = u(rng);

@@ -20,13 +20,18 @@ std::vector<FrameSettings> two_views(const render::VolumeDesc& desc, int tile) {
         FrameSettings s;
         const render::Vec3 centre = desc.world_extent() * 0.5;
         const double radius = render::length(desc.world_extent()) * 0.5;
-        s.camera = {centre + render::normalize(render::Vec3{std::cos(angle), std::sin(angle), 0.45}) * (radius * 2.6),
-                    centre, {0, 0, 1}, 30};
+        s.camera = {
+            centre + render::normalize(render::Vec3{std::cos(angle), std::sin(angle), 0.45}) *
+                         (radius * 2.6),
+            centre,
+            {0, 0, 1},
+            30};
         s.width = 120;
         s.height = 90;
         s.tile_width = tile;
         s.tile_height = tile;
-        s.transfer_function.color = {{0, 0.1, 0.2, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+        s.transfer_function.color = {
+            {0, 0.1, 0.2, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
         s.transfer_function.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
         s.step_world = 0.5;
         s.termination_alpha = 0.99f;
@@ -38,7 +43,8 @@ std::vector<FrameSettings> two_views(const render::VolumeDesc& desc, int tile) {
 
 }  // namespace
 
-TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactly", "[composite][bsp]") {
+TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactly",
+          "[composite][bsp]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const bool swap = GENERATE(false, true);
     const int ranks = GENERATE(1, 2, 3, 4);
@@ -59,7 +65,8 @@ TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactl
     CHECK(renders == b.stats[0].visible_pairs);  // every visible pair rendered once, nothing culled
 }
 
-TEST_CASE("a swap schedule's final regions partition the tile and every round pairs or merges", "[composite][bsp]") {
+TEST_CASE("a swap schedule's final regions partition the tile and every round pairs or merges",
+          "[composite][bsp]") {
     const render::Rect tile{10, 20, 74, 61};
     for (int n = 1; n <= 40; ++n) {
         CAPTURE(n);
@@ -71,7 +78,8 @@ TEST_CASE("a swap schedule's final regions partition the tile and every round pa
             REQUIRE(q >= 0);
             REQUIRE(q < n);
             for (int y = r.y0; y < r.y1; ++y)
-                for (int x = r.x0; x < r.x1; ++x) ++cover[static_cast<size_t>((y - tile.y0) * tile.width() + (x - tile.x0))];
+                for (int x = r.x0; x < r.x1; ++x)
+                    ++cover[static_cast<size_t>((y - tile.y0) * tile.width() + (x - tile.x0))];
         }
         for (int c : cover) REQUIRE(c == 1);
         // A power of two keeps every participant; otherwise the largest power below n does.

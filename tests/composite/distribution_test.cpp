@@ -5,7 +5,8 @@
 using namespace tessera;
 using namespace tessera::composite;
 
-TEST_CASE("every block gets one owner and ranks get near-equal shares", "[composite][distribution]") {
+TEST_CASE("every block gets one owner and ranks get near-equal shares",
+          "[composite][distribution]") {
     render::VolumeDesc desc{{101, 77, 50}, {1, 1, 1}, render::ScalarType::UInt8};
     render::BlockLayout layout(desc, {16, 16, 16});
     auto ranks = GENERATE(1, 2, 3, 4, 7, 64);

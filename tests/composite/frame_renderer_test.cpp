@@ -17,7 +17,8 @@ namespace {
 
 render::TransferFunction jet_tf() {
     render::TransferFunction tf;
-    tf.color = {{0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+    tf.color = {
+        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
     tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
     tf.unit_distance = 1.0;
     return tf;
@@ -26,7 +27,7 @@ render::TransferFunction jet_tf() {
 render::TransferFunction brain_tf() {
     // ../shared/data/tf_brain.json, opacity per voxel (0.5 mm).
     render::TransferFunction tf;
-    const double p[][5] = {{0, 0, 0, 0, 0},          {45, 0, 0, 0, 0},
+    const double p[][5] = {{0, 0, 0, 0, 0},           {45, 0, 0, 0, 0},
                            {60, .5, .2, .15, 0},      {75, .85, .35, .25, .006},
                            {90, .95, .5, .35, .02},   {100, .95, .65, .45, .03},
                            {108, .75, .75, .65, .05}, {118, .7, .75, .8, .12},
@@ -45,7 +46,8 @@ FrameSettings settings_for(const render::VolumeDesc& desc, Vec3 eye_dir, double 
     Vec3 extent = desc.world_extent();
     Vec3 centre = extent * 0.5;
     double radius = render::length(extent) * 0.5;
-    s.camera = {centre + render::normalize(eye_dir) * (radius * distance_factor), centre, {0, 0, 1}, 30};
+    s.camera = {
+        centre + render::normalize(eye_dir) * (radius * distance_factor), centre, {0, 0, 1}, 30};
     s.width = width;
     s.height = height;
     s.tile_width = width;
@@ -54,7 +56,7 @@ FrameSettings settings_for(const render::VolumeDesc& desc, Vec3 eye_dir, double 
     double min_spacing = std::min({desc.spacing.x, desc.spacing.y, desc.spacing.z});
     s.step_world = step_voxels * min_spacing;
     s.termination_alpha = 2.0f;  // off: the exact comparison needs no early termination
-    s.opacity_culling = false;   // likewise
+    s.opacity_culling = false;  // likewise
     return s;
 }
 
@@ -101,22 +103,28 @@ std::vector<Case> sweep(std::int64_t full) {
 
 }  // namespace
 
-TEST_CASE("the procedural frame is seam-free and the same for every block, tile, rank and thread count", "[composite][frame_renderer]") {
+TEST_CASE(
+    "the procedural frame is seam-free and the same for every block, tile, rank and thread count",
+    "[composite][frame_renderer]") {
     render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
     auto where = GENERATE(as<double>{}, 2.6, 0.3);  // outside, and inside the volume
-    FrameSettings base = settings_for(volume.desc(), {1.0, 0.6, 0.45}, where, 160, 120, jet_tf(), 0.5);
+    FrameSettings base =
+        settings_for(volume.desc(), {1.0, 0.6, 0.45}, where, 160, 120, jet_tf(), 0.5);
     CAPTURE(where);
     check_decompositions(volume, base, sweep(1 << 20), 1);
 }
 
-TEST_CASE("the brain frame is seam-free for every block, tile and rank count", "[composite][frame_renderer]") {
+TEST_CASE("the brain frame is seam-free for every block, tile and rank count",
+          "[composite][frame_renderer]") {
     const std::string path = TESSERA_BRAIN_RAW;
     if (!std::filesystem::exists(path)) {
-        FAIL("missing " << path << "; run scripts/fetch_brain.sh first (the README's test command does)");
+        FAIL("missing " << path
+                        << "; run scripts/fetch_brain.sh first (the README's test command does)");
     }
     render::RawVolume volume(path, {{301, 370, 316}, {0.5, 0.5, 0.5}, render::ScalarType::UInt8});
     auto where = GENERATE(as<double>{}, 3.86, 0.25);
-    FrameSettings base = settings_for(volume.desc(), {1.0, 0.3, 0.36}, where, 128, 96, brain_tf(), 0.5);
+    FrameSettings base =
+        settings_for(volume.desc(), {1.0, 0.3, 0.36}, where, 128, 96, brain_tf(), 0.5);
     CAPTURE(where);
     std::vector<Case> cases;
     for (const Case& c : sweep(1 << 20)) {
@@ -126,17 +134,20 @@ TEST_CASE("the brain frame is seam-free for every block, tile and rank count", "
     check_decompositions(volume, base, cases, 1);
 }
 
-TEST_CASE("early ray termination keeps frames within its documented tolerance", "[composite][frame_renderer]") {
-    // Terminating at alpha >= a leaves at most (1 - a) of the light unaccounted for in either frame:
-    // tolerance = 1 + floor(255 * (1 - a)) levels.
+TEST_CASE("early ray termination keeps frames within its documented tolerance",
+          "[composite][frame_renderer]") {
+    // Terminating at alpha >= a leaves at most (1 - a) of the light unaccounted for in either
+    // frame: tolerance = 1 + floor(255 * (1 - a)) levels.
     render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
-    FrameSettings base = settings_for(volume.desc(), {1.0, 0.6, 0.45}, 2.6, 160, 120, jet_tf(), 0.5);
+    FrameSettings base =
+        settings_for(volume.desc(), {1.0, 0.6, 0.45}, 2.6, 160, 120, jet_tf(), 0.5);
     base.termination_alpha = 0.99f;
     check_decompositions(volume, base,
                          {{{37, 37, 37}, 61, 47, 3, 2}, {{64, 64, 64}, 128, 128, 4, 1}}, 1 + 2);
 }
 
-TEST_CASE("a volume that the transfer function makes transparent gives the background", "[composite][frame_renderer]") {
+TEST_CASE("a volume that the transfer function makes transparent gives the background",
+          "[composite][frame_renderer]") {
     render::ProceduralVolume volume({{40, 40, 40}, {1, 1, 1}, render::ScalarType::UInt8});
     render::TransferFunction tf = jet_tf();
     for (auto& p : tf.opacity) p.alpha = 0;
@@ -159,7 +170,8 @@ TEST_CASE("frames are bit-identical run to run", "[composite][frame_renderer]") 
     }
 }
 
-TEST_CASE("an orbit of frames renders each frame with its own camera", "[composite][frame_renderer]") {
+TEST_CASE("an orbit of frames renders each frame with its own camera",
+          "[composite][frame_renderer]") {
     render::ProceduralVolume volume({{48, 48, 64}, {1, 1, 1}, render::ScalarType::UInt8});
     FrameSettings s = settings_for(volume.desc(), {1, 0.5, 0.4}, 2.5, 64, 48, jet_tf(), 0.5);
     ClusterRun run = test::run_cluster(volume, {3, 1, {16, 16, 16}}, s, 3);
@@ -167,7 +179,8 @@ TEST_CASE("an orbit of frames renders each frame with its own camera", "[composi
     REQUIRE(test::max_abs_diff(test::to_rgb8(single.rgba), test::to_rgb8(run.rgba)) <= 1);
 }
 
-TEST_CASE("opacity culling cancels hidden work and keeps frames within its tolerance", "[composite][frame_renderer]") {
+TEST_CASE("opacity culling cancels hidden work and keeps frames within its tolerance",
+          "[composite][frame_renderer]") {
     // An opaque transfer function: front blocks saturate their tiles, so blocks behind them are
     // culled. Tolerance: 1 + floor(255 * (1 - threshold)) levels (what culled steps could add).
     render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});

@@ -7,8 +7,8 @@
 #include "runtime/input_error.h"
 
 #define CATCH_CONFIG_RUNNER
-#include <catch2/catch.hpp>
 #include <mpi.h>
+#include <catch2/catch.hpp>
 
 #include <cstring>
 
@@ -24,8 +24,9 @@ std::vector<std::uint8_t> whole_volume() {
     render::ProceduralVolume source(kVolume);
     render::BlockLayout one(kVolume, {1 << 20, 1 << 20, 1 << 20});
     render::BlockData all = source.load_block(one.extent(0));
-    return std::vector<std::uint8_t>(reinterpret_cast<const std::uint8_t*>(all.data),
-                                     reinterpret_cast<const std::uint8_t*>(all.data) + kVolume.size_bytes());
+    return std::vector<std::uint8_t>(
+        reinterpret_cast<const std::uint8_t*>(all.data),
+        reinterpret_cast<const std::uint8_t*>(all.data) + kVolume.size_bytes());
 }
 
 std::string error_of(const std::function<void()>& f) {
@@ -54,13 +55,24 @@ TEST_CASE("bad hand-overs are input errors naming the block", "[composite][in_si
     InSituRenderer r(0, kVolume, {16, 16, 16}, {1});
     std::vector<std::uint8_t> memory = whole_volume();
     const render::Index3 all{40, 36, 48};
-    CHECK_THAT(error_of([&] { r.set_blocks({{99, memory.data(), {0, 0, 0}, all}}); }),
+    CHECK_THAT(error_of([&] {
+                   r.set_blocks({{99, memory.data(), {0, 0, 0}, all}});
+               }),
                Catch::Contains("AppBlock id 99 outside the layout's 27 blocks"));
-    CHECK_THAT(error_of([&] { r.set_blocks({{1, memory.data(), {0, 0, 0}, all}, {1, memory.data(), {0, 0, 0}, all}}); }),
-               Catch::Contains("AppBlock 1 given twice"));
-    CHECK_THAT(error_of([&] { r.set_blocks({{2, nullptr, {0, 0, 0}, all}}); }), Catch::Contains("AppBlock 2: data is null"));
-    CHECK_THAT(error_of([&] { r.set_blocks({{13, memory.data(), {16, 16, 16}, {16, 16, 16}}}); }),
-               Catch::Contains("AppBlock 13: the array [16, 16, 16] + [16, 16, 16] does not contain the block's voxels "
+    CHECK_THAT(
+        error_of([&] {
+            r.set_blocks({{1, memory.data(), {0, 0, 0}, all}, {1, memory.data(), {0, 0, 0}, all}});
+        }),
+        Catch::Contains("AppBlock 1 given twice"));
+    CHECK_THAT(error_of([&] {
+                   r.set_blocks({{2, nullptr, {0, 0, 0}, all}});
+               }),
+               Catch::Contains("AppBlock 2: data is null"));
+    CHECK_THAT(error_of([&] {
+                   r.set_blocks({{13, memory.data(), {16, 16, 16}, {16, 16, 16}}});
+               }),
+               Catch::Contains("AppBlock 13: the array [16, 16, 16] + [16, 16, 16] does not "
+                               "contain the block's voxels "
                                "[15, 15, 15] .. [34, 34, 34)"));
     // No rank hands over anything: every block lacks an owner (collective, same error everywhere).
     r.set_blocks({});
@@ -74,20 +86,25 @@ TEST_CASE("a block handed over by two ranks is an error on every rank", "[compos
     std::vector<std::uint8_t> memory = whole_volume();
     std::vector<AppBlock> blocks;
     for (std::int32_t id = 0; id < r.layout().num_blocks(); ++id) {
-        if (id % r.num_ranks() == r.rank() || id == 5) blocks.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+        if (id % r.num_ranks() == r.rank() || id == 5)
+            blocks.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
     }
     r.set_blocks(blocks);
-    CHECK_THAT(error_of([&] { r.render(scene(r)); }), Catch::Contains("block 5 was handed over by rank"));
+    CHECK_THAT(error_of([&] { r.render(scene(r)); }),
+               Catch::Contains("block 5 was handed over by rank"));
 }
 
-TEST_CASE("a frame of handed-over memory equals the frame of Tessera's own blocks, zero-copy or copied", "[composite][in_situ]") {
+TEST_CASE(
+    "a frame of handed-over memory equals the frame of Tessera's own blocks, zero-copy or copied",
+    "[composite][in_situ]") {
     const std::vector<std::uint8_t> memory = whole_volume();
     InSituRenderer r(0, kVolume, {16, 16, 16}, {1});
     const FrameSettings s = scene(r);
     // Copied: every rank's arrays are the whole volume; round-robin ownership.
     std::vector<AppBlock> copied;
     for (std::int32_t id = 0; id < r.layout().num_blocks(); ++id) {
-        if (id % r.num_ranks() == r.rank()) copied.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+        if (id % r.num_ranks() == r.rank())
+            copied.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
     }
     r.set_blocks(copied);
     FrameResult a = r.render(s);
@@ -99,7 +116,8 @@ TEST_CASE("a frame of handed-over memory equals the frame of Tessera's own block
         if (id % r.num_ranks() != r.rank()) continue;
         const render::BlockExtent& e = r.layout().extent(id);
         render::BlockData b = source.load_block(e);
-        const auto n = static_cast<size_t>(e.voxel_dims()[0] * e.voxel_dims()[1] * e.voxel_dims()[2]);
+        const auto n =
+            static_cast<size_t>(e.voxel_dims()[0] * e.voxel_dims()[1] * e.voxel_dims()[2]);
         own.emplace_back(n + 16);
         std::memcpy(own.back().data(), b.data, n);
         exact.push_back({id, own.back().data(), e.voxel_lo, e.voxel_dims(), true});
@@ -119,7 +137,8 @@ TEST_CASE("a frame of handed-over memory equals the frame of Tessera's own block
     }
 }
 
-TEST_CASE("renderers on sub-communicators render independently and give the frame of the whole", "[composite][in_situ]") {
+TEST_CASE("renderers on sub-communicators render independently and give the frame of the whole",
+          "[composite][in_situ]") {
     int world_rank = 0, world_size = 1;
     MPI_Comm_rank(MPI_COMM_WORLD, &world_rank);
     MPI_Comm_size(MPI_COMM_WORLD, &world_size);
@@ -132,7 +151,8 @@ TEST_CASE("renderers on sub-communicators render independently and give the fram
         InSituRenderer r(MPI_Comm_c2f(sub), kVolume, {16, 16, 16}, {1});
         std::vector<AppBlock> blocks;
         for (std::int32_t id = 0; id < r.layout().num_blocks(); ++id) {
-            if (id % r.num_ranks() == r.rank()) blocks.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+            if (id % r.num_ranks() == r.rank())
+                blocks.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
         }
         r.set_blocks(blocks);
         FrameResult f = r.render(scene(r));
@@ -143,7 +163,8 @@ TEST_CASE("renderers on sub-communicators render independently and give the fram
     InSituRenderer whole(0, kVolume, {16, 16, 16}, {1});
     std::vector<AppBlock> mine;
     for (std::int32_t id = 0; id < whole.layout().num_blocks(); ++id) {
-        if (id % whole.num_ranks() == whole.rank()) mine.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
+        if (id % whole.num_ranks() == whole.rank())
+            mine.push_back({id, memory.data(), {0, 0, 0}, {40, 36, 48}});
     }
     whole.set_blocks(mine);
     FrameResult w = whole.render(scene(whole));
@@ -151,10 +172,12 @@ TEST_CASE("renderers on sub-communicators render independently and give the fram
     // of the odd group: send its frame to 0 to compare.
     if (world_size > 1) {
         if (world_rank == 1) {
-            MPI_Send(sub_frame.data(), static_cast<int>(sub_frame.size()), MPI_FLOAT, 0, 77, MPI_COMM_WORLD);
+            MPI_Send(sub_frame.data(), static_cast<int>(sub_frame.size()), MPI_FLOAT, 0, 77,
+                     MPI_COMM_WORLD);
         } else if (world_rank == 0) {
             std::vector<float> odd(w.rgba.size());
-            MPI_Recv(odd.data(), static_cast<int>(odd.size()), MPI_FLOAT, 1, 77, MPI_COMM_WORLD, MPI_STATUS_IGNORE);
+            MPI_Recv(odd.data(), static_cast<int>(odd.size()), MPI_FLOAT, 1, 77, MPI_COMM_WORLD,
+                     MPI_STATUS_IGNORE);
             CHECK(odd == w.rgba);
         }
     }

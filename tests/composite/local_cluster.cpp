@@ -14,7 +14,9 @@ namespace tessera::test {
 
 ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
                        const composite::FrameSettings& settings, int frames) {
-    return run_cluster(source, cluster, std::vector<composite::FrameSettings>(static_cast<size_t>(frames), settings));
+    return run_cluster(
+        source, cluster,
+        std::vector<composite::FrameSettings>(static_cast<size_t>(frames), settings));
 }
 
 ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
@@ -27,7 +29,8 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
     ClusterRun run;
     run.stats.resize(static_cast<size_t>(cluster.num_ranks));
     run.frames.resize(frames.size());
-    run.frame_stats.assign(frames.size(), std::vector<composite::FrameStats>(static_cast<size_t>(cluster.num_ranks)));
+    run.frame_stats.assign(
+        frames.size(), std::vector<composite::FrameStats>(static_cast<size_t>(cluster.num_ranks)));
     std::vector<std::exception_ptr> errors(static_cast<size_t>(cluster.num_ranks));
     std::vector<std::thread> ranks;
     for (int r = 0; r < cluster.num_ranks; ++r) {
@@ -39,26 +42,33 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                 if (cluster.bsp) {
                     std::vector<render::BlockData> blocks;
                     for (const render::BlockExtent& e : layout.extents()) {
-                        if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                        if (owners[static_cast<size_t>(e.id)] == r)
+                            blocks.push_back(source.load_block(e));
                     }
                     bsp = std::make_unique<composite::BspRenderer>(
                         layout, owners, std::move(blocks), hub.endpoint(r), scheduler, device,
-                        cluster.binary_swap ? composite::BspScheme::BinarySwap : composite::BspScheme::DirectSend, 0);
+                        cluster.binary_swap ? composite::BspScheme::BinarySwap
+                                            : composite::BspScheme::DirectSend,
+                        0);
                 } else if (cluster.offline) {
                     renderer = std::make_unique<composite::FrameRenderer>(
-                        layout, owners, source, cluster.max_block_memory, hub.endpoint(r), scheduler, device, 0);
+                        layout, owners, source, cluster.max_block_memory, hub.endpoint(r),
+                        scheduler, device, 0);
                 } else {
                     std::vector<render::BlockData> blocks;
                     for (const render::BlockExtent& e : layout.extents()) {
-                        if (owners[static_cast<size_t>(e.id)] == r) blocks.push_back(source.load_block(e));
+                        if (owners[static_cast<size_t>(e.id)] == r)
+                            blocks.push_back(source.load_block(e));
                     }
-                    renderer = std::make_unique<composite::FrameRenderer>(layout, owners, std::move(blocks),
-                                                                          hub.endpoint(r), scheduler, device, 0);
+                    renderer = std::make_unique<composite::FrameRenderer>(
+                        layout, owners, std::move(blocks), hub.endpoint(r), scheduler, device, 0);
                 }
                 for (size_t f = 0; f < frames.size(); ++f) {
-                    const composite::FrameSettings* next = f + 1 < frames.size() ? &frames[f + 1] : nullptr;
-                    composite::FrameResult result = bsp ? bsp->render_frame(static_cast<int>(f), frames[f])
-                                                        : renderer->render_frame(static_cast<int>(f), frames[f], next);
+                    const composite::FrameSettings* next =
+                        f + 1 < frames.size() ? &frames[f + 1] : nullptr;
+                    composite::FrameResult result =
+                        bsp ? bsp->render_frame(static_cast<int>(f), frames[f])
+                            : renderer->render_frame(static_cast<int>(f), frames[f], next);
                     if (r == 0) run.frames[f] = result.rgba;
                     if (r == 0) run.rgba = std::move(result.rgba);
                     run.stats[static_cast<size_t>(r)] = result.stats;

@@ -15,7 +15,7 @@ namespace tessera::test {
 struct ClusterRun {
     std::vector<float> rgba;  // rank 0's premultiplied frame (the last one)
     std::vector<composite::FrameStats> stats;  // per rank (the last frame)
-    std::vector<std::vector<float>> frames;    // rank 0's frames, in order
+    std::vector<std::vector<float>> frames;  // rank 0's frames, in order
     std::vector<std::vector<composite::FrameStats>> frame_stats;  // [frame][rank]
 };
 

@@ -4,8 +4,8 @@
 #include "composite/mpi_transport.h"
 
 #define CATCH_CONFIG_RUNNER
-#include <catch2/catch.hpp>
 #include <mpi.h>
+#include <catch2/catch.hpp>
 
 #include <atomic>
 #include <chrono>
@@ -44,7 +44,8 @@ bool wait_until(Pred done) {
 // posted that frame's last messages yet (issue 12: tiles put one-sided were counted only when
 // posted, so --stats missed them whenever the agent was late). So every byte must be counted by
 // the time send() returns. Empty tiles (0 pixels, a 44-byte header) are what the race lost.
-TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns", "[composite][mpi_transport]") {
+TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns",
+          "[composite][mpi_transport]") {
     const bool one_sided = GENERATE(true, false);
     constexpr int kWidth = 64, kHeight = 48;
     MpiTransport transport(0, one_sided ? std::size_t(kWidth) * kHeight * 4 : 0, 0);
@@ -52,14 +53,16 @@ TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns
     REQUIRE(size >= 2);
     const int frame = one_sided ? 0 : 1;
     // Senders (rank > 0) send these to the output rank 0, the way tiles travel.
-    const std::vector<std::pair<int, int>> shapes = {{0, 0}, {16, 16}, {0, 0}, {64, 48}, {1, 1}, {0, 0}};
+    const std::vector<std::pair<int, int>> shapes = {{0, 0},   {16, 16}, {0, 0},
+                                                     {64, 48}, {1, 1},   {0, 0}};
     std::atomic<int> received{0};
     transport.set_handler([&](Message&& m) {
         CHECK(m.frame == frame);
         received.fetch_add(1);
     });
     if (rank == 0) {
-        float* frame_buffer = one_sided ? transport.open_frame_buffer(frame, kWidth, kHeight) : nullptr;
+        float* frame_buffer =
+            one_sided ? transport.open_frame_buffer(frame, kWidth, kHeight) : nullptr;
         CHECK((frame_buffer != nullptr) == one_sided);
     }
     MPI_Barrier(MPI_COMM_WORLD);  // the frame buffer is open before any tile is sent
@@ -121,7 +124,8 @@ TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][m
 
 // After drain() every message any rank sent is counted by its receiver as well: late messages
 // (a cancel racing with the end of a frame) are counted before the statistics are read.
-TEST_CASE("after drain() the ranks' sent and received counts add up", "[composite][mpi_transport]") {
+TEST_CASE("after drain() the ranks' sent and received counts add up",
+          "[composite][mpi_transport]") {
     MpiTransport transport(0, 0, 0);
     const int rank = transport.rank(), size = transport.num_ranks();
     transport.set_handler([](Message&&) {});
@@ -133,7 +137,8 @@ TEST_CASE("after drain() the ranks' sent and received counts add up", "[composit
             m.kind = i % 2 ? MessageKind::Cancel : MessageKind::Composite;
             m.frame = 0;
             m.tile = i;
-            if (m.kind == MessageKind::Composite) m.image = render::PartialImage(render::Rect{0, 0, i, 3});
+            if (m.kind == MessageKind::Composite)
+                m.image = render::PartialImage(render::Rect{0, 0, i, 3});
             transport.send(dest, std::move(m));
         }
     }

@@ -24,7 +24,8 @@ namespace {
 
 render::TransferFunction jet_tf() {
     render::TransferFunction tf;
-    tf.color = {{0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+    tf.color = {
+        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
     tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
     return tf;
 }
@@ -49,24 +50,28 @@ FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle) {
 std::int64_t largest_block(const render::VolumeDesc& desc, render::Index3 bs) {
     std::int64_t most = 0;
     render::BlockLayout layout(desc, bs);
-    for (const render::BlockExtent& e : layout.extents()) most = std::max(most, render::block_memory_bytes(e, desc.type));
+    for (const render::BlockExtent& e : layout.extents())
+        most = std::max(most, render::block_memory_bytes(e, desc.type));
     return most;
 }
 
 std::vector<FrameSettings> orbit(const render::VolumeDesc& desc, int frames) {
     std::vector<FrameSettings> out;
-    for (int f = 0; f < frames; ++f) out.push_back(orbit_frame(desc, 2 * 3.14159265358979 * f / frames));
+    for (int f = 0; f < frames; ++f)
+        out.push_back(orbit_frame(desc, 2 * 3.14159265358979 * f / frames));
     return out;
 }
 
 // Counts load_block() calls and can fail one block's reads.
 class CountingSource : public render::VolumeSource {
-public:
+  public:
     explicit CountingSource(const render::VolumeSource& inner) : inner_(inner) {}
     const render::VolumeDesc& desc() const override { return inner_.desc(); }
     render::BlockData load_block(const render::BlockExtent& e) const override {
         ++loads;
-        if (e.id == fail_block) throw InputError("test.raw: short read at byte 42 (block " + std::to_string(e.id) + ")");
+        if (e.id == fail_block)
+            throw InputError("test.raw: short read at byte 42 (block " + std::to_string(e.id) +
+                             ")");
         return inner_.load_block(e);
     }
     std::optional<render::ValueRange> stored_range(const render::BlockExtent& e) const override {
@@ -76,13 +81,15 @@ public:
     mutable std::atomic<int> loads{0};
     std::int32_t fail_block = -1;
 
-private:
+  private:
     const render::VolumeSource& inner_;
 };
 
 }  // namespace
 
-TEST_CASE("offline frames equal in-situ frames exactly for every memory bound, rank and thread count", "[composite][offline]") {
+TEST_CASE(
+    "offline frames equal in-situ frames exactly for every memory bound, rank and thread count",
+    "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
     const std::vector<FrameSettings> frames = orbit(volume.desc(), 4);
@@ -111,13 +118,17 @@ TEST_CASE("offline frames equal in-situ frames exactly for every memory bound, r
     }
 }
 
-TEST_CASE("a bricked copy renders offline exactly like the in-situ original and reads no empty block", "[composite][offline]") {
+TEST_CASE(
+    "a bricked copy renders offline exactly like the in-situ original and reads no empty block",
+    "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
-    const std::string path = (std::filesystem::temp_directory_path() / "tessera_offline_test.tsb").string();
+    const std::string path =
+        (std::filesystem::temp_directory_path() / "tessera_offline_test.tsb").string();
     {
         render::BrickedWriter writer(path, volume.desc(), bs);
-        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        for (const render::BlockExtent& e : writer.layout().extents())
+            writer.write_block(volume.load_block(e));
         writer.commit();
     }
     render::BrickedVolume bricked(path);
@@ -146,7 +157,9 @@ TEST_CASE("a bricked copy renders offline exactly like the in-situ original and 
     std::remove(path.c_str());
 }
 
-TEST_CASE("blocks stay resident between frames when they fit, and are evicted and reloaded when not", "[composite][offline]") {
+TEST_CASE(
+    "blocks stay resident between frames when they fit, and are evicted and reloaded when not",
+    "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
     const std::vector<FrameSettings> frames = orbit(volume.desc(), 6);
@@ -176,13 +189,16 @@ TEST_CASE("blocks stay resident between frames when they fit, and are evicted an
     for (size_t f = 0; f < frames.size(); ++f) REQUIRE(bounded.frames[f] == unbounded.frames[f]);
 }
 
-TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done", "[composite][offline]") {
+TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done",
+          "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
-    const std::string path = (std::filesystem::temp_directory_path() / "tessera_prefetch_test.tsb").string();
+    const std::string path =
+        (std::filesystem::temp_directory_path() / "tessera_prefetch_test.tsb").string();
     {
         render::BrickedWriter writer(path, volume.desc(), bs);
-        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        for (const render::BlockExtent& e : writer.layout().extents())
+            writer.write_block(volume.load_block(e));
         writer.commit();
     }
     render::BrickedVolume bricked(path);
@@ -202,7 +218,8 @@ TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done"
     renderer.wait_for_prefetch();
     FrameResult second = renderer.render_frame(1, b);
     const std::int64_t prefetched = first.stats.blocks_prefetched + second.stats.blocks_prefetched;
-    CAPTURE(first.stats.cache_misses, second.stats.cache_hits, second.stats.cache_misses, prefetched);
+    CAPTURE(first.stats.cache_misses, second.stats.cache_hits, second.stats.cache_misses,
+            prefetched);
     CHECK(prefetched > 0);
     CHECK(second.stats.cache_misses == 0);  // everything frame 1 needed was read ahead
     CHECK(counting.loads.load() == first.stats.cache_misses + prefetched);
@@ -213,7 +230,8 @@ TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done"
     std::remove(path.c_str());
 }
 
-TEST_CASE("a bound smaller than one block is an input error naming the key and both sizes", "[composite][offline]") {
+TEST_CASE("a bound smaller than one block is an input error naming the key and both sizes",
+          "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     test::ClusterConfig c{1, 1, {32, 32, 32}};
     c.offline = true;
@@ -230,22 +248,27 @@ TEST_CASE("a bound smaller than one block is an input error naming the key and b
     }
 }
 
-TEST_CASE("a memory bound without I/O threads is refused naming both settings", "[composite][offline]") {
+TEST_CASE("a memory bound without I/O threads is refused naming both settings",
+          "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     test::ClusterConfig c{1, 2, {16, 16, 16}};
     c.offline = true;
     c.max_block_memory = 1 << 24;
     c.io_threads = 0;
-    CHECK_THROWS_WITH(test::run_cluster(volume, c, orbit(volume.desc(), 1)),
-                      Catch::Contains("runtime.max_block_memory = 16777216 bytes needs runtime.io_threads >= 1"));
+    CHECK_THROWS_WITH(
+        test::run_cluster(volume, c, orbit(volume.desc(), 1)),
+        Catch::Contains("runtime.max_block_memory = 16777216 bytes needs runtime.io_threads >= 1"));
 }
 
-TEST_CASE("a block that cannot be read fails the offline frame with the reader's message", "[composite][offline]") {
+TEST_CASE("a block that cannot be read fails the offline frame with the reader's message",
+          "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
-    const std::string path = (std::filesystem::temp_directory_path() / "tessera_offline_fail.tsb").string();
+    const std::string path =
+        (std::filesystem::temp_directory_path() / "tessera_offline_fail.tsb").string();
     {
         render::BrickedWriter writer(path, volume.desc(), {16, 16, 16});
-        for (const render::BlockExtent& e : writer.layout().extents()) writer.write_block(volume.load_block(e));
+        for (const render::BlockExtent& e : writer.layout().extents())
+            writer.write_block(volume.load_block(e));
         writer.commit();
     }
     render::BrickedVolume bricked(path);

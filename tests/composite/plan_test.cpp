@@ -41,7 +41,8 @@ void check_plan(int n) {
     }
     CHECK(sends[0] == 0);
     for (int p = 1; p < n; ++p) REQUIRE(sends[static_cast<size_t>(p)] == 1);
-    for (int p = 0; p < n; ++p) REQUIRE(received[static_cast<size_t>(p)] == plan[static_cast<size_t>(p)].num_receives);
+    for (int p = 0; p < n; ++p)
+        REQUIRE(received[static_cast<size_t>(p)] == plan[static_cast<size_t>(p)].num_receives);
     CHECK(acc[0].lo == 0);
     CHECK(acc[0].hi == n);
     CHECK(plan[0].num_receives == height);
@@ -51,7 +52,9 @@ void check_plan(int n) {
 }
 }  // namespace
 
-TEST_CASE("every block sends exactly once except the front one, depth order kept, height ceil(log2 n)", "[composite][plan]") {
+TEST_CASE(
+    "every block sends exactly once except the front one, depth order kept, height ceil(log2 n)",
+    "[composite][plan]") {
     for (int n = 1; n <= 1000; ++n) check_plan(n);
     for (int n : {509, 576, 1024, 4097}) check_plan(n);
 }

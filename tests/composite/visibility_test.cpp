@@ -19,7 +19,8 @@ TEST_CASE("tiles cover the image exactly once with smaller edge tiles", "[compos
     CHECK(tiles.back().width() == 130 - 122);
 }
 
-TEST_CASE("the Manhattan order puts every block before the blocks it occludes", "[composite][visibility]") {
+TEST_CASE("the Manhattan order puts every block before the blocks it occludes",
+          "[composite][visibility]") {
     // Along random rays, the blocks a ray passes through (in ray order) must appear in the same
     // order in the tile's visibility order, for cameras outside and inside the volume.
     render::VolumeDesc desc{{81, 61, 41}, {1, 1.5, 1}, render::ScalarType::UInt8};
@@ -27,8 +28,9 @@ TEST_CASE("the Manhattan order puts every block before the blocks it occludes", 
     std::mt19937 rng(7);
     std::uniform_real_distribution<double> u(0, 1);
     for (int trial = 0; trial < 40; ++trial) {
-        Vec3 eye = trial % 4 == 0 ? Vec3{u(rng) * 80, u(rng) * 90, u(rng) * 40}
-                                  : Vec3{u(rng) * 400 - 160, u(rng) * 400 - 110, u(rng) * 300 - 130};
+        Vec3 eye = trial % 4 == 0
+                       ? Vec3{u(rng) * 80, u(rng) * 90, u(rng) * 40}
+                       : Vec3{u(rng) * 400 - 160, u(rng) * 400 - 110, u(rng) * 300 - 130};
         render::Camera cam{eye, {40, 45, 20}, {0, 0, 1}, 60};
         render::CameraView view(cam, 64, 48);
         std::vector<render::Rect> footprints;

@@ -43,7 +43,8 @@ TEST_CASE("a fully transparent volume renders nothing", "[render][block_renderer
     CHECK(stats.samples > 0);
 }
 
-TEST_CASE("a constant-density slab matches its closed-form transmittance", "[render][block_renderer]") {
+TEST_CASE("a constant-density slab matches its closed-form transmittance",
+          "[render][block_renderer]") {
     // A slab 40 voxels thick (x), seen straight on: transmittance exp(L ln(1-alpha) / unit).
     VolumeDesc desc{{41, 11, 11}, {1, 1, 1}, ScalarType::UInt8};
     BlockLayout layout(desc, {100, 100, 100});
@@ -66,7 +67,8 @@ TEST_CASE("a constant-density slab matches its closed-form transmittance", "[ren
     CHECK(1 - transmittance == Approx(1 - std::pow(1 - alpha, 40.0 / unit)).epsilon(1e-3));
 }
 
-TEST_CASE("early ray termination stops a ray once its alpha reaches the threshold", "[render][block_renderer]") {
+TEST_CASE("early ray termination stops a ray once its alpha reaches the threshold",
+          "[render][block_renderer]") {
     VolumeDesc desc{{41, 11, 11}, {1, 1, 1}, ScalarType::UInt8};
     BlockLayout layout(desc, {100, 100, 100});
     BlockData block = constant_block(desc, 100, layout.extent(0));
@@ -78,7 +80,8 @@ TEST_CASE("early ray termination stops a ray once its alpha reaches the threshol
     CHECK(stats.samples < 20);
 }
 
-TEST_CASE("empty-space skipping changes no pixel and takes fewer samples", "[render][block_renderer]") {
+TEST_CASE("empty-space skipping changes no pixel and takes fewer samples",
+          "[render][block_renderer]") {
     // A small opaque ball in a big empty block.
     VolumeDesc desc{{65, 65, 65}, {1, 1, 1}, ScalarType::UInt8};
     BlockLayout layout(desc, {100, 100, 100});
@@ -87,7 +90,8 @@ TEST_CASE("empty-space skipping changes no pixel and takes fewer samples", "[ren
     for (int k = 0; k < 65; ++k)
         for (int j = 0; j < 65; ++j)
             for (int i = 0; i < 65; ++i) {
-                double r = std::sqrt((i - 40.0) * (i - 40) + (j - 30.0) * (j - 30) + (k - 32.0) * (k - 32));
+                double r = std::sqrt((i - 40.0) * (i - 40) + (j - 30.0) * (j - 30) +
+                                     (k - 32.0) * (k - 32));
                 v[i + 65 * (j + 65 * k)] = r < 10 ? static_cast<std::uint8_t>(200 - 10 * r) : 0;
             }
     compute_value_ranges(block);
@@ -103,23 +107,32 @@ TEST_CASE("empty-space skipping changes no pixel and takes fewer samples", "[ren
         MarchStats plain, skipped;
         for (int width : {8, 16}) {
             MarchStats p2, s2;
-            PartialImage a2 = march_block(block, nullptr, view, {0, 0, 80, 60}, lut, {0.5, 1.0f, true, width}, p2);
-            PartialImage b2 = march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f, true, width}, s2);
+            PartialImage a2 = march_block(block, nullptr, view, {0, 0, 80, 60}, lut,
+                                          {0.5, 1.0f, true, width}, p2);
+            PartialImage b2 =
+                march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f, true, width}, s2);
             CAPTURE(width);
             REQUIRE(a2.rgba == b2.rgba);
         }
         PartialImage a = march_block(block, nullptr, view, {0, 0, 80, 60}, lut, {0.5, 1.0f}, plain);
-        PartialImage b = march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f}, skipped);
+        PartialImage b =
+            march_block(block, &accel, view, {0, 0, 80, 60}, lut, {0.5, 1.0f}, skipped);
         INFO("eye " << eye.x << "," << eye.y << "," << eye.z);
         int bad = 0;
-        for (size_t i = 0; i < a.rgba.size(); i += 4) if (a.rgba[i+3] != b.rgba[i+3]) { if (bad++ < 3) UNSCOPED_INFO("pixel " << (i/4)%80 << "," << (i/4)/80 << " " << a.rgba[i+3] << " vs " << b.rgba[i+3]); }
+        for (size_t i = 0; i < a.rgba.size(); i += 4)
+            if (a.rgba[i + 3] != b.rgba[i + 3]) {
+                if (bad++ < 3)
+                    UNSCOPED_INFO("pixel " << (i / 4) % 80 << "," << (i / 4) / 80 << " "
+                                           << a.rgba[i + 3] << " vs " << b.rgba[i + 3]);
+            }
         REQUIRE(bad == 0);
         CHECK(skipped.samples < plain.samples);
         if (eye.x > 100) CHECK(skipped.samples < plain.samples / 2);
     }
 }
 
-TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding", "[render][block_renderer]") {
+TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding",
+          "[render][block_renderer]") {
     auto type = GENERATE(ScalarType::UInt8, ScalarType::UInt16, ScalarType::Float32);
     VolumeDesc desc{{45, 38, 51}, {1.0, 0.8, 1.2}, type};
     BlockLayout layout(desc, {20, 17, 30});
@@ -134,28 +147,38 @@ TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding", "[rende
         for (std::int64_t k = 0; k < d[2]; ++k)
             for (std::int64_t j = 0; j < d[1]; ++j)
                 for (std::int64_t i = 0; i < d[0]; ++i) {
-                    double gx = double(e.voxel_lo[0] + i), gy = double(e.voxel_lo[1] + j), gz = double(e.voxel_lo[2] + k);
+                    double gx = double(e.voxel_lo[0] + i), gy = double(e.voxel_lo[1] + j),
+                           gz = double(e.voxel_lo[2] + k);
                     double v = 0.5 + 0.5 * std::sin(gx * 0.31) * std::cos(gy * 0.23 + gz * 0.17);
                     size_t at = static_cast<size_t>(i + d[0] * (j + d[1] * k));
-                    if (type == ScalarType::UInt8) reinterpret_cast<std::uint8_t*>(block.storage->data())[at] = std::uint8_t(v * 255);
-                    if (type == ScalarType::UInt16) reinterpret_cast<std::uint16_t*>(block.storage->data())[at] = std::uint16_t(v * 65535);
-                    if (type == ScalarType::Float32) reinterpret_cast<float*>(block.storage->data())[at] = float(v);
+                    if (type == ScalarType::UInt8)
+                        reinterpret_cast<std::uint8_t*>(block.storage->data())[at] =
+                            std::uint8_t(v * 255);
+                    if (type == ScalarType::UInt16)
+                        reinterpret_cast<std::uint16_t*>(block.storage->data())[at] =
+                            std::uint16_t(v * 65535);
+                    if (type == ScalarType::Float32)
+                        reinterpret_cast<float*>(block.storage->data())[at] = float(v);
                 }
         compute_value_ranges(block);
-        for (auto [stop, width] : {std::pair{2.0f, 8}, std::pair{0.95f, 8}, std::pair{2.0f, 16}, std::pair{0.95f, 16}}) {
+        for (auto [stop, width] :
+             {std::pair{2.0f, 8}, std::pair{0.95f, 8}, std::pair{2.0f, 16}, std::pair{0.95f, 16}}) {
             CameraView view({{70, -30, 40}, {22, 15, 30}, {0, 0, 1}, 45}, 48, 40);
             MarchStats scalar_stats, simd_stats;
             MarchParams scalar{0.4, stop, false}, simd{0.4, stop, true, width};
             CAPTURE(width);
-            PartialImage a = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, scalar, scalar_stats);
-            PartialImage b = march_block(block, nullptr, view, {0, 0, 48, 40}, lut, simd, simd_stats);
+            PartialImage a =
+                march_block(block, nullptr, view, {0, 0, 48, 40}, lut, scalar, scalar_stats);
+            PartialImage b =
+                march_block(block, nullptr, view, {0, 0, 48, 40}, lut, simd, simd_stats);
             CAPTURE(e.id, stop);
             for (size_t i = 0; i < a.rgba.size(); ++i) {
                 CAPTURE(i);
                 REQUIRE(std::abs(a.rgba[i] - b.rgba[i]) <= (stop > 1 ? 2e-5f : 0.01f));
             }
             // Termination can move by a sample where the threshold falls within rounding.
-            CHECK(std::llabs(scalar_stats.samples - simd_stats.samples) <= scalar_stats.samples / 1000 + 8);
+            CHECK(std::llabs(scalar_stats.samples - simd_stats.samples) <=
+                  scalar_stats.samples / 1000 + 8);
         }
     }
 }

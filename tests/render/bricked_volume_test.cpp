@@ -58,7 +58,10 @@ void write_all(const std::string& path, const std::vector<char>& bytes) {
 
 }  // namespace
 
-TEST_CASE("a bricked copy holds every block's voxels and value ranges, and reads each block with its own extent", "[render][bricked_volume]") {
+TEST_CASE(
+    "a bricked copy holds every block's voxels and value ranges, and reads each block with its own "
+    "extent",
+    "[render][bricked_volume]") {
     const ScalarType type = GENERATE(ScalarType::UInt8, ScalarType::UInt16, ScalarType::Float32);
     ProceduralVolume volume({{41, 33, 29}, {1, 0.5, 2}, type});
     const std::string path = temp_path("tessera_bricked_roundtrip.tsb");
@@ -91,7 +94,8 @@ TEST_CASE("a bricked copy holds every block's voxels and value ranges, and reads
     std::remove(path.c_str());
 }
 
-TEST_CASE("a bricked file read with another block size gives the same voxels but no stored ranges", "[render][bricked_volume]") {
+TEST_CASE("a bricked file read with another block size gives the same voxels but no stored ranges",
+          "[render][bricked_volume]") {
     ProceduralVolume volume({{41, 33, 29}, {1, 1, 1}, ScalarType::UInt8});
     const std::string path = temp_path("tessera_bricked_other.tsb");
     write_copy(volume, {16, 16, 16}, path);
@@ -107,7 +111,8 @@ TEST_CASE("a bricked file read with another block size gives the same voxels but
     std::remove(path.c_str());
 }
 
-TEST_CASE("an uncommitted bricked writer leaves no file under the final name", "[render][bricked_volume]") {
+TEST_CASE("an uncommitted bricked writer leaves no file under the final name",
+          "[render][bricked_volume]") {
     ProceduralVolume volume({{9, 9, 9}, {1, 1, 1}, ScalarType::UInt8});
     const std::string path = temp_path("tessera_bricked_partial.tsb");
     std::remove(path.c_str());
@@ -119,7 +124,8 @@ TEST_CASE("an uncommitted bricked writer leaves no file under the final name", "
     CHECK_FALSE(std::filesystem::exists(path + ".tmp." + std::to_string(::getpid())));
 }
 
-TEST_CASE("damaged or foreign bricked files are rejected naming the file and what is wrong", "[render][bricked_volume]") {
+TEST_CASE("damaged or foreign bricked files are rejected naming the file and what is wrong",
+          "[render][bricked_volume]") {
     ProceduralVolume volume({{20, 18, 16}, {1, 1, 1}, ScalarType::UInt16});
     const std::string good = temp_path("tessera_bricked_good.tsb");
     write_copy(volume, {8, 8, 8}, good);

@@ -34,7 +34,8 @@ TEST_CASE("a footprint contains the pixel of every point of the box", "[render][
             // Does the ray hit the box? (slab test)
             double t0 = 0, t1 = 1e9;
             for (int a = 0; a < 3; ++a) {
-                double ta = (box.lo[a] - cam.position[a]) / d[a], tb = (box.hi[a] - cam.position[a]) / d[a];
+                double ta = (box.lo[a] - cam.position[a]) / d[a],
+                       tb = (box.hi[a] - cam.position[a]) / d[a];
                 t0 = std::max(t0, std::min(ta, tb));
                 t1 = std::min(t1, std::max(ta, tb));
             }
@@ -48,7 +49,8 @@ TEST_CASE("a footprint contains the pixel of every point of the box", "[render][
     CHECK(hits > 100);
 }
 
-TEST_CASE("a field of view outside (0, 180) is rejected naming the key and value", "[render][camera]") {
+TEST_CASE("a field of view outside (0, 180) is rejected naming the key and value",
+          "[render][camera]") {
     auto fov = GENERATE(0.0, -5.0, 180.0, 200.0);
     Camera cam{{3, 0, 0}, {0, 0, 0}, {0, 0, 1}, fov};
     try {
@@ -59,7 +61,8 @@ TEST_CASE("a field of view outside (0, 180) is rejected naming the key and value
     }
 }
 
-TEST_CASE("an orbit returns to its start after a full turn and keeps the distance", "[render][camera]") {
+TEST_CASE("an orbit returns to its start after a full turn and keeps the distance",
+          "[render][camera]") {
     Camera cam{{10, 0, 3}, {1, 1, 1}, {0, 0, 1}, 30};
     Orbit orbit{8, std::nullopt, {0, 0, 1}};
     Camera last = orbit_camera(cam, orbit, 8);

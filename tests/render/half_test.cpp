@@ -1,7 +1,7 @@
 #include "render/detail/half.h"
 
-#include <catch2/catch.hpp>
 #include <immintrin.h>
+#include <catch2/catch.hpp>
 
 #include <cmath>
 #include <cstring>
@@ -19,13 +19,16 @@ float from_bits(std::uint32_t bits) {
 
 // The hardware's conversions (F16C), round to nearest even.
 __attribute__((target("f16c"))) std::uint16_t f16c_from_float(float f) {
-    return static_cast<std::uint16_t>(_mm_extract_epi16(_mm_cvtps_ph(_mm_set_ss(f), _MM_FROUND_TO_NEAREST_INT), 0));
+    return static_cast<std::uint16_t>(
+        _mm_extract_epi16(_mm_cvtps_ph(_mm_set_ss(f), _MM_FROUND_TO_NEAREST_INT), 0));
 }
 __attribute__((target("f16c"))) float f16c_to_float(std::uint16_t h) {
     return _mm_cvtss_f32(_mm_cvtph_ps(_mm_cvtsi32_si128(h)));
 }
 
-bool same(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0 || (std::isnan(a) && std::isnan(b)); }
+bool same(float a, float b) {
+    return std::memcmp(&a, &b, sizeof a) == 0 || (std::isnan(a) && std::isnan(b));
+}
 
 }  // namespace
 
@@ -47,7 +50,8 @@ TEST_CASE("half conversions round to nearest even and widen exactly", "[render][
     }
 }
 
-TEST_CASE("half conversions agree with F16C on every half and on a sweep of floats", "[render][half]") {
+TEST_CASE("half conversions agree with F16C on every half and on a sweep of floats",
+          "[render][half]") {
     if (!__builtin_cpu_supports("f16c")) {
         WARN("this CPU has no F16C: nothing to compare with");
         return;

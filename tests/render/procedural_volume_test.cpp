@@ -6,7 +6,8 @@
 
 using namespace tessera::render;
 
-TEST_CASE("a block of the procedural volume holds the same voxels as the whole volume", "[render][procedural_volume]") {
+TEST_CASE("a block of the procedural volume holds the same voxels as the whole volume",
+          "[render][procedural_volume]") {
     ProceduralVolume volume({{48, 40, 64}, {1, 1, 1}, ScalarType::UInt8});
     BlockLayout whole(volume.desc(), {1000, 1000, 1000});
     BlockLayout parts(volume.desc(), {13, 17, 20});
@@ -25,7 +26,8 @@ TEST_CASE("a block of the procedural volume holds the same voxels as the whole v
     }
 }
 
-TEST_CASE("the procedural jet has empty air, a transparent fringe and a dense core", "[render][procedural_volume]") {
+TEST_CASE("the procedural jet has empty air, a transparent fringe and a dense core",
+          "[render][procedural_volume]") {
     ProceduralVolume volume({{64, 64, 64}, {1, 1, 1}, ScalarType::UInt8});
     BlockLayout layout(volume.desc(), {1000, 1000, 1000});
     BlockData all = volume.load_block(layout.extent(0));

@@ -1,5 +1,5 @@
-#include "render/block_layout.h"
 #include "render/sample_range.h"
+#include "render/block_layout.h"
 
 #include <catch2/catch.hpp>
 
@@ -41,10 +41,12 @@ TEST_CASE("a ray that misses the box owns no samples", "[render][sample_range]")
     Box3 box{{0, 0, 0}, {1, 1, 1}};
     CHECK(sample_range({5, 5, 5}, normalize(Vec3{1, 1, 1}), box, 0.1).empty());
     CHECK(sample_range({0.5, 0.5, -1}, Vec3{0, 0, 1}, box, 0.1).end -
-              sample_range({0.5, 0.5, -1}, Vec3{0, 0, 1}, box, 0.1).begin == 10);
+              sample_range({0.5, 0.5, -1}, Vec3{0, 0, 1}, box, 0.1).begin ==
+          10);
 }
 
-TEST_CASE("the sample range is exactly the samples whose t lies in every slab's interval", "[render][sample_range]") {
+TEST_CASE("the sample range is exactly the samples whose t lies in every slab's interval",
+          "[render][sample_range]") {
     // Brute force over k with the documented rule: t = k*dt in [t_lo, t_hi) for a positive
     // direction component, in (t_hi, t_lo] for a negative one. Eyes on a coarse lattice so that
     // slab boundaries often fall exactly on samples (ties between strict and non-strict bounds).
@@ -56,8 +58,9 @@ TEST_CASE("the sample range is exactly the samples whose t lies in every slab's 
     const std::int64_t max_samples = 400;
     for (int trial = 0; trial < 3000; ++trial) {
         const Vec3 eye{cell(rng) * 0.5, cell(rng) * 0.5, cell(rng) * 0.5};
-        Vec3 dir = trial % 3 == 0 ? Vec3{double(cell(rng) % 3), double(cell(rng) % 3), double(cell(rng) % 3)}
-                                  : Vec3{u(rng), u(rng), u(rng)};
+        Vec3 dir = trial % 3 == 0
+                       ? Vec3{double(cell(rng) % 3), double(cell(rng) % 3), double(cell(rng) % 3)}
+                       : Vec3{u(rng), u(rng), u(rng)};
         if (dir.x == 0 && dir.y == 0 && dir.z == 0) dir.x = 1;
         std::int64_t first = -1, last = -1, count = 0;
         for (std::int64_t k = 0; k < max_samples; ++k) {
@@ -69,7 +72,8 @@ TEST_CASE("the sample range is exactly the samples whose t lies in every slab's 
                     inside = inside && eye[a] >= box.lo[a] && eye[a] < box.hi[a];
                     continue;
                 }
-                const double t_lo = (box.lo[a] - eye[a]) * (1.0 / d), t_hi = (box.hi[a] - eye[a]) * (1.0 / d);
+                const double t_lo = (box.lo[a] - eye[a]) * (1.0 / d),
+                             t_hi = (box.hi[a] - eye[a]) * (1.0 / d);
                 inside = inside && (d > 0 ? (t >= t_lo && t < t_hi) : (t > t_hi && t <= t_lo));
             }
             if (!inside) continue;

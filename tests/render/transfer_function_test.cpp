@@ -19,7 +19,8 @@ TransferFunction ramp() {
 }
 }  // namespace
 
-TEST_CASE("colour and opacity interpolate linearly and clamp outside the points", "[render][transfer_function]") {
+TEST_CASE("colour and opacity interpolate linearly and clamp outside the points",
+          "[render][transfer_function]") {
     TransferFunction tf = ramp();
     CHECK(tf.opacity_at(75) == Approx(0.4));
     CHECK(tf.opacity_at(-10) == 0);
@@ -30,7 +31,8 @@ TEST_CASE("colour and opacity interpolate linearly and clamp outside the points"
     CHECK(tf.max_opacity(80, 200) == Approx(0.8));
 }
 
-TEST_CASE("the lookup table corrects opacity for the step and premultiplies colour", "[render][transfer_function]") {
+TEST_CASE("the lookup table corrects opacity for the step and premultiplies colour",
+          "[render][transfer_function]") {
     TransferFunction tf = ramp();
     const double step = 0.5;
     TransferLut lut(tf, step);
@@ -46,14 +48,16 @@ TEST_CASE("the lookup table corrects opacity for the step and premultiplies colo
     for (int i : {0, 1000, TransferLut::kLutSize - 1}) {
         const std::uint64_t packed = lut.packed()[i];
         for (int c = 0; c < 4; ++c) {
-            CHECK(detail::float_from_half(static_cast<std::uint16_t>(packed >> (16 * c))) == lut.entry(i)[c]);
+            CHECK(detail::float_from_half(static_cast<std::uint16_t>(packed >> (16 * c))) ==
+                  lut.entry(i)[c]);
         }
     }
     CHECK(lut.is_transparent(0, 49));
     CHECK_FALSE(lut.is_transparent(0, 52));
 }
 
-TEST_CASE("an opacity outside [0, 1] is rejected naming the point and value", "[render][transfer_function]") {
+TEST_CASE("an opacity outside [0, 1] is rejected naming the point and value",
+          "[render][transfer_function]") {
     TransferFunction tf = ramp();
     tf.opacity[2].alpha = 1.4;
     try {
@@ -65,7 +69,8 @@ TEST_CASE("an opacity outside [0, 1] is rejected naming the point and value", "[
     }
 }
 
-TEST_CASE("decreasing scalar values and a bad unit distance are rejected", "[render][transfer_function]") {
+TEST_CASE("decreasing scalar values and a bad unit distance are rejected",
+          "[render][transfer_function]") {
     TransferFunction tf = ramp();
     tf.opacity[1].x = -5;
     CHECK_THROWS_AS(validate(tf, "x"), InputError);

@@ -41,7 +41,7 @@ using Bytes = std::vector<std::uint8_t>;
 
 // A fresh directory for one test's files, removed with everything in it at the end.
 class TempDir {
-public:
+  public:
     TempDir() {
         static std::atomic<int> counter{0};
         path_ = fs::temp_directory_path() /
@@ -52,7 +52,7 @@ public:
     std::string file(const std::string& name) const { return (path_ / name).string(); }
     const fs::path& path() const { return path_; }
 
-private:
+  private:
     fs::path path_;
 };
 
@@ -288,14 +288,13 @@ TEST_CASE("an attached raw NRRD file is read block by block, ghosts included",
     TempDir dir;
     const std::string path = dir.file("v.nrrd");
     auto values = make_values<std::uint8_t>(kDims8, [](auto g) { return g; });
-    write_bytes(path,
-                text(nrrd_header("unsigned char", kDims8,
-                                 "spacings: 0.5 1 2\n"
-                                 "encoding: raw\n"
-                                 "kinds: domain domain domain\n"
-                                 "my key:=a value: with a colon\n"
-                                 "# another comment\n")) +
-                    encode(values));
+    write_bytes(path, text(nrrd_header("unsigned char", kDims8,
+                                       "spacings: 0.5 1 2\n"
+                                       "encoding: raw\n"
+                                       "kinds: domain domain domain\n"
+                                       "my key:=a value: with a colon\n"
+                                       "# another comment\n")) +
+                          encode(values));
     NrrdVolume volume(path);
     CHECK(volume.name() == path);
     CHECK(volume.desc().spacing.x == 0.5);
@@ -312,14 +311,14 @@ TEST_CASE(
     fs::create_directories(dir.path() / "data");
     auto values = make_values<std::uint16_t>(kDims, [](auto g) { return g * 101 + 7; });
     write_bytes(dir.file("data/v.raw"), text("first line\nsecond line\nxyz") + encode(values));
-    const std::string header = "NRRD0005\r\ntype: uint16\r\ndimension: 3\r\nsizes: " +
-                               sizes_of(kDims) +
-                               "\r\n"
-                               "endian: little\r\n"
-                               "encoding: raw\r\n"
-                               "datafile: data/v.raw\r\n"
-                               "line skip: 2\r\n"
-                               "byte skip: 3\r\n";
+    const std::string header =
+        "NRRD0005\r\ntype: uint16\r\ndimension: 3\r\nsizes: " + sizes_of(kDims) +
+        "\r\n"
+        "endian: little\r\n"
+        "encoding: raw\r\n"
+        "datafile: data/v.raw\r\n"
+        "line skip: 2\r\n"
+        "byte skip: 3\r\n";
     write_bytes(dir.file("v.nhdr"), text(header));
     NrrdVolume volume(dir.file("v.nhdr"));
     CHECK(volume.desc().spacing.x == 1);
@@ -330,15 +329,13 @@ TEST_CASE("a gzip NRRD file is inflated once and read block by block", "[render]
     TempDir dir;
     const std::string path = dir.file("v.nrrd");
     auto values = make_values<float>(kDims, [](auto g) { return g * 0.25 - 20; });
-    write_bytes(
-        path,
-        text(nrrd_header("float", kDims,
-                         "space: left-posterior-superior\n"
-                         "space directions: (0.5,0,0) (0, -1.5, 0) (0,0,2)\n"
-                         "space origin: (10,20,30)\n"
-                         "endian: little\n"
-                         "encoding: gzip\n")) +
-            gzip(encode(values)));
+    write_bytes(path, text(nrrd_header("float", kDims,
+                                       "space: left-posterior-superior\n"
+                                       "space directions: (0.5,0,0) (0, -1.5, 0) (0,0,2)\n"
+                                       "space origin: (10,20,30)\n"
+                                       "endian: little\n"
+                                       "encoding: gzip\n")) +
+                          gzip(encode(values)));
     NrrdVolume volume(path);
     CHECK(volume.desc().spacing.x == 0.5);
     CHECK(volume.desc().spacing.y == 1.5);

@@ -16,7 +16,8 @@ namespace {
 
 using test::Gate;
 
-TEST_CASE("load tasks run only on I/O workers and other tasks only on compute workers", "[runtime][scheduler_io]") {
+TEST_CASE("load tasks run only on I/O workers and other tasks only on compute workers",
+          "[runtime][scheduler_io]") {
     const int num_workers = GENERATE(1, 2, 4);
     const int num_io = GENERATE(1, 2, 3);
     CAPTURE(num_workers, num_io);
@@ -57,7 +58,8 @@ TEST_CASE("load tasks run only on I/O workers and other tasks only on compute wo
     }
 }
 
-TEST_CASE("one I/O worker runs queued loads lowest priority key first, FIFO among equal keys", "[runtime][scheduler_io]") {
+TEST_CASE("one I/O worker runs queued loads lowest priority key first, FIFO among equal keys",
+          "[runtime][scheduler_io]") {
     Scheduler sched({1, true, 1});
     TaskGroup group;
     Gate gate;
@@ -78,7 +80,8 @@ TEST_CASE("one I/O worker runs queued loads lowest priority key first, FIFO amon
     CHECK(order == std::vector<int>{4, 1, 3, 6, 2, 0, 5});
 }
 
-TEST_CASE("compute tasks keep running while every I/O worker is blocked in a load", "[runtime][scheduler_io]") {
+TEST_CASE("compute tasks keep running while every I/O worker is blocked in a load",
+          "[runtime][scheduler_io]") {
     const int num_workers = GENERATE(1, 2);
     Scheduler sched({num_workers, true, 1});
     TaskGroup loads, compute;
@@ -93,14 +96,16 @@ TEST_CASE("compute tasks keep running while every I/O worker is blocked in a loa
     loads.wait();
 }
 
-TEST_CASE("a render task that depends on a load starts after the load finished", "[runtime][scheduler_io]") {
+TEST_CASE("a render task that depends on a load starts after the load finished",
+          "[runtime][scheduler_io]") {
     Scheduler sched({2, true, 1});
     TaskGroup group;
     for (int rep = 0; rep < 200; ++rep) {
         auto loaded = std::make_shared<std::atomic<bool>>(false);
         auto ok = std::make_shared<std::atomic<bool>>(false);
         TaskRef load = sched.create(group, {TaskKind::Load}, [loaded] { loaded->store(true); });
-        TaskRef render = sched.create(group, {TaskKind::Render}, [loaded, ok] { ok->store(loaded->load()); });
+        TaskRef render =
+            sched.create(group, {TaskKind::Render}, [loaded, ok] { ok->store(loaded->load()); });
         sched.precede(load, render);
         sched.submit(render);
         sched.submit(load);

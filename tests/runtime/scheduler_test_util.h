@@ -35,7 +35,7 @@ class Gate {
     std::mutex mutex_;
     std::condition_variable cv_;
     bool entered_ = false;  // guarded by mutex_
-    bool open_ = false;     // guarded by mutex_
+    bool open_ = false;  // guarded by mutex_
 };
 
 // A logical clock: each tick() returns a distinct, increasing number, across threads.

@@ -153,14 +153,17 @@ void write_hdf5(const std::string& path, const Volume& v) {
     // z-slice) and "/int64" (3D, 64-bit integers, all zero).
     const hsize_t plane_shape[2] = {shape[1], shape[2]};
     hid_t plane_space = H5Screate_simple(2, plane_shape, nullptr);
-    hid_t plane = H5Dcreate2(file, "/plane", mem, plane_space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t plane =
+        H5Dcreate2(file, "/plane", mem, plane_space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     check(H5Dwrite(plane, mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.voxels.data()), "H5Dwrite /plane");
     H5Dclose(plane);
     H5Sclose(plane_space);
     std::vector<std::int64_t> zeros(static_cast<size_t>(shape[0] * shape[1] * shape[2]), 0);
     hid_t wide_space = H5Screate_simple(3, shape, nullptr);
-    hid_t wide = H5Dcreate2(file, "/int64", H5T_NATIVE_INT64, wide_space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-    check(H5Dwrite(wide, H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, zeros.data()), "H5Dwrite /int64");
+    hid_t wide = H5Dcreate2(file, "/int64", H5T_NATIVE_INT64, wide_space, H5P_DEFAULT, H5P_DEFAULT,
+                            H5P_DEFAULT);
+    check(H5Dwrite(wide, H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, zeros.data()),
+          "H5Dwrite /int64");
     H5Dclose(wide);
     H5Sclose(wide_space);
     check(H5Fclose(file), "H5Fclose");

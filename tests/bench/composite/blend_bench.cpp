@@ -6,8 +6,8 @@
 #include "../bench_util.h"
 #include "composite/blend.h"
 
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -42,11 +42,13 @@ void accuracy() {
             const double a = 0.05 * next();
             const double c[4] = {a * next(), a * next(), a * next(), a};
             const double t = 1.0 - reference[4 * p + 3];
-            const float tf = 1.0f - f32[4 * p + 3], th = 1.0f - f16[4 * p + 3], tu = 1.0f - u8[4 * p + 3];
+            const float tf = 1.0f - f32[4 * p + 3], th = 1.0f - f16[4 * p + 3],
+                        tu = 1.0f - u8[4 * p + 3];
             for (int k = 0; k < 4; ++k) {
                 reference[4 * p + k] += t * c[k];
                 f32[4 * p + k] += tf * float(c[k]);
-                f16[4 * p + k] = to_half_precision(f16[4 * p + k] + th * to_half_precision(float(c[k])));
+                f16[4 * p + k] =
+                    to_half_precision(f16[4 * p + k] + th * to_half_precision(float(c[k])));
                 const float q = std::round(float(c[k]) * 255.0f) / 255.0f;
                 u8[4 * p + k] = std::round((u8[4 * p + k] + tu * q) * 255.0f) / 255.0f;
             }
@@ -74,15 +76,12 @@ int main() {
         copy(front.size());
     bench::print_header("blend: 3840x2160 RGBA float32 layer");
     std::printf("kernel,seconds,gpixel_per_s,gbyte_per_s,ratio_to_scalar,ratio_to_memcpy\n");
-    const double t_copy = bench::median_seconds(15, [&] {
-        std::memcpy(copy.data(), back.data(), back.size() * sizeof(float));
-    });
-    const double t_scalar = bench::median_seconds(15, [&] {
-        composite::blend_under_span_scalar(front.data(), back.data(), pixels);
-    });
-    const double t_simd = bench::median_seconds(15, [&] {
-        composite::blend_under_span(front.data(), back.data(), pixels);
-    });
+    const double t_copy = bench::median_seconds(
+        15, [&] { std::memcpy(copy.data(), back.data(), back.size() * sizeof(float)); });
+    const double t_scalar = bench::median_seconds(
+        15, [&] { composite::blend_under_span_scalar(front.data(), back.data(), pixels); });
+    const double t_simd = bench::median_seconds(
+        15, [&] { composite::blend_under_span(front.data(), back.data(), pixels); });
     auto row = [&](const char* name, double t, double bytes_per_pixel) {
         std::printf("%s,%.5f,%.3f,%.2f,%.2f,%.2f\n", name, t, pixels / t / 1e9,
                     pixels * bytes_per_pixel / t / 1e9, t_scalar / t, t_copy / t);
@@ -90,6 +89,7 @@ int main() {
     row("memcpy", t_copy, 32);
     row("scalar", t_scalar, 48);
     row("avx2", t_simd, 48);
-    std::printf("# gbyte_per_s counts bytes read + written; the blend reads 2 layers and writes 1\n");
+    std::printf(
+        "# gbyte_per_s counts bytes read + written; the blend reads 2 layers and writes 1\n");
     accuracy();
 }

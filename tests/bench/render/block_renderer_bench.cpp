@@ -35,11 +35,14 @@ int main(int argc, char** argv) {
     TransferLut lut(tf, 0.5);
     const double c = (n - 1) / 2.0;
     const bool axis = argc > 2;  // second argument: look along -x (cache-friendly rows)
-    CameraView view(axis ? Camera{{c + 2.5 * n, c, c}, {c, c, c}, {0, 0, 1}, 22}
-                         : Camera{{c + 2.2 * n, c + 0.9 * n, c + 0.8 * n}, {c, c, c}, {0, 0, 1}, 28},
+    CameraView view(axis
+                        ? Camera{{c + 2.5 * n, c, c}, {c, c, c}, {0, 0, 1}, 22}
+                        : Camera{{c + 2.2 * n, c + 0.9 * n, c + 0.8 * n}, {c, c, c}, {0, 0, 1}, 28},
                     256, 256);
-    bench::print_header(axis ? "block_renderer: 512^3 uint8, step 0.5 voxel, 256x256 rays along -x, no skipping"
-                             : "block_renderer: 512^3 uint8, step 0.5 voxel, 256x256 rays, diagonal view, no skipping");
+    bench::print_header(
+        axis ? "block_renderer: 512^3 uint8, step 0.5 voxel, 256x256 rays along -x, no skipping"
+             : "block_renderer: 512^3 uint8, step 0.5 voxel, 256x256 rays, diagonal view, no "
+               "skipping");
     // The kernels take turns, one run each per round, so a slow spell of this shared machine
     // slows them alike; the ratio compares medians of the same rounds.
     const int widths[] = {0, 8, 16};
@@ -51,20 +54,23 @@ int main(int argc, char** argv) {
         for (int w = 0; w < 3; ++w) {
             MarchStats stats;
             const auto start = std::chrono::steady_clock::now();
-            PartialImage image =
-                march_block(block, nullptr, view, {0, 0, 256, 256}, lut, {0.5, 2.0f, widths[w] > 0, widths[w]}, stats);
-            times[w].push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+            PartialImage image = march_block(block, nullptr, view, {0, 0, 256, 256}, lut,
+                                             {0.5, 2.0f, widths[w] > 0, widths[w]}, stats);
+            times[w].push_back(
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
             samples[w] = stats.samples;
         }
     }
-    std::printf("kernel,median_seconds,samples,msamples_per_s,best_msamples_per_s,ratio_to_scalar\n");
+    std::printf(
+        "kernel,median_seconds,samples,msamples_per_s,best_msamples_per_s,ratio_to_scalar\n");
     double scalar_rate = 0;
     for (int w = 0; w < 3; ++w) {
         std::sort(times[w].begin(), times[w].end());
         const double median = times[w][kRounds / 2];
         const double rate = samples[w] / median / 1e6;
         if (w == 0) scalar_rate = rate;
-        std::printf("%s,%.4f,%lld,%.1f,%.1f,%.2f\n", names[w], median, static_cast<long long>(samples[w]), rate,
-                    samples[w] / times[w].front() / 1e6, rate / scalar_rate);
+        std::printf("%s,%.4f,%lld,%.1f,%.1f,%.2f\n", names[w], median,
+                    static_cast<long long>(samples[w]), rate, samples[w] / times[w].front() / 1e6,
+                    rate / scalar_rate);
     }
 }

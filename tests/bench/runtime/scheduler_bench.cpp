@@ -39,8 +39,10 @@ inline void leaf_work(std::int64_t i) { g_sink.fetch_add(i & 1, std::memory_orde
 void tessera_tree(runtime::Scheduler& s, runtime::TaskGroup& g, int depth, std::int64_t id) {
     leaf_work(id);
     if (depth == 0) return;
-    s.spawn(g, {runtime::TaskKind::Generic}, [&s, &g, depth, id] { tessera_tree(s, g, depth - 1, 2 * id); });
-    s.spawn(g, {runtime::TaskKind::Generic}, [&s, &g, depth, id] { tessera_tree(s, g, depth - 1, 2 * id + 1); });
+    s.spawn(g, {runtime::TaskKind::Generic},
+            [&s, &g, depth, id] { tessera_tree(s, g, depth - 1, 2 * id); });
+    s.spawn(g, {runtime::TaskKind::Generic},
+            [&s, &g, depth, id] { tessera_tree(s, g, depth - 1, 2 * id + 1); });
 }
 
 void tbb_tree(tbb::task_group& g, int depth, std::int64_t id) {
@@ -50,7 +52,8 @@ void tbb_tree(tbb::task_group& g, int depth, std::int64_t id) {
     g.run([&g, depth, id] { tbb_tree(g, depth - 1, 2 * id + 1); });
 }
 
-// ---- dependency graph ----------------------------------------------------------------------------
+// ---- dependency graph
+// ----------------------------------------------------------------------------
 
 void tessera_wavefront(runtime::Scheduler& s, int w, int h) {
     runtime::TaskGroup g;
@@ -77,8 +80,12 @@ void tbb_wavefront(int w, int h) {
             const std::int64_t i = x + std::int64_t(w) * y;
             nodes[static_cast<size_t>(i)] =
                 std::make_unique<Node>(g, [i](const tbb::flow::continue_msg&) { leaf_work(i); });
-            if (x > 0) tbb::flow::make_edge(*nodes[static_cast<size_t>(i - 1)], *nodes[static_cast<size_t>(i)]);
-            if (y > 0) tbb::flow::make_edge(*nodes[static_cast<size_t>(i - w)], *nodes[static_cast<size_t>(i)]);
+            if (x > 0)
+                tbb::flow::make_edge(*nodes[static_cast<size_t>(i - 1)],
+                                     *nodes[static_cast<size_t>(i)]);
+            if (y > 0)
+                tbb::flow::make_edge(*nodes[static_cast<size_t>(i - w)],
+                                     *nodes[static_cast<size_t>(i)]);
         }
     }
     nodes[0]->try_put(tbb::flow::continue_msg());
@@ -86,21 +93,24 @@ void tbb_wavefront(int w, int h) {
 }
 
 void row(const char* workload, std::int64_t tasks, int threads, double t_tessera, double t_tbb) {
-    std::printf("%s,%lld,%d,%.3e,%.3e,%.1f,%.1f,%.2f\n", workload, static_cast<long long>(tasks), threads,
-                tasks / t_tessera, tasks / t_tbb, t_tessera / tasks * 1e9 * threads, t_tbb / tasks * 1e9 * threads,
-                t_tbb / t_tessera);
+    std::printf("%s,%lld,%d,%.3e,%.3e,%.1f,%.1f,%.2f\n", workload, static_cast<long long>(tasks),
+                threads, tasks / t_tessera, tasks / t_tbb, t_tessera / tasks * 1e9 * threads,
+                t_tbb / tasks * 1e9 * threads, t_tbb / t_tessera);
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
     const int threads = argc > 1 ? std::atoi(argv[1]) : 2;
-    std::printf("# scheduler vs oneTBB %d.%d, commit %s, %u hardware threads, %d threads used\n", TBB_VERSION_MAJOR,
-                TBB_VERSION_MINOR, TESSERA_COMMIT, std::thread::hardware_concurrency(), threads);
-    std::printf("workload,tasks,threads,tessera_tasks_per_s,tbb_tasks_per_s,tessera_ns_per_task_core,"
-                "tbb_ns_per_task_core,ratio_tessera_over_tbb\n");
+    std::printf("# scheduler vs oneTBB %d.%d, commit %s, %u hardware threads, %d threads used\n",
+                TBB_VERSION_MAJOR, TBB_VERSION_MINOR, TESSERA_COMMIT,
+                std::thread::hardware_concurrency(), threads);
+    std::printf(
+        "workload,tasks,threads,tessera_tasks_per_s,tbb_tasks_per_s,tessera_ns_per_task_core,"
+        "tbb_ns_per_task_core,ratio_tessera_over_tbb\n");
     runtime::Scheduler sched({threads, false});
-    tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<size_t>(threads));
+    tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
+                              static_cast<size_t>(threads));
     for (int depth : {13, 16, 19}) {  // 2^(d+1) - 1 tasks: 16k, 131k, 1M
         const std::int64_t tasks = (std::int64_t(2) << depth) - 1;
         const double a = bench::median_seconds(5, [&] {
