@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The whole test suite: installs what is missing, fetches the brain data set, builds (Release,
-# -Werror), runs every test through ctest (unit, end-to-end and mpirun tests), then builds the
-# runtime under ThreadSanitizer and runs its tests there.
+# The whole test suite: installs what is missing, checks the C++ formatting (clang-format, with
+# .clang-format), fetches the brain data set, builds (Release, -Werror), runs every test through
+# ctest (unit, end-to-end and mpirun tests), then builds the runtime under ThreadSanitizer and
+# runs its tests there.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/scripts/install_deps.sh"
+"$root/scripts/check_format.sh"
 "$root/scripts/fetch_brain.sh"
 source "$root/scripts/env.sh"
 "$root/scripts/build.sh" -DTESSERA_WERROR=ON
