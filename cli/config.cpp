@@ -528,7 +528,8 @@ void read_composite(Config& c, Reader& r, const toml::table& root) {
         c.one_sided_tiles = *v == "one-sided";
     }
     if (auto v = s.string("scheme")) {
-        if (*v != "task" && *v != "bsp-direct-send" && *v != "bsp-binary-swap") {
+        const auto scheme = composite::parse_scheme(*v);
+        if (!scheme) {
             s.fail(
                 "scheme",
                 fmt::format(
@@ -536,7 +537,12 @@ void read_composite(Config& c, Reader& r, const toml::table& root) {
                     "\"bsp-binary-swap\" (the bulk-synchronous baselines)",
                     *v));
         }
-        c.scheme = *v;
+        if (*scheme != composite::Scheme::Task && c.volume.offline) {
+            s.fail("scheme", fmt::format("= \"{}\" renders in-situ blocks only; set volume.mode = "
+                                         "\"in-situ\" or composite.scheme = \"task\"",
+                                         *v));
+        }
+        c.scheme = *scheme;
     }
 }
 
@@ -743,7 +749,8 @@ std::string to_json(const Config& c) {
           {"termination_alpha", c.termination_alpha},
           {"opacity_threshold", c.opacity_threshold}}},
         {"composite",
-         {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"}, {"scheme", c.scheme}}},
+         {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"},
+          {"scheme", std::string(composite::to_string(c.scheme))}}},
         {"optimize",
          {{"empty_blocks", c.empty_blocks},
           {"empty_space", c.empty_space},

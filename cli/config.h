@@ -16,6 +16,7 @@
 //   [runtime]           threads (0 = all cores of the rank), io_threads, max_block_memory
 
 #include "cli/volume_file.h"
+#include "composite/compositor.h"
 #include "composite/distribution.h"
 #include "render/camera.h"
 #include "render/math.h"
@@ -66,8 +67,8 @@ struct Config {
     double termination_alpha = 0.99;
 
     bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
-    std::string scheme =
-        "task";  // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
+    // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
+    composite::Scheme scheme = composite::Scheme::Task;
 
     bool empty_blocks = true;
     bool empty_space = true;

@@ -2,28 +2,31 @@
 
 #include "cli/config.h"
 #include "cli/image_output.h"
+#include "cli/run_stats.h"
 #include "cli/trace_output.h"
-#include "composite/bsp_renderer.h"
-#include "composite/frame_renderer.h"
+#include "composite/compositor.h"
 #include "render/procedural_volume.h"
 #include "render/raw_volume.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
 #include <unistd.h>
-#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <regex>
-#include <thread>
 
 namespace tessera::cli {
 namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point start) {
+    return std::chrono::duration<double>(Clock::now() - start).count();
+}
 
 std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
     if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
@@ -79,6 +82,41 @@ void check_output_path_json(const std::string& path, const std::string& flag) {
     }
 }
 
+// The config of the run: the file with its --set overrides, --orbit applied, output paths
+// checked.
+Config load_run_config(const RenderOptions& options) {
+    Config config = load_config(options.config, options.sets);
+    if (options.orbit_frames > 0) {
+        if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
+        config.orbit->frames = options.orbit_frames;
+    }
+    if (!options.output.empty()) check_output_path(options.output, "-o");
+    if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
+    if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
+    return config;
+}
+
+// The settings every frame shares (the camera is set per frame).
+composite::FrameSettings frame_settings(const Config& config) {
+    composite::FrameSettings s;
+    s.width = config.width;
+    s.height = config.height;
+    s.tile_width = config.tile_width;
+    s.tile_height = config.tile_height;
+    s.transfer_function = config.transfer_function;
+    s.step_world = config.step_world();
+    // termination_alpha = 1 means "never stop": a bound no alpha reaches.
+    s.termination_alpha =
+        static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
+    s.skip_empty_blocks = config.empty_blocks;
+    s.skip_empty_space = config.empty_space;
+    s.simd = config.simd;
+    s.opacity_culling = config.opacity_culling;
+    s.priority = config.priority;
+    s.opacity_threshold = static_cast<float>(config.opacity_threshold);
+    return s;
+}
+
 // Failure injection for the tests of job teardown (docs/running.md): TESSERA_FAULT_RANK=R and
 // TESSERA_FAULT_FRAME=F make rank R throw just before frame F, while its peers are already
 // waiting for its packets. Returns -1 when not set.
@@ -89,11 +127,8 @@ int fault_frame_for(int rank) {
     return std::atoi(f);
 }
 
-// True if stderr is a terminal (where the progress bar goes).
-bool progress_on_terminal() { return ::isatty(STDERR_FILENO) == 1; }
-
-// "\r[#########.........] 12/36 frames, 4.1 s, ETA 8.2 s", redrawn in place; a newline after the
-// last.
+// "\r[#########.........] 12/36 frames, 4.1 s, ETA 8.2 s", redrawn in place; a newline after
+// the last.
 void draw_progress(int done, int total, double elapsed) {
     constexpr int kWidth = 30;
     const int filled = done * kWidth / total;
@@ -104,276 +139,213 @@ void draw_progress(int done, int total, double elapsed) {
     std::fflush(stderr);
 }
 
-struct RankTotals {
-    double load_seconds = 0;
-    double wait_seconds = 0;
-    std::int64_t bytes_sent = 0, bytes_received = 0, messages_sent = 0, messages_received = 0;
-    std::int64_t blocks = 0;
-    std::int64_t peak_rss_bytes = 0;
-    std::int64_t peak_block_bytes = 0;
+// One rank's run of `tessera render`: set-up (scheduler, transport, blocks, compositor), the
+// frames, then statistics and trace gathered to rank 0. Members are declared in the order they
+// are built; the transport is collective, so every rank builds them in the same order.
+class RenderRun {
+  public:
+    RenderRun(Config config, const RenderOptions& options, int rank, int num_ranks);
+    void render_frames();
+    // Collective: drains the transport, gathers statistics and trace, writes them on rank 0.
+    void finish();
+
+  private:
+    void open_compositor();
+    void render_frame(int f, const composite::FrameSettings& settings,
+                      const composite::FrameSettings* next);
+    void log_frame(int f, const composite::FrameStats& stats);
+    // Moves the scheduler's and the transport's trace events into trace_ (if tracing) and adds
+    // the compute workers' busy time in frame tasks.
+    void take_traces();
+
+    const Config config_;
+    const RenderOptions& options_;
+    const int rank_, num_ranks_;
+    const int threads_;
+    const int frames_;
+    const std::shared_ptr<render::VolumeSource> source_;
+    const render::BlockLayout layout_;
+    runtime::Scheduler scheduler_;
+    composite::MpiTransport transport_;
+    render::EmbreeDevice device_;
+    std::unique_ptr<composite::Compositor> compositor_;
+
+    RankStats totals_;
+    std::vector<composite::FrameStats> stats_;
+    std::vector<runtime::TraceEvent> trace_;
+    double busy_seconds_ = 0;
+    double run_seconds_ = 0;
 };
 
-}  // namespace
+RenderRun::RenderRun(Config config, const RenderOptions& options, int rank, int num_ranks)
+    : config_(std::move(config)),
+      options_(options),
+      rank_(rank),
+      num_ranks_(num_ranks),
+      threads_(config_.threads > 0 ? config_.threads : runtime::available_cores()),
+      frames_(config_.orbit ? config_.orbit->frames : 1),
+      source_(open_volume(config_)),
+      layout_(config_.volume.desc, config_.block_size, "decomposition.block_size"),
+      scheduler_({threads_, true, config_.volume.offline ? config_.io_threads : 0}),
+      // Collective set-up before the loads, so that ranks that finish loading early wait in the
+      // (non-spinning) exchange of block ranges rather than in a busy-polling MPI_Comm_dup.
+      transport_(0,
+                 config_.one_sided_tiles
+                     ? static_cast<std::size_t>(config_.width) * config_.height * 4
+                     : 0,
+                 0) {
+    if (!options_.trace.empty()) transport_.enable_trace();
+    open_compositor();
+}
 
-void run_render(const RenderOptions& options, composite::MpiSession& session) {
+void RenderRun::open_compositor() {
     auto log = logger("cli");
-    const int rank = session.world_rank();
-    const int num_ranks = session.world_size();
-    Config config = load_config(options.config, options.sets);
-    if (options.orbit_frames > 0) {
-        if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
-        config.orbit->frames = options.orbit_frames;
-    }
-    if (!options.output.empty()) check_output_path(options.output, "-o");
-    if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
-    if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
-
-    const int threads = config.threads > 0 ? config.threads : runtime::available_cores();
-    const bool offline = config.volume.offline;
-    auto source = open_volume(config);
-    render::BlockLayout layout(config.volume.desc, config.block_size, "decomposition.block_size");
-    std::vector<std::int32_t> owners =
-        composite::assign_blocks(layout, num_ranks, config.distribution);
-    log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}",
-              source->name(), layout.num_blocks(), config.block_size[0], config.block_size[1],
-              config.block_size[2], num_ranks, composite::to_string(config.distribution), threads,
-              offline ? fmt::format(", offline ({} I/O threads, {})", config.io_threads,
-                                    config.max_block_memory > 0
-                                        ? fmt::format("at most {} MiB of blocks",
-                                                      config.max_block_memory >> 20)
-                                        : std::string("no memory bound"))
-                      : std::string());
-    if (offline && !source->stored_range(layout.extent(0))) {
+    const std::vector<std::int32_t> owners =
+        composite::assign_blocks(layout_, num_ranks_, config_.distribution);
+    const bool offline = config_.volume.offline;
+    log->info(
+        "{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}", source_->name(),
+        layout_.num_blocks(), config_.block_size[0], config_.block_size[1], config_.block_size[2],
+        num_ranks_, composite::to_string(config_.distribution), threads_,
+        offline ? fmt::format(
+                      ", offline ({} I/O threads, {})", config_.io_threads,
+                      config_.max_block_memory > 0
+                          ? fmt::format("at most {} MiB of blocks", config_.max_block_memory >> 20)
+                          : std::string("no memory bound"))
+                : std::string());
+    if (offline && !source_->stored_range(layout_.extent(0))) {
         log->info(
             "{} stores no per-block value ranges for this block size: every block is read once "
             "before the first frame (`tessera convert` writes a file that avoids this)",
-            source->name());
+            source_->name());
     }
-    log->debug("effective config: {}", to_json(config));
-
-    runtime::Scheduler scheduler({threads, true, offline ? config.io_threads : 0});
-    // Collective set-up before the loads, so that ranks that finish loading early wait in the
-    // (non-spinning) exchange of block ranges rather than in a busy-polling MPI_Comm_dup.
-    composite::MpiTransport transport(
-        0, config.one_sided_tiles ? static_cast<std::size_t>(config.width) * config.height * 4 : 0,
-        0);
-    const auto load_start = std::chrono::steady_clock::now();
-    RankTotals totals;
-    render::EmbreeDevice device;
-    std::unique_ptr<composite::FrameRenderer> renderer_ptr;
-    std::unique_ptr<composite::BspRenderer> bsp;  // composite.scheme = "bsp-direct-send"
-    const bool task_scheme = config.scheme == "task";
-    if (!task_scheme && offline) {
-        throw InputError(
-            fmt::format("{}: composite.scheme = \"{}\" renders in-situ blocks only; set "
-                        "volume.mode = \"in-situ\" or composite.scheme = \"task\"",
-                        options.config, config.scheme));
-    }
+    log->debug("effective config: {}", to_json(config_));
+    const auto start = Clock::now();
+    for (std::int32_t owner : owners) totals_.blocks += owner == rank_;
+    composite::CompositorParts parts{layout_, owners, transport_, scheduler_, device_, 0};
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
-        renderer_ptr = std::make_unique<composite::FrameRenderer>(
-            layout, owners, *source, config.max_block_memory, transport, scheduler, device);
-        for (std::int32_t owner : owners) totals.blocks += owner == rank;
+        compositor_ = composite::make_offline_compositor(std::move(parts), *source_,
+                                                         config_.max_block_memory);
     } else {
-        std::vector<render::BlockData> blocks =
-            load_local_blocks(*source, layout, owners, rank, scheduler);
-        totals.blocks = static_cast<std::int64_t>(blocks.size());
-        if (task_scheme) {
-            renderer_ptr = std::make_unique<composite::FrameRenderer>(
-                layout, owners, std::move(blocks), transport, scheduler, device);
-        } else {
-            bsp = std::make_unique<composite::BspRenderer>(
-                layout, owners, std::move(blocks), transport, scheduler, device,
-                config.scheme == "bsp-binary-swap" ? composite::BspScheme::BinarySwap
-                                                   : composite::BspScheme::DirectSend);
-        }
+        compositor_ = composite::make_compositor(
+            config_.scheme, std::move(parts),
+            load_local_blocks(*source_, layout_, owners, rank_, scheduler_));
     }
-    totals.load_seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
+    totals_.load_seconds = seconds_since(start);
+}
 
-    composite::FrameSettings settings;
-    settings.width = config.width;
-    settings.height = config.height;
-    settings.tile_width = config.tile_width;
-    settings.tile_height = config.tile_height;
-    settings.transfer_function = config.transfer_function;
-    settings.step_world = config.step_world();
-    settings.termination_alpha =
-        static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
-    settings.skip_empty_blocks = config.empty_blocks;
-    settings.skip_empty_space = config.empty_space;
-    settings.simd = config.simd;
-    settings.opacity_culling = config.opacity_culling;
-    settings.priority = config.priority;
-    settings.opacity_threshold = static_cast<float>(config.opacity_threshold);
-    const int frames = config.orbit ? config.orbit->frames : 1;
-    const int empty_blocks =
-        bsp ? bsp->num_empty_blocks(settings) : renderer_ptr->num_empty_blocks(settings);
-
-    std::vector<composite::FrameStats> stats;
-    const int fault_frame = fault_frame_for(rank);
-    std::vector<runtime::TraceEvent> trace;
-    // The progress agent's sends and receives get the lane after the workers and I/O threads.
-    const int progress_lane = threads + scheduler.num_io_workers();
-    if (!options.trace.empty()) transport.enable_trace();
-    auto take_transport_trace = [&] {
-        for (runtime::TraceEvent& e : transport.take_trace()) {
-            e.worker = progress_lane;
-            trace.push_back(e);
-        }
+void RenderRun::render_frames() {
+    composite::FrameSettings settings = frame_settings(config_);
+    const int fault_frame = fault_frame_for(rank_);
+    const auto start = Clock::now();
+    auto camera = [&](int f) {
+        return config_.orbit ? render::orbit_camera(config_.camera, *config_.orbit, f)
+                             : config_.camera;
     };
-    double busy_seconds = 0;
-    const auto run_start = std::chrono::steady_clock::now();
-    for (int f = 0; f < frames; ++f) {
+    for (int f = 0; f < frames_; ++f) {
         if (f == fault_frame) {
             throw std::runtime_error(
                 fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
         }
-        settings.camera =
-            config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
+        settings.camera = camera(f);
         composite::FrameSettings next = settings;
-        if (f + 1 < frames) next.camera = render::orbit_camera(config.camera, *config.orbit, f + 1);
-        composite::FrameResult result =
-            bsp ? bsp->render_frame(f, settings)
-                : renderer_ptr->render_frame(f, settings, f + 1 < frames ? &next : nullptr);
-        stats.push_back(result.stats);
-        // Drain the trace every frame: without --trace a long orbit then holds none of it.
-        for (runtime::TraceEvent& e : scheduler.take_trace()) {
-            // Compute workers' time in frame tasks (I/O workers' reads are not compute).
-            if (e.info.frame >= 0 && e.worker < threads)
-                busy_seconds += double(e.end_ns - e.start_ns) * 1e-9;
-            if (!options.trace.empty()) trace.push_back(e);
-        }
-        take_transport_trace();
-        if (rank == 0) {
-            // On a terminal, an orbit shows a progress bar instead of a line per frame (the lines
-            // are still there at --log-level debug); logs to a file or pipe keep every line.
-            const bool bar = frames > 1 && progress_on_terminal();
-            log->log(bar ? spdlog::level::debug : spdlog::level::info,
-                     "frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}",
-                     f + 1, frames, result.stats.seconds, result.stats.samples,
-                     result.stats.render_tasks, result.stats.render_cancelled,
-                     offline ? fmt::format("; blocks: {} hits, {} misses, {} prefetched, {} "
-                                           "evicted, {} MiB resident",
-                                           result.stats.cache_hits, result.stats.cache_misses,
-                                           result.stats.blocks_prefetched, result.stats.evictions,
-                                           result.stats.resident_bytes >> 20)
-                             : std::string());
-            if (bar) {
-                const double elapsed =
-                    std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start)
-                        .count();
-                draw_progress(f + 1, frames, elapsed);
-            }
-            if (!options.output.empty() &&
-                (f == 0 || frame_path(options.output, 1) != options.output)) {
-                write_frame(frame_path(options.output, f), result.rgba, config.width, config.height,
-                            config.background);
-            }
+        if (f + 1 < frames_) next.camera = camera(f + 1);
+        render_frame(f, settings, f + 1 < frames_ ? &next : nullptr);
+        // On a terminal, an orbit shows a progress bar instead of a line per frame.
+        if (rank_ == 0 && frames_ > 1 && ::isatty(STDERR_FILENO) == 1) {
+            draw_progress(f + 1, frames_, seconds_since(start));
         }
     }
-    const double run_seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
-    transport.drain();  // every message of the frames counted on both sides
-    composite::TransportStats ts = transport.stats();
-    totals.bytes_sent = ts.bytes_sent;
-    totals.bytes_received = ts.bytes_received;
-    totals.messages_sent = ts.messages_sent;
-    totals.messages_received = ts.messages_received;
+    run_seconds_ = seconds_since(start);
+}
+
+void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
+                             const composite::FrameSettings* next) {
+    composite::FrameResult result = compositor_->render_frame(f, settings, next);
+    stats_.push_back(result.stats);
+    take_traces();  // every frame: without --trace a long orbit then holds none of it
+    if (rank_ != 0) return;
+    log_frame(f, result.stats);
+    if (!options_.output.empty() && (f == 0 || frame_path(options_.output, 1) != options_.output)) {
+        write_frame(frame_path(options_.output, f), result.rgba, config_.width, config_.height,
+                    config_.background);
+    }
+}
+
+void RenderRun::log_frame(int f, const composite::FrameStats& s) {
+    // The lines are there at --log-level debug when a progress bar replaces them; logs to a
+    // file or pipe keep every line.
+    const bool bar = frames_ > 1 && ::isatty(STDERR_FILENO) == 1;
+    logger("cli")->log(
+        bar ? spdlog::level::debug : spdlog::level::info,
+        "frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}", f + 1,
+        frames_, s.seconds, s.samples, s.render_tasks, s.render_tasks_cancelled,
+        config_.volume.offline
+            ? fmt::format(
+                  "; blocks: {} hits, {} misses, {} prefetched, {} evicted, {} MiB resident",
+                  s.cache.hits, s.cache.misses, s.cache.prefetches, s.cache.evictions,
+                  s.cache.resident_bytes >> 20)
+            : std::string());
+}
+
+void RenderRun::take_traces() {
+    const bool tracing = !options_.trace.empty();
+    for (runtime::TraceEvent& e : scheduler_.take_trace()) {
+        // Compute workers' time in frame tasks (I/O workers' reads are not compute).
+        if (e.info.frame >= 0 && e.worker < threads_) {
+            busy_seconds_ += double(e.end_ns - e.start_ns) * 1e-9;
+        }
+        if (tracing) trace_.push_back(e);
+    }
+    // The progress agent's sends and receives get the lane after the workers and I/O threads.
+    const int progress_lane = threads_ + scheduler_.num_io_workers();
+    for (runtime::TraceEvent& e : transport_.take_trace()) {
+        e.worker = progress_lane;
+        trace_.push_back(e);
+    }
+}
+
+void RenderRun::finish() {
+    transport_.drain();  // every message of the frames counted on both sides
+    const composite::TransportStats ts = transport_.stats();
+    totals_.bytes_sent = ts.bytes_sent;
+    totals_.bytes_received = ts.bytes_received;
+    totals_.packets_sent = ts.messages_sent;
+    totals_.packets_received = ts.messages_received;
     // Worker time not spent in tasks during the frames: waiting for packets or for work.
     double frame_seconds = 0;
-    for (const composite::FrameStats& s : stats) frame_seconds += s.seconds;
-    totals.wait_seconds = std::max(0.0, threads * frame_seconds - busy_seconds);
-    totals.peak_rss_bytes = peak_rss_bytes();
-    totals.peak_block_bytes = stats.empty() ? 0 : stats.back().peak_resident_bytes;
-
-    // Statistics: per-frame sums/maxima over ranks and per-rank totals, gathered after the frames.
-    std::vector<std::byte> mine(sizeof(RankTotals) + stats.size() * sizeof(composite::FrameStats));
-    std::memcpy(mine.data(), &totals, sizeof(RankTotals));
-    std::memcpy(mine.data() + sizeof(RankTotals), stats.data(),
-                stats.size() * sizeof(composite::FrameStats));
-    std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
-    if (!options.trace.empty()) {
-        take_transport_trace();  // what the agent posted after the last frame ended here
-        std::vector<std::vector<std::byte>> traces = transport.all_gather(pack_trace(trace));
-        if (rank == 0) {
+    for (const composite::FrameStats& s : stats_) frame_seconds += s.seconds;
+    totals_.wait_seconds = std::max(0.0, threads_ * frame_seconds - busy_seconds_);
+    totals_.peak_rss_bytes = peak_rss_bytes();
+    totals_.peak_block_bytes = stats_.empty() ? 0 : stats_.back().cache.peak_resident_bytes;
+    const auto gathered = transport_.all_gather(pack_stats(totals_, stats_));
+    if (!options_.trace.empty()) {
+        take_traces();  // what the agent posted after the last frame ended here
+        const auto traces = transport_.all_gather(pack_trace(trace_));
+        if (rank_ == 0) {
             std::vector<std::vector<runtime::TraceEvent>> per_rank;
             for (const auto& bytes : traces) per_rank.push_back(unpack_trace(bytes));
-            write_chrome_trace(options.trace, per_rank, threads, scheduler.num_io_workers());
+            write_chrome_trace(options_.trace, per_rank, threads_, scheduler_.num_io_workers());
         }
     }
-    if (rank != 0 || options.stats.empty()) return;
+    if (rank_ != 0 || options_.stats.empty()) return;
+    composite::FrameSettings settings = frame_settings(config_);
+    RunSummary run{num_ranks_,
+                   threads_,
+                   run_seconds_,
+                   layout_.num_blocks(),
+                   compositor_->num_empty_blocks(settings),
+                   to_json(config_)};
+    write_stats(options_.stats, gathered, frames_, run);
+}
 
-    using nlohmann::json;
-    json frames_json = json::array();
-    for (int f = 0; f < frames; ++f) {
-        json frame = {{"index", f},
-                      {"seconds", 0.0},
-                      {"samples", 0},
-                      {"render_tasks", 0},
-                      {"composite_steps", 0},
-                      {"render_tasks_cancelled", 0},
-                      {"steps_culled", 0},
-                      {"cache_hits", 0},
-                      {"cache_misses", 0},
-                      {"blocks_loaded", 0},
-                      {"blocks_prefetched", 0},
-                      {"evictions", 0},
-                      {"bytes_read", 0},
-                      {"tiles", stats[size_t(f)].tiles},
-                      {"visible_pairs", stats[size_t(f)].visible_pairs}};
-        for (const auto& bytes : all) {
-            composite::FrameStats s;
-            std::memcpy(&s, bytes.data() + sizeof(RankTotals) + size_t(f) * sizeof(s), sizeof(s));
-            frame["seconds"] = std::max(frame["seconds"].get<double>(), s.seconds);
-            frame["samples"] = frame["samples"].get<std::int64_t>() + s.samples;
-            frame["render_tasks"] = frame["render_tasks"].get<std::int64_t>() + s.render_tasks;
-            frame["composite_steps"] =
-                frame["composite_steps"].get<std::int64_t>() + s.composite_steps;
-            frame["render_tasks_cancelled"] =
-                frame["render_tasks_cancelled"].get<std::int64_t>() + s.render_cancelled;
-            frame["steps_culled"] = frame["steps_culled"].get<std::int64_t>() + s.steps_culled;
-            for (auto [key, value] : {std::pair{"cache_hits", s.cache_hits},
-                                      {"cache_misses", s.cache_misses},
-                                      {"blocks_loaded", s.blocks_loaded},
-                                      {"blocks_prefetched", s.blocks_prefetched},
-                                      {"evictions", s.evictions},
-                                      {"bytes_read", s.bytes_read}}) {
-                frame[key] = frame[key].get<std::int64_t>() + value;
-            }
-        }
-        frames_json.push_back(frame);
-    }
-    json ranks_json = json::array();
-    for (size_t r = 0; r < all.size(); ++r) {
-        RankTotals t;
-        std::memcpy(&t, all[r].data(), sizeof(t));
-        ranks_json.push_back({{"rank", r},
-                              {"blocks", t.blocks},
-                              {"load_seconds", t.load_seconds},
-                              {"bytes_sent", t.bytes_sent},
-                              {"bytes_received", t.bytes_received},
-                              {"packets_sent", t.messages_sent},
-                              {"packets_received", t.messages_received},
-                              {"wait_seconds", t.wait_seconds},
-                              {"peak_rss_bytes", t.peak_rss_bytes},
-                              {"peak_block_bytes", t.peak_block_bytes}});
-    }
-    json doc = {
-        {"frames", frames_json},
-        {"blocks", {{"total", layout.num_blocks()}, {"empty", empty_blocks}}},
-        {"run", {{"ranks", num_ranks}, {"threads_per_rank", threads}, {"seconds", run_seconds}}},
-        {"ranks", ranks_json},
-        {"config", json::parse(to_json(config))},
-    };
-    const std::filesystem::path final_path(options.stats);
-    const std::string temp = options.stats + ".tmp" + std::to_string(::getpid());
-    {
-        std::ofstream out(temp);
-        out << doc.dump(2) << "\n";
-        if (!out) throw std::runtime_error("writing " + temp + " failed");
-    }
-    std::filesystem::rename(temp, final_path);
+}  // namespace
+
+void run_render(const RenderOptions& options, composite::MpiSession& session) {
+    RenderRun run(load_run_config(options), options, session.world_rank(), session.world_size());
+    run.render_frames();
+    run.finish();
 }
 
 }  // namespace tessera::cli

@@ -4,12 +4,15 @@ add_library(tessera_composite STATIC
   block_cache.cpp
   block_ranges.cpp
   bsp_renderer.cpp
+  compositor.cpp
   distribution.cpp
+  frame_plan.cpp
   frame_renderer.cpp
   frame_renderer_setup.cpp
   in_process_transport.cpp
   message.cpp
   opacity_culling.cpp
+  output_frame.cpp
   plan.cpp
   visibility.cpp
 )

@@ -20,10 +20,8 @@ using render::Rect;
 
 // What has arrived for one frame, from any rank, possibly before this rank started it.
 struct BspRenderer::Inbox {
-    std::map<std::pair<int, int>, PartialImage> images;  // (tile, position) -> image (compositors)
-    std::map<std::tuple<int, int, int>, std::vector<PartialImage>>
-        pieces;  // (tile, to, round): swap
-    std::int64_t num_pieces = 0;
+    Images images;  // direct send: (tile, position) -> image, at the tile's compositor
+    Pieces pieces;  // binary swap: (tile, participant, round) -> pieces
     std::vector<Message> tiles;  // finished tiles (output rank)
     std::int64_t placed = 0;  // TilePlaced notices (output rank)
 };
@@ -110,10 +108,15 @@ PartialImage composite_plan(std::vector<PartialImage>& images) {
     return std::move(images[0]);
 }
 
+// Atomic counts of a frame's work (tasks of several tiles add to them at once).
+struct BspRenderer::Counters {
+    std::atomic<std::int64_t> samples{0}, renders{0}, steps{0};
+};
+
 BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
                          std::vector<render::BlockData> local_blocks, Transport& transport,
                          runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                         BspScheme scheme, int output_rank)
+                         Scheme scheme, int output_rank)
     : scheme_(scheme),
       layout_(std::move(layout)),
       owners_(std::move(owners)),
@@ -121,6 +124,8 @@ BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> o
       scheduler_(scheduler),
       device_(device),
       output_rank_(output_rank) {
+    TESSERA_CHECK(scheme == Scheme::BspDirectSend || scheme == Scheme::BspBinarySwap,
+                  "BspRenderer for scheme {}", to_string(scheme));
     std::map<std::int32_t, render::ValueRange> mine;
     for (render::BlockData& b : local_blocks) {
         mine[b.extent.id] = b.range;
@@ -134,133 +139,134 @@ BspRenderer::~BspRenderer() { transport_.clear_handler(); }
 
 void BspRenderer::deliver(Message&& m, int dest) {
     if (dest == transport_.rank()) {
+        m.source_rank = transport_.rank();
         on_message(std::move(m));
     } else {
         transport_.send(dest, std::move(m));
     }
 }
 
-std::int64_t BspRenderer::binary_swap(int frame, const std::vector<Rect>& tiles,
-                                      const std::vector<std::vector<std::int32_t>>& orders,
-                                      std::map<std::pair<int, int>, PartialImage>& held,
-                                      std::int64_t& steps) {
-    const int rank = transport_.rank();
+int BspRenderer::owner(const FramePlan& plan, size_t tile, int position) const {
+    return owners_[static_cast<size_t>(plan.orders[tile][static_cast<size_t>(position)])];
+}
+
+std::int64_t BspRenderer::binary_swap(int frame, const FramePlan& plan, Images& held,
+                                      Counters& counts) {
     std::vector<SwapSchedule> plans;
     int rounds = 0;
-    for (size_t t = 0; t < tiles.size(); ++t) {
-        plans.push_back(swap_schedule(static_cast<int>(orders[t].size()), tiles[t]));
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        plans.push_back(swap_schedule(static_cast<int>(plan.orders[t].size()), plan.tiles[t]));
         rounds = std::max(rounds, plans.back().rounds);
     }
-    auto owner = [&](size_t t, int position) {
-        return owners_[static_cast<size_t>(orders[t][static_cast<size_t>(position)])];
-    };
-    auto send = [&](int tile, int to, int round, PartialImage&& image, int dest, MessageKind kind) {
-        Message m;
-        m.kind = kind;
-        m.frame = frame;
-        m.tile = tile;
-        m.position = to;
-        m.step = round;
-        m.source_rank = rank;
-        m.image = std::move(image);
-        deliver(std::move(m), dest);
-    };
-    for (int k = 1; k <= rounds; ++k) {
-        // Send every piece of this round first (from the images as they were after round k-1).
-        std::int64_t expected = 0;
-        for (size_t t = 0; t < tiles.size(); ++t) {
-            if (k > plans[t].rounds) continue;
-            for (const SwapSchedule::Transfer& x : plans[t].transfers[static_cast<size_t>(k - 1)]) {
-                if (owner(t, x.to) == rank) ++expected;
-                if (owner(t, x.from) != rank) continue;
-                send(static_cast<int>(t), x.to, k,
-                     crop(held[{static_cast<int>(t), x.from}], x.region), owner(t, x.to),
-                     MessageKind::Composite);
-            }
-        }
-        std::map<std::tuple<int, int, int>, std::vector<PartialImage>> got;
-        // Pieces of later rounds may already be here; count only this round's.
-        wait_for(frame, [&](Inbox& box) {
-            std::int64_t n = 0;
-            for (const auto& [key, v] : box.pieces)
-                n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
-            return n >= expected;
-        });
-        {
-            std::lock_guard lock(mutex_);
-            auto& pieces = inbox(frame).pieces;
-            for (auto it = pieces.begin(); it != pieces.end();) {
-                if (std::get<2>(it->first) == k) {
-                    got.emplace(it->first, std::move(it->second));
-                    it = pieces.erase(it);
-                } else {
-                    ++it;
-                }
-            }
-        }
-        // Composite: every participant of mine does its step of this round (tiles in parallel).
-        // The entries of `held` and `got` that the tasks use are made first: the tasks then only
-        // look them up (std::map nodes are stable), each its own tile's.
-        std::vector<std::pair<size_t, std::vector<SwapSchedule::Step>>> work;
-        for (size_t t = 0; t < tiles.size(); ++t) {
-            if (k > plans[t].rounds) continue;
-            std::vector<SwapSchedule::Step> mine;
-            for (const SwapSchedule::Step& st : plans[t].steps[static_cast<size_t>(k - 1)]) {
-                if (owner(t, st.participant) != rank) continue;
-                mine.push_back(st);
-                held[{static_cast<int>(t), st.participant}];
-                got[{static_cast<int>(t), st.participant, k}];
-            }
-            if (!mine.empty()) work.emplace_back(t, std::move(mine));
-        }
-        runtime::TaskGroup group;
-        for (const auto& [t, mine] : work) {
-            runtime::TaskInfo info{
-                runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
-            scheduler_.spawn(group, info, [&, t = t, k, mine = mine] {
-                for (const SwapSchedule::Step& st : mine) {
-                    PartialImage& h = held.at({static_cast<int>(t), st.participant});
-                    std::vector<PartialImage>& in =
-                        got.at({static_cast<int>(t), st.participant, k});
-                    switch (st.role) {
-                        case SwapSchedule::Role::Front: {
-                            PartialImage front = crop(h, st.keep);
-                            for (const PartialImage& back : in) blend_under(front, back);
-                            h = std::move(front);
-                            break;
-                        }
-                        case SwapSchedule::Role::Back: {
-                            TESSERA_CHECK(in.size() == 1, "binary swap: {} front pieces",
-                                          in.size());
-                            PartialImage front = std::move(in[0]);
-                            blend_under(front, crop(h, st.keep));
-                            h = std::move(front);
-                            break;
-                        }
-                        case SwapSchedule::Role::Merge:
-                            for (const PartialImage& back : in) blend_under(h, back);
-                            break;
-                        case SwapSchedule::Role::Retire:
-                            h = PartialImage{};
-                            break;
-                    }
-                }
-            });
-            steps += static_cast<std::int64_t>(mine.size());
-        }
-        group.wait();
-    }
+    for (int k = 1; k <= rounds; ++k) swap_round(frame, k, plan, plans, held, counts);
     // The final regions to the output rank.
     std::int64_t pieces = 0;
-    for (size_t t = 0; t < tiles.size(); ++t) {
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
         pieces += static_cast<std::int64_t>(plans[t].final_regions.size());
         for (const auto& [q, region] : plans[t].final_regions) {
-            if (owner(t, q) != rank) continue;
-            send(static_cast<int>(t), q, 0, crop(held[{static_cast<int>(t), q}], region),
-                 output_rank_, MessageKind::Tile);
+            if (owner(plan, t, q) != transport_.rank()) continue;
+            deliver(Message::tile_image(frame, static_cast<int>(t),
+                                        crop(held[{static_cast<int>(t), q}], region)),
+                    output_rank_);
         }
     }
     return pieces;
+}
+
+namespace {
+
+// One participant's step of a binary-swap round: `h` is its image, `in` what it received.
+void swap_step(const SwapSchedule::Step& st, PartialImage& h, std::vector<PartialImage>& in) {
+    switch (st.role) {
+        case SwapSchedule::Role::Front: {
+            PartialImage front = crop(h, st.keep);
+            for (const PartialImage& back : in) blend_under(front, back);
+            h = std::move(front);
+            break;
+        }
+        case SwapSchedule::Role::Back: {
+            TESSERA_CHECK_EQ(in.size(), 1u, "binary swap: front pieces of a back half");
+            PartialImage front = std::move(in[0]);
+            blend_under(front, crop(h, st.keep));
+            h = std::move(front);
+            break;
+        }
+        case SwapSchedule::Role::Merge:
+            for (const PartialImage& back : in) blend_under(h, back);
+            break;
+        case SwapSchedule::Role::Retire:
+            h = PartialImage{};
+            break;
+    }
+}
+
+}  // namespace
+
+void BspRenderer::swap_round(int frame, int k, const FramePlan& plan,
+                             const std::vector<SwapSchedule>& plans, Images& held,
+                             Counters& counts) {
+    const int rank = transport_.rank();
+    // Send every piece of this round first (from the images as they were after round k-1).
+    std::int64_t expected = 0;
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        if (k > plans[t].rounds) continue;
+        for (const SwapSchedule::Transfer& x : plans[t].transfers[static_cast<size_t>(k - 1)]) {
+            if (owner(plan, t, x.to) == rank) ++expected;
+            if (owner(plan, t, x.from) != rank) continue;
+            deliver(Message::swap_piece(frame, static_cast<int>(t), {x.to, k},
+                                        crop(held[{static_cast<int>(t), x.from}], x.region)),
+                    owner(plan, t, x.to));
+        }
+    }
+    // Pieces of later rounds may already be here; count only this round's.
+    wait_for(frame, [&](Inbox& box) {
+        std::int64_t n = 0;
+        for (const auto& [key, v] : box.pieces) {
+            n += std::get<2>(key) == k ? static_cast<std::int64_t>(v.size()) : 0;
+        }
+        return n >= expected;
+    });
+    Pieces got;
+    {
+        std::lock_guard lock(mutex_);
+        auto& pieces = inbox(frame).pieces;
+        for (auto it = pieces.begin(); it != pieces.end();) {
+            if (std::get<2>(it->first) != k) {
+                ++it;
+                continue;
+            }
+            got.emplace(it->first, std::move(it->second));
+            it = pieces.erase(it);
+        }
+    }
+    // Every participant of mine does its step of this round (tiles in parallel). The entries of
+    // `held` and `got` that the tasks use are made first: the tasks then only look them up
+    // (std::map nodes are stable), each its own tile's.
+    std::vector<std::pair<size_t, std::vector<SwapSchedule::Step>>> work;
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        if (k > plans[t].rounds) continue;
+        std::vector<SwapSchedule::Step> mine;
+        for (const SwapSchedule::Step& st : plans[t].steps[static_cast<size_t>(k - 1)]) {
+            if (owner(plan, t, st.participant) != rank) continue;
+            mine.push_back(st);
+            held[{static_cast<int>(t), st.participant}];
+            got[{static_cast<int>(t), st.participant, k}];
+        }
+        if (!mine.empty()) work.emplace_back(t, std::move(mine));
+    }
+    runtime::TaskGroup group;
+    for (const auto& [t, mine] : work) {
+        runtime::TaskInfo info{
+            runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+        scheduler_.spawn(group, info, [&, t = t, k, mine = mine] {
+            for (const SwapSchedule::Step& st : mine) {
+                swap_step(st, held.at({static_cast<int>(t), st.participant}),
+                          got.at({static_cast<int>(t), st.participant, k}));
+            }
+        });
+        counts.steps += static_cast<std::int64_t>(mine.size());
+    }
+    group.wait();
 }
 
 int BspRenderer::num_empty_blocks(const FrameSettings& settings) const {
@@ -284,171 +290,136 @@ BspRenderer::Inbox& BspRenderer::inbox(int frame) {
 void BspRenderer::on_message(Message&& m) {
     std::lock_guard lock(mutex_);
     Inbox& box = inbox(m.frame);
-    if (m.kind == MessageKind::Composite && m.step > 0) {
-        box.pieces[{m.tile, m.position, m.step}].push_back(std::move(m.image));
-        ++box.num_pieces;
-    } else if (m.kind == MessageKind::Composite) {
-        box.images[{m.tile, m.position}] = std::move(m.image);
-    } else if (m.kind == MessageKind::Tile) {
-        box.tiles.push_back(std::move(m));
-    } else if (m.kind == MessageKind::TilePlaced) {
-        ++box.placed;
+    switch (m.kind) {
+        case MessageKind::SwapPiece:
+            box.pieces[{m.tile, m.swap().participant, m.swap().round}].push_back(
+                std::move(m.image));
+            break;
+        case MessageKind::BlockImage:
+            box.images[{m.tile, m.block().position}] = std::move(m.image);
+            break;
+        case MessageKind::Tile:
+            box.tiles.push_back(std::move(m));
+            break;
+        case MessageKind::TilePlaced:
+            ++box.placed;
+            break;
+        default:
+            TESSERA_CHECK(false, "rank {}: a {} message from rank {} for a bulk-synchronous scheme",
+                          transport_.rank(), static_cast<int>(m.kind), m.source_rank);
     }
     cv_.notify_all();
 }
 
-FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs) {
-    const auto start = std::chrono::steady_clock::now();
-    const int rank = transport_.rank(), ranks = transport_.num_ranks();
-    if (lut_step_ != fs.step_world ||
-        !render::same_transfer_function(lut_tf_, fs.transfer_function)) {
-        lut_ = render::TransferLut(fs.transfer_function, fs.step_world);
-        lut_tf_ = fs.transfer_function;
-        lut_step_ = fs.step_world;
-        accels_.clear();
-    }
-    const render::CameraView view(fs.camera, fs.width, fs.height);
-    const std::vector<Rect> tiles = make_tiles(fs.width, fs.height, fs.tile_width, fs.tile_height);
-    std::vector<Rect> footprints(static_cast<size_t>(layout_.num_blocks()));
-    std::vector<std::int32_t> candidates;
-    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
-        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
-        if (fs.skip_empty_blocks && lut_.is_transparent(r.min, r.max)) continue;
-        footprints[static_cast<size_t>(id)] = view.footprint(layout_.extent(id).world);
-        candidates.push_back(id);
-    }
-    const auto orders = visibility_orders(layout_, footprints, candidates, tiles, fs.tile_width,
-                                          fs.tile_height, fs.camera.position);
-    float* pixels = nullptr;
-    bool window = false;
-    if (rank == output_rank_) {
-        pixels = transport_.open_frame_buffer(frame, fs.width, fs.height);
-        window = pixels != nullptr;
-        if (!window) {
-            frame_pixels_.assign(static_cast<size_t>(fs.width) * fs.height * 4, 0.0f);
-            pixels = frame_pixels_.data();
-        }
-    }
-    FrameResult result;
-    std::atomic<std::int64_t> samples{0}, renders{0}, steps{0};
-
-    // Phase 1: render everything this rank owns, then wait.
-    std::map<std::pair<int, int>, PartialImage> rendered;
+BspRenderer::Images BspRenderer::render_all(int frame, const FramePlan& plan,
+                                            const FrameSettings& fs, Counters& counts) {
+    Images rendered;
     std::mutex rendered_mutex;
+    runtime::TaskGroup group;
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        for (size_t p = 0; p < plan.orders[t].size(); ++p) {
+            const std::int32_t block = plan.orders[t][p];
+            if (owners_[static_cast<size_t>(block)] != transport_.rank()) continue;
+            std::unique_ptr<render::BlockAccel>& accel = accels_[block];
+            if (fs.skip_empty_space && !accel) {
+                accel =
+                    std::make_unique<render::BlockAccel>(device_, local_.at(block), table_.lut());
+            }
+            runtime::TaskInfo info{
+                runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
+            scheduler_.spawn(group, info, [&, t, p, block, a = accel.get()] {
+                render::MarchStats st;
+                const render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
+                PartialImage image = render::march_block(
+                    local_.at(block), fs.skip_empty_space ? a : nullptr, plan.view,
+                    plan.rect(static_cast<int>(t), block), table_.lut(), params, st);
+                counts.samples += st.samples;
+                ++counts.renders;
+                std::lock_guard lock(rendered_mutex);
+                rendered[{static_cast<int>(t), static_cast<int>(p)}] = std::move(image);
+            });
+        }
+    }
+    group.wait();
+    return rendered;
+}
+
+std::int64_t BspRenderer::direct_send(int frame, const FramePlan& plan, Images& rendered,
+                                      Counters& counts) {
+    const int rank = transport_.rank(), ranks = transport_.num_ranks();
+    // Every image to its tile's compositor; wait for all images of my tiles.
+    std::int64_t expected = 0;
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        if (static_cast<int>(t) % ranks == rank)
+            expected += static_cast<std::int64_t>(plan.orders[t].size());
+    }
+    for (auto& [key, image] : rendered) {
+        deliver(Message::block_image(frame, key.first, {key.second}, std::move(image)),
+                key.first % ranks);
+    }
+    wait_for(frame,
+             [&](Inbox& box) { return static_cast<std::int64_t>(box.images.size()) >= expected; });
+    // Composite my tiles (in parallel) and send them to the output rank.
+    Images mine;
     {
-        runtime::TaskGroup group;
-        for (size_t t = 0; t < tiles.size(); ++t) {
-            for (size_t p = 0; p < orders[t].size(); ++p) {
-                const std::int32_t block = orders[t][p];
-                if (owners_[static_cast<size_t>(block)] != rank) continue;
-                std::unique_ptr<render::BlockAccel>& accel = accels_[block];
-                if (fs.skip_empty_space && !accel)
-                    accel = std::make_unique<render::BlockAccel>(device_, local_.at(block), lut_);
-                runtime::TaskInfo info{
-                    runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
-                scheduler_.spawn(group, info, [&, t, p, block, a = accel.get()] {
-                    render::MarchStats st;
-                    render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
-                    PartialImage image = render::march_block(
-                        local_.at(block), fs.skip_empty_space ? a : nullptr, view,
-                        render::intersect(footprints[static_cast<size_t>(block)], tiles[t]), lut_,
-                        params, st);
-                    samples += st.samples;
-                    ++renders;
-                    std::lock_guard lock(rendered_mutex);
-                    rendered[{static_cast<int>(t), static_cast<int>(p)}] = std::move(image);
-                });
-            }
-        }
-        group.wait();
+        std::lock_guard lock(mutex_);
+        mine.swap(inbox(frame).images);
     }
-    std::int64_t tiles_expected = 0;  // pieces of the frame the output rank receives
-    if (scheme_ == BspScheme::BinarySwap) {
-        std::int64_t swap_steps = 0;
-        tiles_expected = binary_swap(frame, tiles, orders, rendered, swap_steps);
-        steps += swap_steps;
-    } else {
-        // Phase 2: every image to its tile's compositor; wait for all images of my tiles.
-        std::int64_t expected = 0;
-        for (size_t t = 0; t < tiles.size(); ++t) {
-            if (static_cast<int>(t) % ranks == rank)
-                expected += static_cast<std::int64_t>(orders[t].size());
+    runtime::TaskGroup group;
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        if (static_cast<int>(t) % ranks != rank || plan.orders[t].empty()) continue;
+        runtime::TaskInfo info{
+            runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
+        std::vector<PartialImage> images(plan.orders[t].size());
+        for (size_t p = 0; p < images.size(); ++p) {
+            images[p] = std::move(mine.at({static_cast<int>(t), static_cast<int>(p)}));
         }
-        for (auto& [key, image] : rendered) {
-            const int dest = key.first % ranks;
-            Message m;
-            m.kind = MessageKind::Composite;
-            m.frame = frame;
-            m.tile = key.first;
-            m.position = key.second;
-            m.source_rank = rank;
-            m.image = std::move(image);
-            deliver(std::move(m), dest);
-        }
-        wait_for(frame, [&](Inbox& box) {
-            return static_cast<std::int64_t>(box.images.size()) >= expected;
+        scheduler_.spawn(group, info, [&, t, images = std::move(images)]() mutable {
+            counts.steps += static_cast<std::int64_t>(images.size()) - 1;
+            deliver(Message::tile_image(frame, static_cast<int>(t), composite_plan(images)),
+                    output_rank_);
         });
-        // Phase 3: composite my tiles (in parallel), send them to the output rank; it waits for
-        // all.
-        std::map<std::pair<int, int>, PartialImage> mine;
-        {
-            std::lock_guard lock(mutex_);
-            mine.swap(inbox(frame).images);
-        }
-        {
-            runtime::TaskGroup group;
-            for (size_t t = 0; t < tiles.size(); ++t) {
-                if (static_cast<int>(t) % ranks != rank || orders[t].empty()) continue;
-                runtime::TaskInfo info{
-                    runtime::TaskKind::Composite, frame, static_cast<int>(t), -1, 0, false};
-                std::vector<PartialImage> images(orders[t].size());
-                for (size_t p = 0; p < images.size(); ++p)
-                    images[p] = std::move(mine.at({static_cast<int>(t), static_cast<int>(p)}));
-                scheduler_.spawn(group, info, [&, t, images = std::move(images)]() mutable {
-                    steps += static_cast<std::int64_t>(images.size()) - 1;
-                    Message m;
-                    m.kind = MessageKind::Tile;
-                    m.frame = frame;
-                    m.tile = static_cast<int>(t);
-                    m.source_rank = rank;
-                    m.image = composite_plan(images);
-                    deliver(std::move(m), output_rank_);
-                });
-            }
-            group.wait();
-        }
-        for (const auto& order : orders) tiles_expected += !order.empty();
     }
-    if (rank == output_rank_) {
-        std::int64_t copied = 0;
-        wait_for(frame, [&](Inbox& box) {
-            for (Message& m : box.tiles) {
-                const PartialImage& img = m.image;
-                for (int y = img.rect.y0; y < img.rect.y1; ++y) {
-                    std::memcpy(pixels + (static_cast<size_t>(y) * fs.width + img.rect.x0) * 4,
-                                img.row(y),
-                                static_cast<size_t>(img.rect.width()) * 4 * sizeof(float));
-                }
-                ++copied;
-            }
-            box.tiles.clear();
-            return copied + box.placed >= tiles_expected;
-        });
-        const size_t floats = static_cast<size_t>(fs.width) * fs.height * 4;
-        result.rgba.assign(pixels, pixels + floats);
-        if (window) transport_.close_frame_buffer(frame);
+    group.wait();
+    std::int64_t pieces = 0;
+    for (const auto& order : plan.orders) pieces += !order.empty();
+    return pieces;
+}
+
+void BspRenderer::assemble(int frame, std::int64_t pieces) {
+    std::int64_t copied = 0;
+    wait_for(frame, [&](Inbox& box) {
+        for (const Message& m : box.tiles) output_.copy(m.image);
+        copied += static_cast<std::int64_t>(box.tiles.size());
+        box.tiles.clear();
+        return copied + box.placed >= pieces;
+    });
+}
+
+FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs, const FrameSettings*) {
+    const auto start = std::chrono::steady_clock::now();
+    if (table_.update(fs.transfer_function, fs.step_world)) accels_.clear();
+    const FramePlan plan(layout_, ranges_, table_.lut(), fs);
+    const bool output = transport_.rank() == output_rank_;
+    if (output) output_.open(transport_, frame, fs.width, fs.height);
+    Counters counts;
+    Images rendered = render_all(frame, plan, fs, counts);
+    const std::int64_t pieces = scheme_ == Scheme::BspBinarySwap
+                                    ? binary_swap(frame, plan, rendered, counts)
+                                    : direct_send(frame, plan, rendered, counts);
+    FrameResult result;
+    if (output) {
+        assemble(frame, pieces);
+        result.rgba = output_.close();
     }
     {
         std::lock_guard lock(mutex_);
         inboxes_.erase(frame);
     }
-    result.stats.samples = samples.load();
-    result.stats.render_tasks = renders.load();
-    result.stats.composite_steps = steps.load();
-    for (const auto& order : orders) {
-        result.stats.tiles += !order.empty();
-        result.stats.visible_pairs += static_cast<std::int64_t>(order.size());
-    }
+    result.stats.samples = counts.samples.load();
+    result.stats.render_tasks = counts.renders.load();
+    result.stats.composite_steps = counts.steps.load();
+    plan.count(result.stats);
     result.stats.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

@@ -22,72 +22,19 @@
 //
 // Threading: as FrameRenderer (one caller thread, frames in increasing order).
 
-#include "composite/frame_renderer.h"
+#include "composite/compositor.h"
+#include "composite/frame_plan.h"
+#include "composite/output_frame.h"
 
 #include <condition_variable>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <tuple>
 #include <vector>
 
 namespace tessera::composite {
-
-enum class BspScheme { DirectSend, BinarySwap };
-
-class BspRenderer {
-  public:
-    // In-situ blocks, as FrameRenderer's first constructor; collective (exchanges the ranges).
-    BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
-                std::vector<render::BlockData> local_blocks, Transport& transport,
-                runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                BspScheme scheme = BspScheme::DirectSend, int output_rank = 0);
-    ~BspRenderer();
-    BspRenderer(const BspRenderer&) = delete;
-    BspRenderer& operator=(const BspRenderer&) = delete;
-
-    // Renders frame `frame` (strictly increasing, the same on all ranks). settings.opacity_culling
-    // is ignored (the baseline has none). Throws the first task error, or std::runtime_error when
-    // another rank failed the job.
-    FrameResult render_frame(int frame, const FrameSettings& settings);
-    int num_empty_blocks(const FrameSettings& settings) const;
-
-  private:
-    struct Inbox;
-    Inbox& inbox(int frame);  // caller holds mutex_
-    void on_message(Message&& m);
-    // Hands `m` to on_message when `dest` is this rank, else sends it there.
-    void deliver(Message&& m, int dest);
-
-    // Blocks until `done(inbox of frame)` holds (checked under mutex_ at every message), or
-    // throws when another rank failed the job.
-    void wait_for(int frame, const std::function<bool(Inbox&)>& done);
-    // Binary swap after the render phase: rounds, then the final regions to the output rank.
-    // Returns the number of final pieces the output rank receives for the frame.
-    std::int64_t binary_swap(int frame, const std::vector<render::Rect>& tiles,
-                             const std::vector<std::vector<std::int32_t>>& orders,
-                             std::map<std::pair<int, int>, render::PartialImage>& rendered,
-                             std::int64_t& steps);
-
-    BspScheme scheme_;
-    render::BlockLayout layout_;
-    std::vector<std::int32_t> owners_;
-    std::vector<render::ValueRange> ranges_;
-    std::map<std::int32_t, render::BlockData> local_;
-    std::map<std::int32_t, std::unique_ptr<render::BlockAccel>> accels_;
-    Transport& transport_;
-    runtime::Scheduler& scheduler_;
-    const render::EmbreeDevice& device_;
-    int output_rank_;
-    render::TransferLut lut_;
-    render::TransferFunction lut_tf_;
-    double lut_step_ = -1;
-    std::vector<float> frame_pixels_;
-
-    std::mutex mutex_;
-    std::condition_variable cv_;
-    std::map<int, std::unique_ptr<Inbox>> inboxes_;  // guarded by mutex_; by frame
-};
 
 // Binary swap's schedule for one tile of n positions (participants) and region `tile`:
 // per round, the transfers (from, to, region) and what each participant then does; and the
@@ -109,6 +56,76 @@ struct SwapSchedule {
     std::vector<std::pair<int, render::Rect>> final_regions;
 };
 SwapSchedule swap_schedule(int n, render::Rect tile);
+
+class BspRenderer : public Compositor {
+  public:
+    // In-situ blocks, as FrameRenderer's first constructor; collective (exchanges the ranges).
+    // `scheme` is Scheme::BspDirectSend or Scheme::BspBinarySwap.
+    BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+                std::vector<render::BlockData> local_blocks, Transport& transport,
+                runtime::Scheduler& scheduler, const render::EmbreeDevice& device, Scheme scheme,
+                int output_rank = 0);
+    ~BspRenderer();
+    BspRenderer(const BspRenderer&) = delete;
+    BspRenderer& operator=(const BspRenderer&) = delete;
+
+    // Renders frame `frame` (strictly increasing, the same on all ranks). settings.opacity_culling
+    // is ignored (the baseline has none), and so is `next` (in-situ blocks only). Throws the
+    // first task error, or std::runtime_error when another rank failed the job.
+    FrameResult render_frame(int frame, const FrameSettings& settings,
+                             const FrameSettings* next = nullptr) override;
+    int num_empty_blocks(const FrameSettings& settings) const override;
+
+  private:
+    struct Inbox;
+    // This rank's partial images of a frame: (tile, position) -> image.
+    using Images = std::map<std::pair<int, int>, render::PartialImage>;
+    // Binary-swap pieces received for a round: (tile, participant, round) -> pieces.
+    using Pieces = std::map<std::tuple<int, int, int>, std::vector<render::PartialImage>>;
+    struct Counters;
+
+    Inbox& inbox(int frame);  // caller holds mutex_
+    void on_message(Message&& m);
+    // Hands `m` to on_message when `dest` is this rank, else sends it there.
+    void deliver(Message&& m, int dest);
+
+    // Blocks until `done(inbox of frame)` holds (checked under mutex_ at every message), or
+    // throws when another rank failed the job.
+    void wait_for(int frame, const std::function<bool(Inbox&)>& done);
+    // Phase 1: renders every (tile, block) pair of this rank; waits for all of them.
+    Images render_all(int frame, const FramePlan& plan, const FrameSettings& fs, Counters& counts);
+    // bsp-direct-send: every image to its tile's compositor (tile t: rank t mod ranks), which
+    // evaluates the tile's plan and sends the tile to the output rank. Returns the number of
+    // pieces the output rank receives for the frame.
+    std::int64_t direct_send(int frame, const FramePlan& plan, Images& rendered, Counters& counts);
+    // bsp-binary-swap: the rounds, then the final regions to the output rank. Returns the number
+    // of final pieces the output rank receives for the frame.
+    std::int64_t binary_swap(int frame, const FramePlan& plan, Images& held, Counters& counts);
+    // One round k of binary swap: sends this round's pieces, waits for the ones this rank
+    // receives, and composites each of its participants' step (tiles in parallel).
+    void swap_round(int frame, int k, const FramePlan& plan, const std::vector<SwapSchedule>& plans,
+                    Images& held, Counters& counts);
+    // The output rank: waits for `pieces` tile pieces of the frame and copies them in.
+    void assemble(int frame, std::int64_t pieces);
+    int owner(const FramePlan& plan, size_t tile, int position) const;
+
+    Scheme scheme_;
+    render::BlockLayout layout_;
+    std::vector<std::int32_t> owners_;
+    std::vector<render::ValueRange> ranges_;
+    std::map<std::int32_t, render::BlockData> local_;
+    std::map<std::int32_t, std::unique_ptr<render::BlockAccel>> accels_;
+    Transport& transport_;
+    runtime::Scheduler& scheduler_;
+    const render::EmbreeDevice& device_;
+    int output_rank_;
+    TransferTable table_;
+    OutputFrame output_;
+
+    std::mutex mutex_;
+    std::condition_variable cv_;
+    std::map<int, std::unique_ptr<Inbox>> inboxes_;  // guarded by mutex_; by frame
+};
 
 // Evaluates the binary plan over one tile's images (index = position in the visibility order):
 // position p blends the result of p + 2^(s-1) under itself for s = 1 .. its receives, children

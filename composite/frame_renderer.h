@@ -21,16 +21,19 @@
 // thread.
 
 #include "composite/block_cache.h"
+#include "composite/compositor.h"
+#include "composite/frame_plan.h"
+#include "composite/output_frame.h"
 #include "composite/transport.h"
 #include "render/block.h"
 #include "render/block_layout.h"
-#include "render/camera.h"
 #include "render/embree_block_accel.h"
-#include "render/transfer_function.h"
 #include "runtime/scheduler.h"
 
 #include <array>
+#include <chrono>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -39,51 +42,7 @@
 
 namespace tessera::composite {
 
-struct FrameSettings {
-    render::Camera camera;
-    int width = 1920;
-    int height = 1080;
-    int tile_width = 128;
-    int tile_height = 128;
-    render::TransferFunction transfer_function;
-    double step_world = 1.0;
-    float termination_alpha = 1.0f;
-    bool skip_empty_blocks = true;  // TF-aware empty-block skipping
-    bool skip_empty_space = true;  // Embree hull skipping inside blocks
-    bool simd = true;  // AVX2 ray kernel where available (same to float rounding)
-    bool opacity_culling = true;  // skip steps behind saturated pixels, cancel their renders
-    bool priority = true;  // render tasks nearest the camera first (else FIFO)
-    float opacity_threshold = 0.99f;  // alpha at which a pixel counts as saturated
-};
-
-struct FrameStats {
-    double seconds = 0;  // wall time of render_frame on this rank
-    std::int64_t samples = 0;  // trilinear samples taken on this rank
-    std::int64_t render_tasks = 0;  // render tasks run on this rank
-    std::int64_t composite_steps = 0;  // blends of a received image performed on this rank
-    std::int64_t render_cancelled = 0;  // render tasks cancelled by opacity culling (this rank)
-    std::int64_t steps_culled = 0;  // compositing steps skipped by opacity culling (this rank)
-    std::int64_t tiles = 0;  // tiles with at least one visible block (whole frame)
-    std::int64_t visible_pairs = 0;  // (tile, block) pairs in all visibility orders
-    // Block residency (this rank; offline mode, else hits only): composite/block_cache.h.
-    std::int64_t cache_hits = 0;
-    std::int64_t cache_misses = 0;
-    std::int64_t blocks_loaded = 0;  // reads by this frame's load tasks
-    std::int64_t blocks_prefetched = 0;  // reads by prefetch since the previous frame
-    std::int64_t evictions = 0;
-    std::int64_t bytes_read = 0;
-    std::int64_t resident_bytes = 0;  // after the frame
-    std::int64_t peak_resident_bytes = 0;  // since the renderer was made
-};
-
-struct FrameResult {
-    // On the output rank: the premultiplied RGBA frame (width*height*4, row-major, top row first),
-    // without background. Empty on other ranks.
-    std::vector<float> rgba;
-    FrameStats stats;
-};
-
-class FrameRenderer {
+class FrameRenderer : public Compositor {
   public:
     // `owners[id]` is the rank of block `id`; `local_blocks` are this rank's blocks (ghosts
     // included). Collective over the transport: exchanges every block's value range so each rank
@@ -117,7 +76,7 @@ class FrameRenderer {
     // is the next frame's settings: offline, its blocks are prefetched once this frame's loads
     // are done.
     FrameResult render_frame(int frame, const FrameSettings& settings,
-                             const FrameSettings* next = nullptr);
+                             const FrameSettings* next = nullptr) override;
 
     // Offline: blocks until the prefetch for the next frame (started by the previous
     // render_frame with `next`) has read what it will read. Optional: the next render_frame
@@ -126,11 +85,28 @@ class FrameRenderer {
 
     const render::BlockLayout& layout() const { return layout_; }
     const std::vector<std::int32_t>& owners() const { return owners_; }
-    int num_empty_blocks(const FrameSettings& settings) const;
+    int num_empty_blocks(const FrameSettings& settings) const override;
 
   private:
     struct FrameState;
     struct Node;
+    // A node: the (tile, position) of one of this rank's blocks in a tile's order.
+    struct NodeKey {
+        int tile = 0;
+        int position = 0;
+        bool operator==(const NodeKey& o) const { return tile == o.tile && position == o.position; }
+    };
+    struct NodeKeyHash {
+        size_t operator()(const NodeKey& k) const {
+            return std::hash<std::uint64_t>()((std::uint64_t(std::uint32_t(k.tile)) << 32) |
+                                              std::uint32_t(k.position));
+        }
+    };
+    // A render task to spawn: the node and its block.
+    struct RenderWork {
+        NodeKey node;
+        std::int32_t block = -1;
+    };
 
     // What both public constructors share: members and the owners check.
     FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
@@ -139,25 +115,45 @@ class FrameRenderer {
 
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
-    void plan_frame(FrameState& state);
+    // Under the state's mutex: the frame's plan, this rank's nodes, the early cancels, the
+    // output frame. Returns the render tasks to spawn (nodes not cancelled), nearest first with
+    // settings.priority.
+    std::vector<RenderWork> plan_frame(FrameState& state);
+    void plan_nodes(FrameState& state);
+    // Spawns the load tasks of blocks that are not resident and the render tasks, and replays
+    // the tiles that arrived before the plan.
+    void spawn_frame(FrameState& state, const std::vector<RenderWork>& renders,
+                     std::vector<Message>& early_tiles);
+    // Blocks until this rank's nodes and (output rank) tiles are done, the group failed or the
+    // job failed elsewhere.
+    void wait_for_frame(FrameState& state);
+    // Closes the frame, drains its group (rethrowing its error), and returns the frame's pixels
+    // (output rank) and statistics.
+    FrameResult finish_frame(FrameState& state, std::chrono::steady_clock::time_point start);
     // These take the state by reference: it lives until its task group is drained, which
     // render_frame() waits for, and message handlers hold a shared_ptr while they run.
-    void spawn_render(FrameState& state, int tile, int position, std::int32_t block,
+    void spawn_render(FrameState& state, NodeKey key, std::int32_t block,
                       const runtime::TaskRef* load);
+    void render_node(FrameState& state, NodeKey key, std::int32_t block);
     void start_prefetch();
     void stop_prefetch();
     void exchange_ranges();
-    void add_own_image(FrameState& state, int tile, int position, render::PartialImage&& image);
+    void add_own_image(FrameState& state, NodeKey key, render::PartialImage&& image);
     void add_step(FrameState& state, Message&& message);
     void add_tile(FrameState& state, Message&& message);
     // Spawns the node's composite task if it can make progress. Caller holds state.mutex.
-    void maybe_schedule(FrameState& state, std::int64_t key, Node& node);
-    void run_composite(FrameState& state, std::int64_t key);
-    void finish_node(FrameState& state, int tile, int position, render::PartialImage&& image);
+    void maybe_schedule(FrameState& state, NodeKey key, Node& node);
+    void run_composite(FrameState& state, NodeKey key);
+    // Opacity culling in run_composite: true if the node's image is saturated over everything
+    // its remaining steps would bring; then those steps are skipped and their nodes cancelled.
+    // Called with `lock` held (released while the image is read).
+    bool cull_remaining(FrameState& state, NodeKey key, Node& node,
+                        std::unique_lock<std::mutex>& lock);
+    void finish_node(FrameState& state, NodeKey key, render::PartialImage&& image);
     // Opacity culling: cancels the nodes of `tile` at positions [first, last) here and on their
     // owner ranks. cancel_local: caller holds state.mutex.
-    void cull_positions(FrameState& state, int tile, int first, int last);
-    void cancel_local(FrameState& state, int tile, int first, int last);
+    void cull_positions(FrameState& state, int tile, PositionSpan span);
+    void cancel_local(FrameState& state, int tile, PositionSpan span);
     void prepare_blocks(const FrameSettings& settings);
 
     render::BlockLayout layout_;
@@ -169,13 +165,9 @@ class FrameRenderer {
     const render::EmbreeDevice& device_;
     int output_rank_;
 
-    // The output rank's frame buffer when the transport has no window, reused from frame to
-    // frame so its pages are faulted in once.
-    std::vector<float> frame_pixels_;
-
-    render::TransferLut lut_;
-    render::TransferFunction lut_tf_;
-    double lut_step_ = -1;
+    // The output rank's frame buffer (reused from frame to frame).
+    OutputFrame output_;
+    TransferTable table_;
 
     // Prefetch for the next frame (offline): started by the last load task of a frame, stopped
     // at the start of the next render_frame.

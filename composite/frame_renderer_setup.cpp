@@ -15,7 +15,6 @@
 
 namespace tessera::composite {
 
-using render::same_transfer_function;
 using runtime::TaskInfo;
 using runtime::TaskKind;
 
@@ -85,13 +84,8 @@ int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
 }
 
 void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
-    if (lut_step_ == settings.step_world &&
-        same_transfer_function(lut_tf_, settings.transfer_function))
-        return;
-    lut_ = render::TransferLut(settings.transfer_function, settings.step_world);
-    lut_tf_ = settings.transfer_function;
-    lut_step_ = settings.step_world;
-    cache_->reset_accels();  // rebuilt on first use with the new classification
+    // Hulls are rebuilt on first use with the new classification.
+    if (table_.update(settings.transfer_function, settings.step_world)) cache_->reset_accels();
 }
 
 void FrameRenderer::start_prefetch() {
@@ -99,19 +93,19 @@ void FrameRenderer::start_prefetch() {
     const FrameSettings& next = *next_settings_;
     // The next frame's blocks: local, visible, not empty (under the next transfer function if it
     // is the current one; otherwise every block counts, which at worst reads a few extra).
-    const bool same_tf =
-        lut_step_ == next.step_world && same_transfer_function(lut_tf_, next.transfer_function);
+    const bool same_tf = table_.matches(next.transfer_function, next.step_world);
     const render::CameraView view(next.camera, next.width, next.height);
     const render::Index3 camera = camera_block(layout_, next.camera.position);
     std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (distance, block)
     std::vector<bool> keep(static_cast<size_t>(layout_.num_blocks()), false);
     for (std::int32_t id : cache_->ids()) {
         const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
-        if (next.skip_empty_blocks && same_tf && lut_.is_transparent(r.min, r.max)) continue;
+        if (same_tf && !is_candidate(r, table_.lut(), next.skip_empty_blocks)) continue;
         if (view.footprint(layout_.extent(id).world).empty()) continue;
         keep[static_cast<size_t>(id)] = true;
-        if (!cache_->is_resident(id))
+        if (!cache_->is_resident(id)) {
             wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
+        }
     }
     std::stable_sort(wanted.begin(), wanted.end());
     auto shared_keep = std::make_shared<const std::vector<bool>>(std::move(keep));

@@ -1,5 +1,7 @@
 #include "composite/message.h"
 
+#include "runtime/check.h"
+
 #include <fmt/format.h>
 
 #include <cstring>
@@ -11,29 +13,115 @@ namespace {
 struct Header {
     std::uint32_t magic;
     std::uint32_t kind;
-    std::int32_t frame, tile, position, step, source_rank;
+    std::int32_t frame, tile, a, b, source_rank;  // a, b: the address (see pack)
     std::int32_t x0, y0, x1, y1;
 };
 constexpr std::uint32_t kMagic = 0x54455353;  // "TESS"
+constexpr std::uint32_t kLastKind = static_cast<std::uint32_t>(MessageKind::SwapPiece);
+
+// The address of `m` as the header's two integers, checked against its kind.
+std::pair<std::int32_t, std::int32_t> pack(const Message& m) {
+    switch (m.kind) {
+        case MessageKind::Composite:
+            return {m.step().position, m.step().step};
+        case MessageKind::Cancel:
+            return {m.positions().first, m.positions().last};
+        case MessageKind::BlockImage:
+            return {m.block().position, 0};
+        case MessageKind::SwapPiece:
+            return {m.swap().participant, m.swap().round};
+        case MessageKind::Tile:
+        case MessageKind::TilePlaced:
+            TESSERA_CHECK(std::holds_alternative<std::monostate>(m.address),
+                          "a {} message with an address", static_cast<int>(m.kind));
+            return {0, 0};
+    }
+    return {0, 0};
+}
+
+void unpack(Message& m, std::int32_t a, std::int32_t b) {
+    switch (m.kind) {
+        case MessageKind::Composite:
+            m.address = StepAddress{a, b};
+            break;
+        case MessageKind::Cancel:
+            m.address = PositionSpan{a, b};
+            break;
+        case MessageKind::BlockImage:
+            m.address = BlockAddress{a};
+            break;
+        case MessageKind::SwapPiece:
+            m.address = SwapAddress{a, b};
+            break;
+        case MessageKind::Tile:
+        case MessageKind::TilePlaced:
+            m.address = std::monostate{};
+            break;
+    }
+}
+
+Message make(MessageKind kind, int frame, int tile, render::PartialImage image) {
+    Message m;
+    m.kind = kind;
+    m.frame = frame;
+    m.tile = tile;
+    m.image = std::move(image);
+    return m;
+}
 
 }  // namespace
 
+Message Message::composite(int frame, int tile, StepAddress to, render::PartialImage image) {
+    Message m = make(MessageKind::Composite, frame, tile, std::move(image));
+    m.address = to;
+    return m;
+}
+
+Message Message::tile_image(int frame, int tile, render::PartialImage image) {
+    return make(MessageKind::Tile, frame, tile, std::move(image));
+}
+
+Message Message::cancel(int frame, int tile, PositionSpan positions) {
+    Message m = make(MessageKind::Cancel, frame, tile, {});
+    m.address = positions;
+    return m;
+}
+
+Message Message::block_image(int frame, int tile, BlockAddress block, render::PartialImage image) {
+    Message m = make(MessageKind::BlockImage, frame, tile, std::move(image));
+    m.address = block;
+    return m;
+}
+
+Message Message::swap_piece(int frame, int tile, SwapAddress to, render::PartialImage image) {
+    Message m = make(MessageKind::SwapPiece, frame, tile, std::move(image));
+    m.address = to;
+    return m;
+}
+
+bool carries_pixels(MessageKind kind) {
+    return kind != MessageKind::TilePlaced && kind != MessageKind::Cancel;
+}
+
 std::size_t encoded_size(const Message& m) {
-    return sizeof(Header) + ((m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
-                                 ? 0
-                                 : m.image.rgba.size() * sizeof(float));
+    return sizeof(Header) + (carries_pixels(m.kind) ? m.image.rgba.size() * sizeof(float) : 0);
 }
 
 std::vector<std::byte> encode(const Message& m) {
-    Header h{kMagic,          static_cast<std::uint32_t>(m.kind),
-             m.frame,         m.tile,
-             m.position,      m.step,
-             m.source_rank,   m.image.rect.x0,
-             m.image.rect.y0, m.image.rect.x1,
-             m.image.rect.y1};
-    const size_t pixel_bytes = (m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel)
-                                   ? 0
-                                   : m.image.rgba.size() * sizeof(float);
+    const auto [a, b] = pack(m);
+    const render::Rect& r = m.image.rect;
+    const Header h{kMagic,
+                   static_cast<std::uint32_t>(m.kind),
+                   m.frame,
+                   m.tile,
+                   a,
+                   b,
+                   m.source_rank,
+                   r.x0,
+                   r.y0,
+                   r.x1,
+                   r.y1};
+    const size_t pixel_bytes = carries_pixels(m.kind) ? m.image.rgba.size() * sizeof(float) : 0;
     std::vector<std::byte> bytes(sizeof(Header) + pixel_bytes);
     std::memcpy(bytes.data(), &h, sizeof(Header));
     if (pixel_bytes) std::memcpy(bytes.data() + sizeof(Header), m.image.rgba.data(), pixel_bytes);
@@ -48,26 +136,27 @@ Message decode(const std::byte* data, std::size_t size, int peer) {
     }
     Header h;
     std::memcpy(&h, data, sizeof(Header));
-    if (h.magic != kMagic || (h.kind < 1 || h.kind > 4)) {
-        throw std::runtime_error(
-            fmt::format("message from rank {} has a bad header (magic {:#x}, "
-                        "kind {})",
-                        peer, h.magic, h.kind));
+    if (h.magic != kMagic || h.kind < 1 || h.kind > kLastKind) {
+        throw std::runtime_error(fmt::format(
+            "message from rank {} has a bad header (magic {:#x}, kind {})", peer, h.magic, h.kind));
     }
     Message m;
     m.kind = static_cast<MessageKind>(h.kind);
-    m.frame = h.frame, m.tile = h.tile, m.position = h.position, m.step = h.step;
+    m.frame = h.frame, m.tile = h.tile;
     m.source_rank = h.source_rank;
-    render::Rect rect{h.x0, h.y0, h.x1, h.y1};
-    const bool placed = m.kind == MessageKind::TilePlaced || m.kind == MessageKind::Cancel;
+    unpack(m, h.a, h.b);
+    const render::Rect rect{h.x0, h.y0, h.x1, h.y1};
+    const bool pixels = carries_pixels(m.kind);
+    const bool valid_rect = h.x1 >= h.x0 && h.y1 >= h.y0;
     const std::size_t expected =
-        sizeof(Header) + (placed ? 0 : static_cast<size_t>(rect.area()) * 4 * sizeof(float));
-    if (h.x1 < h.x0 || h.y1 < h.y0 || size != expected) {
+        sizeof(Header) +
+        (pixels && valid_rect ? static_cast<size_t>(rect.area()) * 4 * sizeof(float) : 0);
+    if (!valid_rect || size != expected) {
         throw std::runtime_error(fmt::format(
             "message from rank {} (frame {}, tile {}) has {} bytes for rect {}; expected {}", peer,
             h.frame, h.tile, size, rect, expected));
     }
-    if (placed) {
+    if (!pixels) {
         m.image.rect = rect;
         return m;
     }

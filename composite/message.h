@@ -1,40 +1,87 @@
 #pragma once
-// What ranks send each other during a frame. Ownership: a Message is moved into
-// Transport::send and belongs to the transport until it is delivered, when it is moved into the
-// receiver's handler.
+// What ranks send each other during a frame. Each kind carries its own typed address (which
+// node, step, range or round it is for); the image travels with the kinds that have pixels.
+// Ownership (as OSPRay's maml.h writes it down): a Message is moved into Transport::send and
+// belongs to the transport until it is delivered, when it is moved into the receiver's handler.
 
 #include "render/partial_image.h"
 
 #include <cstdint>
 #include <string>
+#include <variant>
 #include <vector>
 
 namespace tessera::composite {
 
 enum class MessageKind : std::uint8_t {
-    // A compositing step: the sender's accumulated image for `position`'s step `step` of `tile`.
+    // Task scheme: a compositing step, the sender's accumulated image for the receiver's node
+    // StepAddress::position and its step StepAddress::step.
     Composite = 1,
     // A finished tile (position 0's image) for the output rank.
     Tile = 2,
     // A finished tile already written into the output rank's frame buffer by a one-sided put:
     // carries the rect, no pixels.
     TilePlaced = 3,
-    // Opacity culling: the receiver cancels its nodes of `tile` at positions
-    // [position, step) (the fields are reused as the range); no pixels.
+    // Task scheme, opacity culling: the receiver cancels its nodes of the tile at the positions
+    // of the PositionSpan. No pixels.
     Cancel = 4,
+    // bsp-direct-send: the partial image of the block at BlockAddress::position of the tile,
+    // for the tile's compositor.
+    BlockImage = 5,
+    // bsp-binary-swap: a piece of a participant's region in a round (SwapAddress).
+    SwapPiece = 6,
+};
+
+// The receiving node of a compositing step: its position in the tile's order and the step's
+// number there (1-based).
+struct StepAddress {
+    std::int32_t position = 0;
+    std::int32_t step = 0;
+};
+// Positions [first, last) of a tile's order.
+struct PositionSpan {
+    std::int32_t first = 0;
+    std::int32_t last = 0;
+};
+// The position of a block in its tile's order.
+struct BlockAddress {
+    std::int32_t position = 0;
+};
+// The binary-swap participant a piece is for, and the round (1-based).
+struct SwapAddress {
+    std::int32_t participant = 0;
+    std::int32_t round = 0;
 };
 
 struct Message {
     MessageKind kind = MessageKind::Composite;
     std::int32_t frame = 0;
     std::int32_t tile = 0;
-    std::int32_t position = 0;  // receiver's position in the tile's order (Composite)
-    std::int32_t step = 0;  // receiver's step number, 1-based (Composite)
-    std::int32_t source_rank = -1;
-    render::PartialImage image;
+    std::int32_t source_rank = -1;  // set by the transport
+    // The kind's address: StepAddress (Composite), PositionSpan (Cancel), BlockAddress
+    // (BlockImage), SwapAddress (SwapPiece), none (Tile, TilePlaced). The factories below
+    // keep kind and address together; encode() checks that they agree.
+    std::variant<std::monostate, StepAddress, PositionSpan, BlockAddress, SwapAddress> address;
+    render::PartialImage image;  // the pixels (none for TilePlaced and Cancel)
+
+    static Message composite(int frame, int tile, StepAddress to, render::PartialImage image);
+    static Message tile_image(int frame, int tile, render::PartialImage image);
+    static Message cancel(int frame, int tile, PositionSpan positions);
+    static Message block_image(int frame, int tile, BlockAddress block, render::PartialImage image);
+    static Message swap_piece(int frame, int tile, SwapAddress to, render::PartialImage image);
+
+    // The address of its kind; calling the wrong one is a bug (std::bad_variant_access).
+    const StepAddress& step() const { return std::get<StepAddress>(address); }
+    const PositionSpan& positions() const { return std::get<PositionSpan>(address); }
+    const BlockAddress& block() const { return std::get<BlockAddress>(address); }
+    const SwapAddress& swap() const { return std::get<SwapAddress>(address); }
 };
 
-// Byte encoding for transports that move bytes (MPI): a fixed header then the pixels.
+// True for the kinds whose bytes carry the image's pixels.
+bool carries_pixels(MessageKind kind);
+
+// Byte encoding for transports that move bytes (MPI): a fixed header (kind, frame, tile, the
+// address as two integers, source rank, the image's rect), then the pixels.
 std::vector<std::byte> encode(const Message& message);
 // The size encode() would produce, without encoding.
 std::size_t encoded_size(const Message& message);

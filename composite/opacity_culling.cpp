@@ -26,7 +26,7 @@ render::Rect footprint_of_positions(const std::vector<std::int32_t>& order,
     return render::intersect(all, tile);
 }
 
-PositionRange remaining_positions(int n, int position, int next_step, int num_receives) {
+PositionSpan remaining_positions(int n, int position, int next_step, int num_receives) {
     if (next_step > num_receives) return {};
     const std::int64_t first = position + (std::int64_t(1) << (next_step - 1));
     const std::int64_t last =

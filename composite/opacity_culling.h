@@ -4,6 +4,7 @@
 // behind it in its subtree can skip its remaining steps: what those would add is at most
 // (1 - threshold) of the light at each of those pixels.
 
+#include "composite/message.h"
 #include "render/math.h"
 #include "render/partial_image.h"
 
@@ -25,9 +26,6 @@ render::Rect footprint_of_positions(const std::vector<std::int32_t>& order,
 // Positions a node at `position` still expects after its steps < next_step, i.e. the depth
 // range its steps next_step..num_receives cover: [position + 2^(next_step-1), min(n, position +
 // 2^num_receives)). Empty (first >= last) when nothing remains.
-struct PositionRange {
-    int first = 0, last = 0;
-};
-PositionRange remaining_positions(int n, int position, int next_step, int num_receives);
+PositionSpan remaining_positions(int n, int position, int next_step, int num_receives);
 
 }  // namespace tessera::composite

@@ -55,8 +55,7 @@ TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactl
     const auto frames = two_views(volume.desc(), tile);
     test::ClusterConfig task{ranks, threads, {block, block, block}};
     test::ClusterConfig bsp = task;
-    bsp.bsp = true;
-    bsp.binary_swap = swap;
+    bsp.scheme = swap ? Scheme::BspBinarySwap : Scheme::BspDirectSend;
     const test::ClusterRun a = test::run_cluster(volume, task, frames);
     const test::ClusterRun b = test::run_cluster(volume, bsp, frames);
     for (size_t f = 0; f < frames.size(); ++f) REQUIRE(a.frames[f] == b.frames[f]);

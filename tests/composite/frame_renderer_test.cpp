@@ -205,7 +205,7 @@ TEST_CASE("opacity culling cancels hidden work and keeps frames within its toler
     // worker: it runs composites (its own deque) before the next render (the priority lane), so
     // a saturated tile cancels the farther renders still queued.
     ClusterRun serial = test::run_cluster(volume, {1, 1, {16, 16, 16}}, culled);
-    CHECK(serial.stats[0].render_cancelled > 0);
+    CHECK(serial.stats[0].render_tasks_cancelled > 0);
     // Culling never changes the picture from run to run, whatever was cancelled in time.
     ClusterRun again = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
     REQUIRE(again.rgba == run.rgba);

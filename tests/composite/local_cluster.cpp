@@ -1,7 +1,6 @@
 #include "local_cluster.h"
 
 #include "composite/blend.h"
-#include "composite/bsp_renderer.h"
 #include "render/embree_block_accel.h"
 #include "runtime/scheduler.h"
 
@@ -37,38 +36,27 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
         ranks.emplace_back([&, r] {
             try {
                 runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
-                std::unique_ptr<composite::FrameRenderer> renderer;
-                std::unique_ptr<composite::BspRenderer> bsp;
-                if (cluster.bsp) {
-                    std::vector<render::BlockData> blocks;
-                    for (const render::BlockExtent& e : layout.extents()) {
-                        if (owners[static_cast<size_t>(e.id)] == r)
-                            blocks.push_back(source.load_block(e));
-                    }
-                    bsp = std::make_unique<composite::BspRenderer>(
-                        layout, owners, std::move(blocks), hub.endpoint(r), scheduler, device,
-                        cluster.binary_swap ? composite::BspScheme::BinarySwap
-                                            : composite::BspScheme::DirectSend,
-                        0);
-                } else if (cluster.offline) {
-                    renderer = std::make_unique<composite::FrameRenderer>(
-                        layout, owners, source, cluster.max_block_memory, hub.endpoint(r),
-                        scheduler, device, 0);
+                composite::CompositorParts parts{layout,    owners, hub.endpoint(r),
+                                                 scheduler, device, 0};
+                std::unique_ptr<composite::Compositor> compositor;
+                if (cluster.offline) {
+                    compositor = composite::make_offline_compositor(std::move(parts), source,
+                                                                    cluster.max_block_memory);
                 } else {
                     std::vector<render::BlockData> blocks;
                     for (const render::BlockExtent& e : layout.extents()) {
-                        if (owners[static_cast<size_t>(e.id)] == r)
+                        if (owners[static_cast<size_t>(e.id)] == r) {
                             blocks.push_back(source.load_block(e));
+                        }
                     }
-                    renderer = std::make_unique<composite::FrameRenderer>(
-                        layout, owners, std::move(blocks), hub.endpoint(r), scheduler, device, 0);
+                    compositor = composite::make_compositor(cluster.scheme, std::move(parts),
+                                                            std::move(blocks));
                 }
                 for (size_t f = 0; f < frames.size(); ++f) {
                     const composite::FrameSettings* next =
                         f + 1 < frames.size() ? &frames[f + 1] : nullptr;
                     composite::FrameResult result =
-                        bsp ? bsp->render_frame(static_cast<int>(f), frames[f])
-                            : renderer->render_frame(static_cast<int>(f), frames[f], next);
+                        compositor->render_frame(static_cast<int>(f), frames[f], next);
                     if (r == 0) run.frames[f] = result.rgba;
                     if (r == 0) run.rgba = std::move(result.rgba);
                     run.stats[static_cast<size_t>(r)] = result.stats;

@@ -2,8 +2,8 @@
 // Test utility: renders frames with N simulated ranks in one process (InProcessHub), each with its
 // own Scheduler of `threads` workers and only its own blocks, and returns rank 0's frame.
 
+#include "composite/compositor.h"
 #include "composite/distribution.h"
-#include "composite/frame_renderer.h"
 #include "composite/in_process_transport.h"
 #include "render/volume_source.h"
 
@@ -28,9 +28,8 @@ struct ClusterConfig {
     bool offline = false;
     std::int64_t max_block_memory = 0;
     int io_threads = 0;
-    // The bulk-synchronous baseline (composite/bsp_renderer.h) instead of the task scheme.
-    bool bsp = false;
-    bool binary_swap = false;  // with bsp: binary swap instead of direct send
+    // The compositing scheme: the task scheme or a bulk-synchronous baseline (in-situ only).
+    composite::Scheme scheme = composite::Scheme::Task;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

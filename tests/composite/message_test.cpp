@@ -5,25 +5,49 @@
 using namespace tessera::composite;
 
 TEST_CASE("a message survives encoding and decoding", "[composite][message]") {
-    Message m;
-    m.kind = MessageKind::Composite;
-    m.frame = 3, m.tile = 17, m.position = 4, m.step = 2, m.source_rank = 1;
-    m.image = tessera::render::PartialImage({5, 6, 9, 8});
-    for (size_t i = 0; i < m.image.rgba.size(); ++i) m.image.rgba[i] = float(i) * 0.5f;
+    tessera::render::PartialImage image({5, 6, 9, 8});
+    for (size_t i = 0; i < image.rgba.size(); ++i) image.rgba[i] = float(i) * 0.5f;
+    Message m = Message::composite(3, 17, {4, 2}, image);
+    m.source_rank = 1;
     auto bytes = encode(m);
+    CHECK(bytes.size() == encoded_size(m));
     Message d = decode(bytes.data(), bytes.size(), 1);
     CHECK(d.kind == m.kind);
     CHECK(d.frame == 3);
     CHECK(d.tile == 17);
-    CHECK(d.position == 4);
-    CHECK(d.step == 2);
+    CHECK(d.step().position == 4);
+    CHECK(d.step().step == 2);
+    CHECK(d.source_rank == 1);
     CHECK(d.image.rect == m.image.rect);
     CHECK(d.image.rgba == m.image.rgba);
 }
 
+TEST_CASE("every kind keeps its own address through encoding", "[composite][message]") {
+    const tessera::render::PartialImage image({1, 2, 4, 3});
+    const auto round_trip = [](const Message& m) {
+        const auto bytes = encode(m);
+        CHECK(bytes.size() == encoded_size(m));
+        Message d = decode(bytes.data(), bytes.size(), 0);
+        CHECK(d.kind == m.kind);
+        CHECK(d.address.index() == m.address.index());
+        return d;
+    };
+    CHECK(round_trip(Message::cancel(1, 2, {3, 7})).positions().first == 3);
+    CHECK(round_trip(Message::cancel(1, 2, {3, 7})).positions().last == 7);
+    CHECK(round_trip(Message::block_image(1, 2, {5}, image)).block().position == 5);
+    const Message swap = round_trip(Message::swap_piece(1, 2, {6, 3}, image));
+    CHECK(swap.swap().participant == 6);
+    CHECK(swap.swap().round == 3);
+    const Message tile = round_trip(Message::tile_image(1, 2, image));
+    CHECK(std::holds_alternative<std::monostate>(tile.address));
+    CHECK(tile.image.rgba == image.rgba);
+    // Cancel and TilePlaced carry no pixels: the header alone.
+    CHECK(encoded_size(Message::cancel(1, 2, {0, 1})) ==
+          encoded_size(Message::tile_image(1, 2, {})));
+}
+
 TEST_CASE("a truncated or corrupt message is rejected naming the peer", "[composite][message]") {
-    Message m;
-    m.image = tessera::render::PartialImage({0, 0, 3, 3});
+    Message m = Message::tile_image(0, 0, tessera::render::PartialImage({0, 0, 3, 3}));
     auto bytes = encode(m);
     CHECK_THROWS_WITH(decode(bytes.data(), bytes.size() - 4, 5), Catch::Contains("rank 5"));
     CHECK_THROWS_WITH(decode(bytes.data(), 10, 2), Catch::Contains("rank 2"));

@@ -18,13 +18,9 @@ namespace {
 
 // A tile of w x h pixels for `frame`, the shape FrameRenderer sends to the output rank.
 Message tile_message(int frame, int tile, int w, int h) {
-    Message m;
-    m.kind = MessageKind::Tile;
-    m.frame = frame;
-    m.tile = tile;
-    m.image = render::PartialImage(render::Rect{0, 0, w, h});
-    for (size_t i = 0; i < m.image.rgba.size(); ++i) m.image.rgba[i] = float(i % 7) * 0.125f;
-    return m;
+    render::PartialImage image(render::Rect{0, 0, w, h});
+    for (size_t i = 0; i < image.rgba.size(); ++i) image.rgba[i] = float(i % 7) * 0.125f;
+    return Message::tile_image(frame, tile, std::move(image));
 }
 
 // Waits (sleeping) until `done` holds, at most 30 s.
@@ -100,11 +96,9 @@ TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][m
     if (rank == 0) transport.open_frame_buffer(3, 32, 32);
     MPI_Barrier(MPI_COMM_WORLD);
     // Every rank sends a composite packet to its successor; the others send tiles to rank 0.
-    Message packet;
-    packet.kind = MessageKind::Composite;
-    packet.frame = 3;
-    packet.image = render::PartialImage(render::Rect{2, 3, 9, 11});
-    transport.send((rank + 1) % size, std::move(packet));
+    transport.send(
+        (rank + 1) % size,
+        Message::composite(3, 0, {0, 1}, render::PartialImage(render::Rect{2, 3, 9, 11})));
     if (rank > 0) transport.send(0, tile_message(3, rank, 32, 32));
     const int expected = 1 + (rank == 0 ? size - 1 : 0);
     CHECK(wait_until([&] { return received.load() == expected; }));
@@ -133,13 +127,9 @@ TEST_CASE("after drain() the ranks' sent and received counts add up",
     for (int dest = 0; dest < size; ++dest) {
         if (dest == rank) continue;
         for (int i = 0; i < 20; ++i) {
-            Message m;
-            m.kind = i % 2 ? MessageKind::Cancel : MessageKind::Composite;
-            m.frame = 0;
-            m.tile = i;
-            if (m.kind == MessageKind::Composite)
-                m.image = render::PartialImage(render::Rect{0, 0, i, 3});
-            transport.send(dest, std::move(m));
+            transport.send(
+                dest, i % 2 ? Message::cancel(0, i, {0, 1})
+                            : Message::composite(0, i, {0, 1}, render::PartialImage({0, 0, i, 3})));
         }
     }
     transport.drain();  // no wait for delivery before it: it must do the waiting

@@ -2,6 +2,7 @@
 // in-situ frames exactly, for every memory bound, rank and thread count; the bound holds; blocks
 // are reused between frames and prefetched; a read error fails the frame with its message.
 
+#include "composite/frame_renderer.h"
 #include "local_cluster.h"
 
 #include "render/bricked_volume.h"
@@ -111,7 +112,7 @@ TEST_CASE(
                 CAPTURE(f);
                 REQUIRE(offline.frames[f] == insitu.frames[f]);
                 for (const FrameStats& st : offline.frame_stats[f]) {
-                    if (bound > 0) CHECK(st.peak_resident_bytes <= bound);
+                    if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
                 }
             }
         }
@@ -142,7 +143,7 @@ TEST_CASE(
     REQUIRE(offline.frames[0] == insitu.frames[0]);
     // Ranges come from the header: only blocks the frame renders are read, never an empty one.
     std::int64_t misses = 0;
-    for (const FrameStats& st : offline.frame_stats[0]) misses += st.cache_misses;
+    for (const FrameStats& st : offline.frame_stats[0]) misses += st.cache.misses;
     render::TransferLut lut(frames[0].transfer_function, frames[0].step_world);
     render::BlockLayout layout(volume.desc(), bs);
     int empty = 0;
@@ -171,17 +172,17 @@ TEST_CASE(
     ClusterRun unbounded = test::run_cluster(all, c, frames);
     const int blocks = render::BlockLayout(volume.desc(), bs).num_blocks();
     CHECK(all.loads.load() == blocks);
-    for (const auto& per_rank : unbounded.frame_stats) CHECK(per_rank[0].cache_misses == 0);
+    for (const auto& per_rank : unbounded.frame_stats) CHECK(per_rank[0].cache.misses == 0);
     // A bound of a few blocks: misses, evictions, and (from frame 1 on) prefetches within it.
     c.max_block_memory = 8 * largest_block(volume.desc(), bs);
     CountingSource some(volume);
     ClusterRun bounded = test::run_cluster(some, c, frames);
     std::int64_t misses = 0, evictions = 0, hits = 0;
     for (const auto& per_rank : bounded.frame_stats) {
-        misses += per_rank[0].cache_misses;
-        evictions += per_rank[0].evictions;
-        hits += per_rank[0].cache_hits;
-        CHECK(per_rank[0].peak_resident_bytes <= c.max_block_memory);
+        misses += per_rank[0].cache.misses;
+        evictions += per_rank[0].cache.evictions;
+        hits += per_rank[0].cache.hits;
+        CHECK(per_rank[0].cache.peak_resident_bytes <= c.max_block_memory);
     }
     CHECK(misses > 0);
     CHECK(evictions > 0);
@@ -217,12 +218,12 @@ TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done"
     FrameResult first = renderer.render_frame(0, a, &b);
     renderer.wait_for_prefetch();
     FrameResult second = renderer.render_frame(1, b);
-    const std::int64_t prefetched = first.stats.blocks_prefetched + second.stats.blocks_prefetched;
-    CAPTURE(first.stats.cache_misses, second.stats.cache_hits, second.stats.cache_misses,
+    const std::int64_t prefetched = first.stats.cache.prefetches + second.stats.cache.prefetches;
+    CAPTURE(first.stats.cache.misses, second.stats.cache.hits, second.stats.cache.misses,
             prefetched);
     CHECK(prefetched > 0);
-    CHECK(second.stats.cache_misses == 0);  // everything frame 1 needed was read ahead
-    CHECK(counting.loads.load() == first.stats.cache_misses + prefetched);
+    CHECK(second.stats.cache.misses == 0);  // everything frame 1 needed was read ahead
+    CHECK(counting.loads.load() == first.stats.cache.misses + prefetched);
     // And the frames are the in-situ frames.
     ClusterRun insitu = test::run_cluster(volume, {1, 1, bs}, std::vector<FrameSettings>{a, b});
     CHECK(first.rgba == insitu.frames[0]);

@@ -1,0 +1,44 @@
+#include "composite/compositor.h"
+
+#include "composite/bsp_renderer.h"
+#include "composite/frame_renderer.h"
+
+namespace tessera::composite {
+
+std::optional<Scheme> parse_scheme(std::string_view name) {
+    for (Scheme s : {Scheme::Task, Scheme::BspDirectSend, Scheme::BspBinarySwap}) {
+        if (name == to_string(s)) return s;
+    }
+    return std::nullopt;
+}
+
+std::string_view to_string(Scheme scheme) {
+    switch (scheme) {
+        case Scheme::Task: return "task";
+        case Scheme::BspDirectSend: return "bsp-direct-send";
+        case Scheme::BspBinarySwap: return "bsp-binary-swap";
+    }
+    return "?";
+}
+
+std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts p,
+                                            std::vector<render::BlockData> local_blocks) {
+    if (scheme == Scheme::Task) {
+        return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.owners),
+                                               std::move(local_blocks), p.transport, p.scheduler,
+                                               p.device, p.output_rank);
+    }
+    return std::make_unique<BspRenderer>(std::move(p.layout), std::move(p.owners),
+                                         std::move(local_blocks), p.transport, p.scheduler,
+                                         p.device, scheme, p.output_rank);
+}
+
+std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
+                                                    const render::VolumeSource& source,
+                                                    std::int64_t max_block_memory) {
+    return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.owners), source,
+                                           max_block_memory, p.transport, p.scheduler, p.device,
+                                           p.output_rank);
+}
+
+}  // namespace tessera::composite

@@ -1,0 +1,76 @@
+#pragma once
+// One interface for every compositing scheme (IceT's select.c rule: one entry point, the
+// strategy chosen once). The task scheme (frame_renderer.h) and the bulk-synchronous baselines
+// (bsp_renderer.h) implement it; the caller picks the scheme once, from composite.scheme, and
+// then only renders frames.
+//
+//   std::unique_ptr<Compositor> c = make_compositor(Scheme::Task, parts, std::move(blocks));
+//   for (int f = 0; f < frames; ++f) FrameResult r = c->render_frame(f, settings[f], next);
+
+#include "composite/frame.h"
+#include "composite/transport.h"
+#include "render/block.h"
+#include "render/block_layout.h"
+#include "render/embree_block_accel.h"
+#include "render/volume_source.h"
+#include "runtime/scheduler.h"
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string_view>
+#include <vector>
+
+namespace tessera::composite {
+
+enum class Scheme : std::uint8_t {
+    Task,           // "task": the task-based pipeline, no barrier (frame_renderer.h)
+    BspDirectSend,  // "bsp-direct-send": render all, then direct send to tile compositors
+    BspBinarySwap,  // "bsp-binary-swap": render all, then binary swap per tile
+};
+
+// "task", "bsp-direct-send", "bsp-binary-swap"; nullopt for anything else.
+std::optional<Scheme> parse_scheme(std::string_view name);
+std::string_view to_string(Scheme scheme);
+
+// One rank's part of the frames of a job. Threading: render_frame is called by one application
+// thread per rank (not a worker of the scheduler), frames in increasing order, the same frames
+// on every rank.
+class Compositor {
+  public:
+    virtual ~Compositor() = default;
+
+    // Renders frame number `frame` (strictly increasing from call to call) and returns when this
+    // rank's part is done: on the output rank with the frame's pixels. Throws the first
+    // exception of this rank's tasks, or std::runtime_error when another rank failed the job.
+    // `next`, if given, is the next frame's settings (offline: its blocks are prefetched).
+    virtual FrameResult render_frame(int frame, const FrameSettings& settings,
+                                     const FrameSettings* next = nullptr) = 0;
+
+    // Blocks of the layout (every rank's) that `settings`' transfer function makes empty.
+    virtual int num_empty_blocks(const FrameSettings& settings) const = 0;
+};
+
+// What every compositor is built on. The references must outlive the compositor.
+struct CompositorParts {
+    render::BlockLayout layout;
+    std::vector<std::int32_t> owners;  // owners[id]: the rank of block id
+    Transport& transport;
+    runtime::Scheduler& scheduler;
+    const render::EmbreeDevice& device;
+    int output_rank = 0;
+};
+
+// The compositor of `scheme` over this rank's in-memory blocks (ghosts included). Collective
+// over the transport: the ranks exchange their blocks' value ranges.
+std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts parts,
+                                            std::vector<render::BlockData> local_blocks);
+
+// The task scheme over blocks read on demand from `source` (offline mode, composite/block_cache.h),
+// at most `max_block_memory` bytes of them resident per rank (0: no bound). The baselines render
+// in-memory blocks only. Collective; throws InputError as FrameRenderer's offline constructor.
+std::unique_ptr<Compositor> make_offline_compositor(CompositorParts parts,
+                                                    const render::VolumeSource& source,
+                                                    std::int64_t max_block_memory);
+
+}  // namespace tessera::composite
