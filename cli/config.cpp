@@ -17,8 +17,6 @@
 namespace tessera::cli {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-
 // Tracks where each value came from and which keys were read, for messages and ReportUnused.
 class Reader {
   public:
@@ -224,19 +222,18 @@ const toml::table* section_table(Reader& reader, const toml::table& root, const 
     return n->as_table();
 }
 
-void read_volume(Config& c, Reader& r, const toml::table& root, const std::string& dir,
-                 const std::map<std::string, std::string>& overrides) {
-    Section s(r, section_table(r, root, "volume"), "volume");
-    const bool has_path = s.has("path"), has_proc = s.has("procedural");
-    if (has_path == has_proc) {
-        throw InputError(fmt::format("{}: [volume] needs exactly one of path or procedural; got {}",
-                                     r.where("volume", s.node(has_path ? "path" : "procedural")),
-                                     has_path ? "both" : "neither"));
-    }
-    VolumeConfig& v = c.volume;
+// The dims and type a volume's keys or name give (raw and procedural volumes).
+struct VolumeShape {
     std::optional<render::Index3> dims;
     std::optional<render::ScalarType> type;
-    if (has_proc) {
+};
+
+// volume.path (with its format) or volume.procedural.
+VolumeShape read_volume_source(Section& s, Reader& r, VolumeConfig& v, const std::string& dir,
+                               const std::map<std::string, std::string>& overrides) {
+    std::optional<render::Index3> dims;
+    std::optional<render::ScalarType> type;
+    if (s.has("procedural")) {
         v.procedural = true;
         Section p(r, s.subtable("procedural"), "volume.procedural");
         if (auto d = p.numbers("dims", 3)) dims = positive_ints(p, "dims", *d);
@@ -274,6 +271,11 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
             }
         }
     }
+    return {dims, type};
+}
+
+// volume.format misuse, volume.dataset and volume.mode.
+void read_volume_options(Section& s, VolumeConfig& v) {
     if (v.procedural && s.has("format"))
         s.fail("format", "applies to volume files only; remove it or use volume.path");
     if (auto d = s.string("dataset")) {
@@ -293,25 +295,31 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
         }
         v.offline = *m == "offline";
     }
-    if (!v.procedural && v.format != VolumeFormat::Raw) {
-        // The header says dims, type and spacing; a second source of truth is refused.
-        for (const char* key : {"dims", "type", "spacing", "header_bytes", "endian"}) {
-            if (s.has(key)) {
-                s.fail(key, fmt::format("is read from the {} file's header; remove it",
-                                        to_string(v.format)));
-            }
+}
+
+// A volume whose file header says dims, type and spacing: opened now.
+void open_header_volume(Section& s, VolumeConfig& v) {
+    // The header says dims, type and spacing; a second source of truth is refused.
+    for (const char* key : {"dims", "type", "spacing", "header_bytes", "endian"}) {
+        if (s.has(key)) {
+            s.fail(key, fmt::format("is read from the {} file's header; remove it",
+                                    to_string(v.format)));
         }
-        if (v.format == VolumeFormat::Hdf5 && v.dataset.empty()) {
-            s.fail(
-                "path",
-                fmt::format("= \"{}\" is an HDF5 file: set volume.dataset to the 3D dataset's path "
-                            "(e.g. \"/volume\")",
-                            v.path));
-        }
-        v.file = open_volume_file(v.format, v.path, v.dataset);
-        v.desc = v.file->desc();
-        return;
     }
+    if (v.format == VolumeFormat::Hdf5 && v.dataset.empty()) {
+        s.fail("path",
+               fmt::format("= \"{}\" is an HDF5 file: set volume.dataset to the 3D dataset's path "
+                           "(e.g. \"/volume\")",
+                           v.path));
+    }
+    v.file = open_volume_file(v.format, v.path, v.dataset);
+    v.desc = v.file->desc();
+}
+
+// A raw or procedural volume: dims, type, spacing and (raw) header_bytes and endian.
+void read_raw_layout(Section& s, Reader& r, VolumeConfig& v, VolumeShape shape) {
+    auto& dims = shape.dims;
+    auto& type = shape.type;
     if (auto d = s.numbers("dims", 3)) dims = positive_ints(s, "dims", *d);
     if (auto t = s.string("type")) {
         type = render::parse_scalar_type(*t);
@@ -352,6 +360,25 @@ void read_volume(Config& c, Reader& r, const toml::table& root, const std::strin
             s.fail("dims", fmt::format("= [{}, {}, {}]; expected at least 2 voxels per axis",
                                        v.desc.dims[0], v.desc.dims[1], v.desc.dims[2]));
         }
+    }
+}
+
+void read_volume(Config& c, Reader& r, const toml::table& root, const std::string& dir,
+                 const std::map<std::string, std::string>& overrides) {
+    Section s(r, section_table(r, root, "volume"), "volume");
+    const bool has_path = s.has("path"), has_proc = s.has("procedural");
+    if (has_path == has_proc) {
+        throw InputError(fmt::format("{}: [volume] needs exactly one of path or procedural; got {}",
+                                     r.where("volume", s.node(has_path ? "path" : "procedural")),
+                                     has_path ? "both" : "neither"));
+    }
+    VolumeConfig& v = c.volume;
+    const VolumeShape shape = read_volume_source(s, r, v, dir, overrides);
+    read_volume_options(s, v);
+    if (!v.procedural && v.format != VolumeFormat::Raw) {
+        open_header_volume(s, v);
+    } else {
+        read_raw_layout(s, r, v, shape);
     }
 }
 
@@ -410,16 +437,8 @@ void read_camera(Config& c, Reader& r, const toml::table& root) {
     if (!(cam.fov_deg > 0 && cam.fov_deg < 180)) {
         s.fail("fov_deg", fmt::format("= {}; expected a value in (0, 180)", cam.fov_deg));
     }
-    // Default framing (as ../shared/docs/peer-setup.md): look at the bounds centre from azimuth 0,
-    // elevation 20 deg, at the distance where the bounding sphere fills the vertical view.
-    const render::Vec3 extent = c.volume.desc.world_extent();
-    const render::Vec3 centre = extent * 0.5;
-    const double radius = render::length(extent) * 0.5;
-    const double distance = radius / std::sin(cam.fov_deg * kPi / 360.0);
-    const double e = 20 * kPi / 180;
-    cam.look_at = centre;
-    cam.position = centre + render::Vec3{std::cos(e), 0, std::sin(e)} * distance;
-    cam.up = {0, 0, 1};
+    const double fov = cam.fov_deg;
+    cam = render::framing_camera(c.volume.desc.world_extent(), fov);
     if (auto p = s.numbers("position", 3)) cam.position = vec3(s, "position", *p);
     if (auto p = s.numbers("look_at", 3)) cam.look_at = vec3(s, "look_at", *p);
     if (auto p = s.numbers("up", 3)) cam.up = vec3(s, "up", *p);

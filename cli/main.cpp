@@ -41,22 +41,8 @@ int fail(tessera::composite::MpiSession& session, int code, const std::string& m
     tessera::composite::MpiSession::abort(code);
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-    // Partial images (hundreds of KiB) and frame buffers are allocated and freed every frame:
-    // keep them on the heap instead of fresh mmap()s, whose page faults cost more than the
-    // compositing itself.
-    mallopt(M_MMAP_THRESHOLD, 256 << 20);
-    mallopt(M_TRIM_THRESHOLD, 1 << 30);
-    CLI::App app{
-        "Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
-    app.require_subcommand(1);
-    std::string log_level = "info";
-    app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
-        ->capture_default_str();
-
-    tessera::cli::RenderOptions render;
+// `tessera render`: its flags fill `render`.
+CLI::App* add_render_command(CLI::App& app, tessera::cli::RenderOptions& render) {
     CLI::App* render_cmd =
         app.add_subcommand("render", "Render one frame (or an orbit) of a volume");
     render_cmd->fallthrough();  // --log-level may follow the subcommand too
@@ -83,7 +69,11 @@ int main(int argc, char** argv) {
             "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));
 
-    tessera::cli::ConvertOptions convert;
+    return render_cmd;
+}
+
+// `tessera convert`: its flags fill `convert`.
+CLI::App* add_convert_command(CLI::App& app, tessera::cli::ConvertOptions& convert) {
     CLI::App* convert_cmd = app.add_subcommand(
         "convert",
         "Write a volume as a bricked .tsb file (blocks contiguous, value ranges in the header) "
@@ -112,6 +102,28 @@ int main(int argc, char** argv) {
     convert_cmd->add_option("--threads", convert.threads, "Threads (0 = all cores)")
         ->check(CLI::Range(0, 1024));
 
+    return convert_cmd;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    // Partial images (hundreds of KiB) and frame buffers are allocated and freed every frame:
+    // keep them on the heap instead of fresh mmap()s, whose page faults cost more than the
+    // compositing itself.
+    mallopt(M_MMAP_THRESHOLD, 256 << 20);
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    CLI::App app{
+        "Tessera: task-based parallel volume rendering (run under mpirun for several ranks)"};
+    app.require_subcommand(1);
+    std::string log_level = "info";
+    app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
+        ->capture_default_str();
+    tessera::cli::RenderOptions render;
+    CLI::App* render_cmd = add_render_command(app, render);
+    tessera::cli::ConvertOptions convert;
+    CLI::App* convert_cmd = add_convert_command(app, convert);
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp& e) {
@@ -138,7 +150,6 @@ int main(int argc, char** argv) {
     } catch (const tessera::InputError& e) {
         return fail(session, 2, e.what(), true);
     }
-    bool setup_done = false;
     try {
         if (*render_cmd) {
             tessera::cli::run_render(render, session);
@@ -146,7 +157,6 @@ int main(int argc, char** argv) {
             tessera::cli::run_convert(convert, session.world_size());
         }
         session.barrier();  // non-spinning, so MPI_Finalize does not busy-wait for slow ranks
-        setup_done = true;
     } catch (const tessera::InputError& e) {
         // Config errors are the same on every rank; file errors may be on one rank only.
         const std::string what = e.what();
@@ -157,6 +167,5 @@ int main(int argc, char** argv) {
     } catch (const std::exception& e) {
         return fail(session, 1, e.what(), false);
     }
-    (void)setup_done;
     return 0;
 }

@@ -1,7 +1,7 @@
 #include "cli/run_stats.h"
 
-#include <nlohmann/json.hpp>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cstring>
@@ -28,7 +28,8 @@ template <typename Stats>
 void unpack(const std::vector<std::byte>& bytes, size_t& at, Stats& stats) {
     Stats::fields([&](const char*, auto get, auto...) {
         auto& field = get(stats);
-        if (at + sizeof(field) > bytes.size()) throw std::runtime_error("statistics record too short");
+        if (at + sizeof(field) > bytes.size())
+            throw std::runtime_error("statistics record too short");
         std::memcpy(&field, bytes.data() + at, sizeof(field));
         at += sizeof(field);
     });
@@ -104,7 +105,9 @@ void write_stats(const std::string& path, const std::vector<std::vector<std::byt
         {"frames", frames},
         {"blocks", {{"total", run.blocks}, {"empty", run.empty_blocks}}},
         {"run",
-         {{"ranks", run.ranks}, {"threads_per_rank", run.threads_per_rank}, {"seconds", run.seconds}}},
+         {{"ranks", run.ranks},
+          {"threads_per_rank", run.threads_per_rank},
+          {"seconds", run.seconds}}},
         {"ranks", ranks},
         {"config", json::parse(run.config_json)},
     };

@@ -30,8 +30,8 @@ BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
         e->permanent = true;
         e->resident = true;
         e->data = std::move(b);
-        TESSERA_CHECK(entries_.count(e->extent.id) == 0, "block {} handed over twice",
-                      e->extent.id);
+        TESSERA_CHECK_EQ(entries_.count(e->extent.id), 0u, "block {} handed over twice",
+                         e->extent.id);
         entries_.emplace(e->extent.id, std::move(e));
     }
 }
@@ -203,7 +203,7 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
 void BlockCache::end_use(std::int32_t id) {
     std::lock_guard lock(mutex_);
     Entry& e = entry(id);
-    TESSERA_CHECK(e.uses > 0, "end_use() of block {} without a pending use", id);
+    TESSERA_CHECK_GT(e.uses, 0, "end_use() of block {} without a pending use", id);
     e.last_used = ++clock_;
     if (--e.uses == 0) room_cv_.notify_all();
 }

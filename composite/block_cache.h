@@ -5,11 +5,11 @@
 // pending render task of the frame needs, and waits while every resident block is still needed.
 //
 // The frame protocol (FrameRenderer, one frame at a time):
-//   begin_frame(); then for each block the frame renders: begin_use(id, uses) -> resident?
-//   load tasks call load(id) for the misses; render tasks call data(id) / accel(id), then
-//   end_use(id) (or the canceller does, for a render task cancelled before it ran);
-//   end_frame() once the frame's tasks are drained. prefetch() may run between the last load of a
-//   frame and the next begin_frame(), never concurrently with load().
+//   for each block the frame renders: begin_use(id, uses) -> resident?; load tasks call load(id)
+//   for the misses; render tasks call data(id) / accel(id), then end_use(id) (or the canceller
+//   does, for a render task cancelled before it ran); end_frame() once the frame's tasks are
+//   drained. prefetch() may run between the last load of a frame and the first begin_use() of
+//   the next, never concurrently with load().
 //
 // Thread-safety: every member may be called from any thread; data()/accel() of a block only while
 // one of its uses is pending (it cannot be evicted then).

@@ -34,8 +34,7 @@ std::vector<render::ValueRange> exchange_block_ranges(
         }
     }
     for (std::int32_t id = 0; id < num_blocks; ++id) {
-        TESSERA_CHECK(seen[static_cast<size_t>(id)] == 1, "block {} reported {} times", id,
-                      seen[static_cast<size_t>(id)]);
+        TESSERA_CHECK_EQ(seen[static_cast<size_t>(id)], 1, "the ranks reporting block {}", id);
     }
     return ranges;
 }

@@ -14,9 +14,12 @@ std::optional<Scheme> parse_scheme(std::string_view name) {
 
 std::string_view to_string(Scheme scheme) {
     switch (scheme) {
-        case Scheme::Task: return "task";
-        case Scheme::BspDirectSend: return "bsp-direct-send";
-        case Scheme::BspBinarySwap: return "bsp-binary-swap";
+        case Scheme::Task:
+            return "task";
+        case Scheme::BspDirectSend:
+            return "bsp-direct-send";
+        case Scheme::BspBinarySwap:
+            return "bsp-binary-swap";
     }
     return "?";
 }

@@ -24,7 +24,7 @@
 namespace tessera::composite {
 
 enum class Scheme : std::uint8_t {
-    Task,           // "task": the task-based pipeline, no barrier (frame_renderer.h)
+    Task,  // "task": the task-based pipeline, no barrier (frame_renderer.h)
     BspDirectSend,  // "bsp-direct-send": render all, then direct send to tile compositors
     BspBinarySwap,  // "bsp-binary-swap": render all, then binary swap per tile
 };

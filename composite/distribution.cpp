@@ -31,7 +31,7 @@ std::optional<Distribution> parse_distribution(std::string_view name) {
 
 std::vector<std::int32_t> assign_blocks(const render::BlockLayout& layout, int num_ranks,
                                         Distribution distribution) {
-    TESSERA_CHECK(num_ranks >= 1, "num_ranks = {}", num_ranks);
+    TESSERA_CHECK_GE(num_ranks, 1);
     const std::int32_t n = layout.num_blocks();
     std::vector<std::int32_t> owner(static_cast<size_t>(n));
     if (distribution == Distribution::RoundRobin) {

@@ -39,22 +39,22 @@ struct FrameSettings {
 
 // How the statistics of the ranks combine into a frame's figure.
 enum class Reduction : std::uint8_t {
-    Sum,    // added over ranks
-    Max,    // the largest rank's
+    Sum,  // added over ranks
+    Max,  // the largest rank's
     Whole,  // a property of the whole frame, the same on every rank (rank 0's is taken)
-    Rank,   // per rank only: not part of the per-frame figures
+    Rank,  // per rank only: not part of the per-frame figures
 };
 
 // One rank's statistics of one frame.
 struct FrameStats {
-    double seconds = 0;                      // wall time of render_frame on this rank
-    std::int64_t samples = 0;                // trilinear samples taken on this rank
-    std::int64_t render_tasks = 0;           // render tasks run on this rank
-    std::int64_t composite_steps = 0;        // blends of a received image on this rank
-    std::int64_t render_tasks_cancelled = 0; // render tasks cancelled by opacity culling
-    std::int64_t steps_culled = 0;           // compositing steps skipped by opacity culling
-    std::int64_t tiles = 0;                  // tiles with at least one visible block
-    std::int64_t visible_pairs = 0;          // (tile, block) pairs in all visibility orders
+    double seconds = 0;  // wall time of render_frame on this rank
+    std::int64_t samples = 0;  // trilinear samples taken on this rank
+    std::int64_t render_tasks = 0;  // render tasks run on this rank
+    std::int64_t composite_steps = 0;  // blends of a received image on this rank
+    std::int64_t render_tasks_cancelled = 0;  // render tasks cancelled by opacity culling
+    std::int64_t steps_culled = 0;  // compositing steps skipped by opacity culling
+    std::int64_t tiles = 0;  // tiles with at least one visible block
+    std::int64_t visible_pairs = 0;  // (tile, block) pairs in all visibility orders
     // Block residency (offline mode; in-situ only hits): composite/block_cache.h.
     CacheStats cache;
 
@@ -73,7 +73,8 @@ struct FrameResult {
 };
 
 // A field accessor for FrameStats::fields: works on const and non-const statistics.
-#define TESSERA_STAT(member) [](auto& s) -> auto& { return s.member; }
+#define TESSERA_STAT(member) \
+    [](auto& s) -> auto& { return s.member; }
 
 template <typename Visit>
 void FrameStats::fields(Visit&& visit) {

@@ -28,8 +28,8 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
       device_(device),
       output_rank_(output_rank),
       finished_below_(first_frame) {
-    TESSERA_CHECK(static_cast<std::int32_t>(owners_.size()) == layout_.num_blocks(),
-                  "{} owners for {} blocks", owners_.size(), layout_.num_blocks());
+    TESSERA_CHECK_EQ(static_cast<std::int32_t>(owners_.size()), layout_.num_blocks(),
+                     "owners against blocks");
 }
 
 FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
@@ -39,9 +39,8 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
     : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank,
                     first_frame) {
     for (const render::BlockData& block : local_blocks) {
-        TESSERA_CHECK(owners_[static_cast<size_t>(block.extent.id)] == transport_.rank(),
-                      "block {} handed to rank {} but owned by {}", block.extent.id,
-                      transport_.rank(), owners_[static_cast<size_t>(block.extent.id)]);
+        TESSERA_CHECK_EQ(owners_[static_cast<size_t>(block.extent.id)], transport_.rank(),
+                         "the owner of block {} handed to this rank", block.extent.id);
     }
     cache_ = std::make_unique<BlockCache>(std::move(local_blocks));
     exchange_ranges();

@@ -90,7 +90,7 @@ class InProcessHub::Endpoint : public Transport {
 };
 
 InProcessHub::InProcessHub(int num_ranks) : shared_(std::make_unique<Shared>()) {
-    TESSERA_CHECK(num_ranks >= 1, "num_ranks {}", num_ranks);
+    TESSERA_CHECK_GE(num_ranks, 1);
     shared_->num_ranks = num_ranks;
     for (int r = 0; r < num_ranks; ++r) endpoints_.push_back(std::make_unique<Endpoint>(*this, r));
 }

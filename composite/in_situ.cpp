@@ -89,15 +89,7 @@ void InSituRenderer::set_blocks(std::vector<AppBlock> blocks) {
 FrameSettings InSituRenderer::default_settings() const {
     FrameSettings s;
     const render::VolumeDesc& v = layout_.volume();
-    const render::Vec3 extent = v.world_extent();
-    const render::Vec3 centre = extent * 0.5;
-    const double radius = render::length(extent) * 0.5;
-    constexpr double kPi = 3.14159265358979323846;
-    const double fov = 30;
-    const double distance = radius / std::sin(fov * kPi / 360.0);
-    const double e = 20 * kPi / 180;
-    s.camera = {
-        centre + render::Vec3{std::cos(e), 0, std::sin(e)} * distance, centre, {0, 0, 1}, fov};
+    s.camera = render::framing_camera(v.world_extent(), 30);
     s.step_world = 0.5 * std::min({v.spacing.x, v.spacing.y, v.spacing.z});
     s.termination_alpha = 0.99f;
     s.opacity_threshold = 0.99f;

@@ -37,6 +37,12 @@ void check_mpi(int code, const char* call, int rank, int peer) {
     }
 }
 
+// For teardown, where an exception cannot go: logs a failed call's error and goes on.
+void report_mpi(int code, const char* call, int rank) {
+    if (code == MPI_SUCCESS) return;
+    logger("composite")->error("{} failed on rank {}: {}", call, rank, mpi_error(code));
+}
+
 std::atomic<bool> g_session_active{false};
 
 // Completes a non-blocking request without burning a core: blocking MPI calls busy-poll, which
@@ -56,18 +62,20 @@ void wait_without_spinning(MPI_Request& request, const char* call, int rank) {
 
 MpiSession::MpiSession(int* argc, char*** argv) {
     int initialized = 0;
-    MPI_Initialized(&initialized);
+    check_mpi(MPI_Initialized(&initialized), "MPI_Initialized", -1, -1);
     int provided = 0;
     if (!initialized) {
-        MPI_Init_thread(argc, argv, MPI_THREAD_MULTIPLE, &provided);
+        check_mpi(MPI_Init_thread(argc, argv, MPI_THREAD_MULTIPLE, &provided), "MPI_Init_thread",
+                  -1, -1);
         owns_ = true;
     } else {
-        MPI_Query_thread(&provided);
+        check_mpi(MPI_Query_thread(&provided), "MPI_Query_thread", -1, -1);
     }
-    MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
-    MPI_Comm_size(MPI_COMM_WORLD, &size_);
     // Errors come back as codes and become exceptions (check_mpi), never silent aborts.
-    MPI_Comm_set_errhandler(MPI_COMM_WORLD, MPI_ERRORS_RETURN);
+    check_mpi(MPI_Comm_set_errhandler(MPI_COMM_WORLD, MPI_ERRORS_RETURN), "MPI_Comm_set_errhandler",
+              -1, -1);
+    check_mpi(MPI_Comm_rank(MPI_COMM_WORLD, &rank_), "MPI_Comm_rank", -1, -1);
+    check_mpi(MPI_Comm_size(MPI_COMM_WORLD, &size_), "MPI_Comm_size", rank_, -1);
     g_session_active = true;
     if (provided < MPI_THREAD_MULTIPLE) {
         throw std::runtime_error(fmt::format(
@@ -80,31 +88,19 @@ MpiSession::MpiSession(int* argc, char*** argv) {
 MpiSession::~MpiSession() {
     if (owns_) {
         g_session_active = false;
-        MPI_Finalize();
+        report_mpi(MPI_Finalize(), "MPI_Finalize", rank_);
     }
 }
 
 void MpiSession::abort(int exit_code) {
-    MPI_Abort(MPI_COMM_WORLD, exit_code);
+    MPI_Abort(MPI_COMM_WORLD, exit_code);  // does not return; if it did, nothing else would help
     std::abort();
 }
 bool MpiSession::is_active() { return g_session_active.load(); }
 void MpiSession::barrier() {
     MPI_Request request;
-    MPI_Ibarrier(MPI_COMM_WORLD, &request);
+    check_mpi(MPI_Ibarrier(MPI_COMM_WORLD, &request), "MPI_Ibarrier", rank_, -1);
     wait_without_spinning(request, "MPI_Ibarrier", rank_);
-}
-
-double MpiSession::all_sum(double value) {
-    double out = 0;
-    MPI_Allreduce(&value, &out, 1, MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD);
-    return out;
-}
-
-double MpiSession::all_max(double value) {
-    double out = 0;
-    MPI_Allreduce(&value, &out, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD);
-    return out;
 }
 
 struct MpiTransport::Impl {
@@ -291,8 +287,8 @@ bool MpiTransport::Impl::receive_one() {
     const std::int64_t start = tracing.load(std::memory_order_relaxed) ? now_ns() : 0;
     int count = 0;
     check_mpi(MPI_Get_count(&status, MPI_BYTE, &count), "MPI_Get_count", rank, status.MPI_SOURCE);
-    TESSERA_CHECK(status.MPI_TAG == kTagMessage, "rank {}: message from {} with tag {}", rank,
-                  status.MPI_SOURCE, status.MPI_TAG);
+    TESSERA_CHECK_EQ(status.MPI_TAG, kTagMessage, "rank {}: the tag of a message from {}", rank,
+                     status.MPI_SOURCE);
     // Counted when matched: the sender's synchronous send completes at the match, so once every
     // sender's sends completed (drain), every message is counted here.
     bytes_received += count;
@@ -317,9 +313,8 @@ bool MpiTransport::Impl::complete_receives() {
         Receiving& r = receiving[delivered];
         const std::int64_t start = r.start_ns != 0 ? now_ns() : 0;
         Message m = decode(r.bytes.data(), r.bytes.size(), r.source);
-        TESSERA_CHECK(m.source_rank == r.source,
-                      "rank {}: message claims source {} but came from {}", rank, m.source_rank,
-                      r.source);
+        TESSERA_CHECK_EQ(m.source_rank, r.source,
+                         "rank {}: a message's claimed source against its MPI source", rank);
         if (m.kind == MessageKind::TilePlaced) {
             // The tile's pixels came by a one-sided put before this notice: they count as
             // received with it (the sender counted them as sent). The output rank's frame waits
@@ -415,9 +410,10 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
     MPI_Comm base =
         comm_handle == 0 ? MPI_COMM_WORLD : MPI_Comm_f2c(static_cast<MPI_Fint>(comm_handle));
     check_mpi(MPI_Comm_dup(base, &impl_->comm), "MPI_Comm_dup", -1, -1);
-    MPI_Comm_set_errhandler(impl_->comm, MPI_ERRORS_RETURN);
-    MPI_Comm_rank(impl_->comm, &impl_->rank);
-    MPI_Comm_size(impl_->comm, &impl_->size);
+    check_mpi(MPI_Comm_set_errhandler(impl_->comm, MPI_ERRORS_RETURN), "MPI_Comm_set_errhandler",
+              -1, -1);
+    check_mpi(MPI_Comm_rank(impl_->comm, &impl_->rank), "MPI_Comm_rank", -1, -1);
+    check_mpi(MPI_Comm_size(impl_->comm, &impl_->size), "MPI_Comm_size", impl_->rank, -1);
     impl_->output_rank = output_rank;
     if (window_floats > 0 && impl_->size > 1) {
         impl_->window_floats = window_floats;
@@ -428,7 +424,8 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
         void* base_ptr = nullptr;
         check_mpi(MPI_Win_allocate(bytes, 1, MPI_INFO_NULL, impl_->comm, &base_ptr, &impl_->window),
                   "MPI_Win_allocate", impl_->rank, output_rank);
-        MPI_Win_set_errhandler(impl_->window, MPI_ERRORS_RETURN);
+        check_mpi(MPI_Win_set_errhandler(impl_->window, MPI_ERRORS_RETURN),
+                  "MPI_Win_set_errhandler", impl_->rank, output_rank);
         if (impl_->rank == output_rank) {
             auto* header = static_cast<std::int64_t*>(base_ptr);
             header[0] = -1;  // no frame open
@@ -466,8 +463,10 @@ MpiTransport::~MpiTransport() {
     impl_->wake.notify_all();
     impl_->progress.join();  // after the agent's shutdown barrier (see Impl::run)
     if (failing) return;
-    if (impl_->window != MPI_WIN_NULL) MPI_Win_free(&impl_->window);
-    MPI_Comm_free(&impl_->comm);
+    if (impl_->window != MPI_WIN_NULL) {
+        report_mpi(MPI_Win_free(&impl_->window), "MPI_Win_free", impl_->rank);
+    }
+    report_mpi(MPI_Comm_free(&impl_->comm), "MPI_Comm_free", impl_->rank);
 }
 
 void MpiTransport::clear_handler() { impl_->handler.clear(); }
@@ -570,7 +569,7 @@ void MpiTransport::close_frame_buffer(int frame) {
               impl_->rank, impl_->rank);
     auto* header = reinterpret_cast<std::int64_t*>(
         reinterpret_cast<std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
-    TESSERA_CHECK(header[0] == frame, "closing frame {} but frame {} is open", frame, header[0]);
+    TESSERA_CHECK_EQ(header[0], frame, "the window's open frame against the frame closed");
     header[0] = -1;
     check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
               impl_->rank);

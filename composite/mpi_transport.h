@@ -4,10 +4,11 @@
 // MpiSession initializes MPI (MPI_THREAD_MULTIPLE, checked) or adopts an application's
 // initialization (in-situ). MpiTransport moves Messages between the ranks of a communicator with
 // non-blocking point-to-point messages on a private duplicate of it. One progress agent thread
-// per rank posts sends (MPI_Isend), probes for incoming messages (MPI_Improbe + MPI_Mrecv),
-// checks each one's size and header before use, and completes sends (MPI_Testsome). When there is
-// nothing to do it sleeps with exponential back-off (200 us .. 2 ms) and is woken at once when a
-// send is queued, so a waiting rank uses next to no CPU.
+// per rank posts sends (MPI_Issend: synchronous, which the shutdown relies on), matches incoming
+// messages (MPI_Improbe) and receives them without blocking (MPI_Imrecv), checks each one's size
+// and header before use, and completes sends and receives (MPI_Testsome). When there is nothing
+// to do it sleeps with exponential back-off (200 us .. 2 ms; at most 50 us while bytes are in
+// flight) and is woken at once when a send is queued, so a waiting rank uses next to no CPU.
 //
 // One-sided tiles: the output rank's frame buffer lives in an MPI window whose first 64 bytes
 // hold the number of the frame it is open for. A peer with a finished tile locks the window
@@ -40,11 +41,8 @@ class MpiSession {
     [[noreturn]] static void abort(int exit_code);
     // True between a session's construction and MPI_Finalize.
     static bool is_active();
-    // Barrier on MPI_COMM_WORLD (setup and teardown only, never in a frame).
+    // Barrier on MPI_COMM_WORLD (setup and teardown only, never in a frame), without spinning.
     void barrier();
-    // Sum / max of a value over all ranks, result on every rank (after frames, for stats).
-    double all_sum(double value);
-    double all_max(double value);
 
   private:
     bool owns_ = false;

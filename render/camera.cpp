@@ -7,7 +7,6 @@
 
 namespace tessera::render {
 namespace {
-constexpr double kPi = 3.14159265358979323846;
 
 bool finite(Vec3 v) { return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z); }
 
@@ -106,6 +105,17 @@ Rect CameraView::footprint(const Box3& box) const {
     auto lo = [](double v) { return static_cast<int>(std::max(std::floor(v - 0.5) - 1, -1e9)); };
     auto hi = [](double v) { return static_cast<int>(std::min(std::ceil(v - 0.5) + 2, 1e9)); };
     return intersect(image, Rect{lo(x_min), lo(y_min), hi(x_max), hi(y_max)});
+}
+
+Camera framing_camera(Vec3 extent, double fov_deg) {
+    const Vec3 centre = extent * 0.5;
+    const double radius = length(extent) * 0.5;
+    const double distance = radius / std::sin(fov_deg * kPi / 360.0);
+    const double elevation = 20 * kPi / 180;
+    return {centre + Vec3{std::cos(elevation), 0, std::sin(elevation)} * distance,
+            centre,
+            {0, 0, 1},
+            fov_deg};
 }
 
 }  // namespace tessera::render

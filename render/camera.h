@@ -16,6 +16,12 @@ struct Camera {
     double fov_deg = 30.0;  // vertical field of view, in (0, 180)
 };
 
+// The default view of a volume whose world bounds are [0, extent): looking at their centre from
+// azimuth 0 (+x), elevation 20 degrees, up +z, at the distance where the bounding sphere fills
+// the vertical field of view: how the CLI and the in-situ API frame a volume by default, and
+// the view of the VTK comparison (docs/performance.md).
+Camera framing_camera(Vec3 extent, double fov_deg);
+
 // Throws InputError naming `source` for a fov outside (0, 180), position == look_at, a zero up
 // vector or up parallel to the view direction, or non-finite values.
 void validate(const Camera& camera, const std::string& source);

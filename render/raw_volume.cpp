@@ -24,67 +24,38 @@ std::optional<RawName> parse_raw_name(const std::string& path) {
     return name;
 }
 
-RawVolume::RawVolume(std::string path, VolumeDesc desc, std::int64_t header_bytes, bool big_endian)
-    : path_(std::move(path)), desc_(desc), header_bytes_(header_bytes), big_endian_(big_endian) {
-    validate(desc_, path_);
-    struct stat info {};
-    if (::stat(path_.c_str(), &info) != 0) {
-        throw InputError(
-            fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
+namespace {
+
+detail::FileScalar file_scalar(ScalarType type) {
+    switch (type) {
+        case ScalarType::UInt8:
+            return detail::FileScalar::UInt8;
+        case ScalarType::UInt16:
+            return detail::FileScalar::UInt16;
+        case ScalarType::Float32:
+            return detail::FileScalar::Float32;
     }
-    if (S_ISDIR(info.st_mode)) {
-        throw InputError(fmt::format("{}: is a directory; expected a volume file", path_));
-    }
-    std::int64_t expected = header_bytes_ + desc_.size_bytes();
-    if (static_cast<std::int64_t>(info.st_size) != expected) {
-        throw InputError(fmt::format(
-            "{}: file size is {} bytes; expected {} = {}x{}x{} voxels x {} bytes ({}){}", path_,
-            static_cast<std::int64_t>(info.st_size), expected, desc_.dims[0], desc_.dims[1],
-            desc_.dims[2], scalar_size(desc_.type), to_string(desc_.type),
-            header_bytes_ ? fmt::format(" + {} header bytes", header_bytes_) : std::string()));
-    }
-    fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-        throw InputError(
-            fmt::format("{}: cannot open volume file: {}", path_, std::strerror(errno)));
-    }
+    return detail::FileScalar::UInt8;
 }
 
-RawVolume::~RawVolume() {
-    if (fd_ >= 0) ::close(fd_);
+// Validates `desc` (naming `path`) before the file is looked at.
+const VolumeDesc& validated(const VolumeDesc& desc, const std::string& path) {
+    validate(desc, path);
+    return desc;
 }
+
+}  // namespace
+
+RawVolume::RawVolume(std::string path, VolumeDesc desc, std::int64_t header_bytes, bool big_endian)
+    : path_(std::move(path)),
+      desc_(validated(desc, path_)),
+      file_(detail::open_for_reading(path_), path_,
+            detail::VoxelLayout{desc_.dims, file_scalar(desc_.type), big_endian, header_bytes,
+                                std::nullopt},
+            "header bytes") {}
 
 BlockData RawVolume::load_block(const BlockExtent& extent) const {
-    BlockData block = allocate_block(extent, desc_.type);
-    const auto voxel_bytes = static_cast<std::int64_t>(scalar_size(desc_.type));
-    Index3 d = extent.voxel_dims();
-    const std::int64_t row_bytes = d[0] * voxel_bytes;
-    std::byte* out = block.storage->data();
-    // One pread per z-slice: the rows voxel_lo[1]..voxel_hi[1] are contiguous in the file when
-    // read at full width, which costs a few times more bytes than the block's own rows but far
-    // fewer system calls (the page cache makes bytes cheap, syscalls are not).
-    const std::int64_t file_row_bytes = desc_.dims[0] * voxel_bytes;
-    std::vector<std::byte> slice(static_cast<size_t>(d[1] * file_row_bytes));
-    for (std::int64_t k = 0; k < d[2]; ++k) {
-        std::int64_t voxel =
-            desc_.dims[0] * (extent.voxel_lo[1] + desc_.dims[1] * (extent.voxel_lo[2] + k));
-        detail::read_exact(fd_, slice.data(), static_cast<std::int64_t>(slice.size()),
-                           header_bytes_ + voxel * voxel_bytes,
-                           fmt::format("{} (block {})", path_, extent.id));
-        for (std::int64_t j = 0; j < d[1]; ++j) {
-            std::memcpy(out + (j + d[1] * k) * row_bytes,
-                        slice.data() + j * file_row_bytes + extent.voxel_lo[0] * voxel_bytes,
-                        static_cast<size_t>(row_bytes));
-        }
-    }
-    if (big_endian_ && voxel_bytes > 1) {
-        for (std::size_t i = 0; i + static_cast<size_t>(voxel_bytes) <= block.storage->size();
-             i += static_cast<size_t>(voxel_bytes)) {
-            std::reverse(out + i, out + i + voxel_bytes);
-        }
-    }
-    compute_value_ranges(block);
-    return block;
+    return file_.load_block(extent);
 }
 
 RawWriter::RawWriter(std::string path, const VolumeDesc& desc)

@@ -3,6 +3,7 @@
 // Blocks are read with strided pread() of their sub-extent (one read per z-slice of the block's
 // rows), so a rank reads only its own blocks and never the whole file.
 
+#include "render/detail/voxel_file.h"
 #include "render/volume_source.h"
 
 #include <optional>
@@ -24,9 +25,6 @@ class RawVolume : public VolumeSource {
     // naming the file for a missing file, a directory, or a size mismatch.
     RawVolume(std::string path, VolumeDesc desc, std::int64_t header_bytes = 0,
               bool big_endian = false);
-    ~RawVolume() override;
-    RawVolume(const RawVolume&) = delete;
-    RawVolume& operator=(const RawVolume&) = delete;
 
     const VolumeDesc& desc() const override { return desc_; }
     BlockData load_block(const BlockExtent& extent) const override;
@@ -35,9 +33,7 @@ class RawVolume : public VolumeSource {
   private:
     std::string path_;
     VolumeDesc desc_;
-    std::int64_t header_bytes_;
-    bool big_endian_;
-    int fd_ = -1;
+    detail::VoxelFile file_;
 };
 
 // Writes a raw copy (x fastest, little-endian, no header): construct, write_block() every block

@@ -1,5 +1,6 @@
 # tessera_runtime: tasks, dependencies, priorities, cancellation, work-stealing deques, the
-# scheduler and its trace. Depends on nothing of ours (see STYLE.md, section 1).
+# scheduler and its trace. Depends on nothing of ours: the runtime knows nothing of rendering
+# (docs/runtime.md), and the link lines of render/ and composite/ encode the layering.
 add_library(tessera_runtime STATIC
   check.cpp
   log.cpp

@@ -97,7 +97,7 @@ void TaskGroup::finish_one() {
     std::lock_guard<std::mutex> lock(mutex_);
     // Acq_rel: as above; wait() acquire-loads the result.
     std::int64_t before = outstanding_.fetch_sub(1, std::memory_order_acq_rel);
-    TESSERA_CHECK(before >= 1, "TaskGroup finished more tasks than it created ({} left)", before);
+    TESSERA_CHECK_GE(before, 1, "TaskGroup finished more tasks than it created");
     if (before == 1) done_cv_.notify_all();
 }
 

@@ -40,6 +40,7 @@ struct Options {
     std::string out = "gray_scott";  // directory for frame_%04d.png
     int dump_step = -1;  // write the field as raw + a tessera config at this step, and an EXR
     bool measure_idle = false;
+    int rounds = 10;  // --measure-idle: rounds without and with an idle renderer
     bool async = false;
 };
 
@@ -47,7 +48,7 @@ struct Options {
     std::fprintf(
         stderr,
         "gray_scott: %s\nusage: gray_scott [--n N] [--steps S] [--every E] [--blocks-per-rank B] "
-        "[--size WxH] [--out DIR] [--dump-step S] [--async] [--measure-idle]\n",
+        "[--size WxH] [--out DIR] [--dump-step S] [--async] [--measure-idle [--rounds R]]\n",
         what);
     std::exit(2);
 }
@@ -84,6 +85,8 @@ Options parse(int argc, char** argv) {
             o.async = true;
         else if (a == "--measure-idle")
             o.measure_idle = true;
+        else if (a == "--rounds")
+            o.rounds = number(1);
         else if (a == "--size") {
             const std::string v = value();
             if (std::sscanf(v.c_str(), "%dx%d", &o.width, &o.height) != 2 || o.width < 1 ||
@@ -255,6 +258,146 @@ double median(std::vector<double> v) {
     return v.empty() ? 0 : v[v.size() / 2];
 }
 
+// The rank's slab of the grid, initialized.
+Slab make_slab(const Options& o, int rank, int ranks) {
+    if (o.n % ranks != 0 || (o.n / ranks) % o.blocks_per_rank != 0 ||
+        o.n / ranks / o.blocks_per_rank < 2) {
+        usage(("--n " + std::to_string(o.n) + " must split into " + std::to_string(ranks) +
+               " ranks x " + std::to_string(o.blocks_per_rank) + " blocks of at least 2 planes")
+                  .c_str());
+    }
+    Slab s;
+    s.n = o.n;
+    s.z0 = rank * (o.n / ranks);
+    s.z1 = s.z0 + o.n / ranks;
+    s.lo = std::max(0, s.z0 - 1);
+    s.hi = std::min(o.n, s.z1 + 2);
+    init(s);
+    return s;
+}
+
+// Runs `count` simulation steps; appends each one's seconds to `times` if given.
+void run_steps(Slab& s, int rank, int ranks, int count, std::vector<double>* times) {
+    for (int i = 0; i < count; ++i) {
+        const auto t0 = std::chrono::steady_clock::now();
+        exchange(s, rank, ranks);
+        step(s);
+        if (times) {
+            times->push_back(
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        }
+    }
+}
+
+// --measure-idle: what an idle renderer (made, its workers and MPI progress agent running, no
+// frame) costs the simulation's steps. Rounds alternate without and with a renderer, so that
+// drifts of the host's speed hit both alike; each round's ratio is its median step with the
+// renderer over the mean of the medians without it just before and after. Prints the median
+// ratio over the rounds and its spread.
+void measure_idle(const Options& o, Slab& s, int rank, int ranks,
+                  const tessera::render::VolumeDesc& desc, Index3 block_size) {
+    const int per_round = std::max(1, o.steps / o.rounds);
+    run_steps(s, rank, ranks, per_round, nullptr);  // warm-up
+    std::vector<double> without(static_cast<size_t>(o.rounds) + 1),
+        with(static_cast<size_t>(o.rounds));
+    auto round_median = [&](std::vector<double>& out, size_t i) {
+        std::vector<double> times;
+        run_steps(s, rank, ranks, per_round, &times);
+        out[i] = median(times);
+    };
+    round_median(without, 0);
+    for (int r = 0; r < o.rounds; ++r) {
+        {
+            InSituRenderer idle(MPI_Comm_c2f(MPI_COMM_WORLD), desc, block_size);
+            round_median(with, size_t(r));
+        }
+        round_median(without, size_t(r) + 1);
+    }
+    std::vector<double> ratios;
+    for (int r = 0; r < o.rounds; ++r) {
+        ratios.push_back(with[size_t(r)] / (0.5 * (without[size_t(r)] + without[size_t(r) + 1])));
+    }
+    std::vector<double> sorted = ratios;
+    std::sort(sorted.begin(), sorted.end());
+    if (rank != 0) return;
+    std::printf(
+        "gray_scott: %d ranks, %d^3, %d rounds of %d steps without and with Tessera idle: median "
+        "step %.3f ms without, %.3f ms with; ratio median %.3f (min %.3f, quartiles %.3f-%.3f, "
+        "max %.3f)\n",
+        ranks, o.n, o.rounds, per_round, median(without) * 1e3, median(with) * 1e3,
+        sorted[sorted.size() / 2], sorted.front(), sorted[sorted.size() / 4],
+        sorted[(3 * sorted.size()) / 4], sorted.back());
+}
+
+// The renderer's settings for the V field.
+FrameSettings scene(const InSituRenderer& renderer, const Options& o) {
+    FrameSettings fs = renderer.default_settings();
+    fs.transfer_function = v_transfer_function();
+    fs.width = o.width;
+    fs.height = o.height;
+    fs.tile_width = 64;
+    fs.tile_height = 64;
+    // No early ray termination and culling only of fully opaque pixels: the frames then do not
+    // depend on the rank count beyond one 8-bit level (at 0.99, the CLI's default, the
+    // documented tolerance is 3 levels: docs/compositing.md#tolerance).
+    fs.termination_alpha = 1.0f;
+    fs.opacity_threshold = 1.0f;
+    return fs;
+}
+
+// Hands this rank's blocks over in place: the slab's planes split into blocks_per_rank blocks.
+void hand_over(InSituRenderer& renderer, const Slab& s, const Options& o, int rank) {
+    std::vector<tessera::composite::AppBlock> blocks;
+    for (int b = 0; b < o.blocks_per_rank; ++b) {
+        const int id = rank * o.blocks_per_rank + b;
+        const tessera::render::BlockExtent& e = renderer.layout().extent(id);
+        blocks.push_back({id, s.v.data() + s.at(0, 0, static_cast<int>(e.voxel_lo[2])), e.voxel_lo,
+                          e.voxel_dims(), true});
+    }
+    renderer.set_blocks(std::move(blocks));  // the fields swap every step: hand over again
+}
+
+// The simulation with a frame every --every steps (and the --dump-step frame), rendered
+// blocking or, with --async, overlapped with the next steps.
+void simulate_and_render(const Options& o, Slab& s, int rank, int ranks,
+                         const tessera::render::VolumeDesc& desc, Index3 block_size) {
+    InSituRenderer renderer(MPI_Comm_c2f(MPI_COMM_WORLD), desc, block_size);
+    const FrameSettings fs = scene(renderer, o);
+    std::future<FrameResult> pending;
+    int pending_frame = -1;
+    auto write = [&](const FrameResult& r, const std::string& name) {
+        if (renderer.is_output_rank()) write_image(o.out + "/" + name, r, o.width, o.height);
+    };
+    auto finish = [&] {
+        if (pending_frame < 0) return;
+        write(pending.get(), fmt::format("frame_{:04d}.png", pending_frame));
+        pending_frame = -1;
+    };
+    for (int t = 1; t <= o.steps; ++t) {
+        run_steps(s, rank, ranks, 1, nullptr);
+        exchange(s, rank, ranks);  // the ghosts Tessera reads are this step's
+        const bool frame = o.every > 0 && t % o.every == 0;
+        if (!frame && t != o.dump_step) continue;
+        hand_over(renderer, s, o, rank);
+        const int index = o.every > 0 ? t / o.every : 0;
+        finish();
+        if (t == o.dump_step) {
+            const FrameResult r = renderer.render(fs);
+            dump(s, fs, o, renderer.layout().block_size(), rank);
+            write(r, "dump.exr");
+            continue;
+        }
+        if (o.async) {
+            pending = renderer.render_async(fs);  // the next steps overlap this frame
+            pending_frame = index;
+        } else {
+            write(renderer.render(fs), fmt::format("frame_{:04d}.png", index));
+        }
+        if (rank == 0) std::printf("gray_scott: step %d, frame %d\n", t, index);
+    }
+    finish();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -263,129 +406,22 @@ int main(int argc, char** argv) {
     int rank = 0, ranks = 1;
     MPI_Comm_rank(MPI_COMM_WORLD, &rank);
     MPI_Comm_size(MPI_COMM_WORLD, &ranks);
-    int code = 0;
     try {
         const Options o = parse(argc, argv);
-        if (o.n % ranks != 0 || (o.n / ranks) % o.blocks_per_rank != 0 ||
-            o.n / ranks / o.blocks_per_rank < 2) {
-            usage(("--n " + std::to_string(o.n) + " must split into " + std::to_string(ranks) +
-                   " ranks x " + std::to_string(o.blocks_per_rank) + " blocks of at least 2 planes")
-                      .c_str());
-        }
-        Slab s;
-        s.n = o.n;
-        s.z0 = rank * (o.n / ranks);
-        s.z1 = s.z0 + o.n / ranks;
-        s.lo = std::max(0, s.z0 - 1);
-        s.hi = std::min(o.n, s.z1 + 2);
-        init(s);
-        auto run_steps = [&](int count, std::vector<double>* times) {
-            for (int i = 0; i < count; ++i) {
-                const auto t0 = std::chrono::steady_clock::now();
-                exchange(s, rank, ranks);
-                step(s);
-                if (times)
-                    times->push_back(
-                        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
-                            .count());
-            }
-        };
-        const int bz = o.n / ranks / o.blocks_per_rank;
+        Slab s = make_slab(o, rank, ranks);
         const tessera::render::VolumeDesc desc{
             {o.n, o.n, o.n}, {1, 1, 1}, tessera::render::ScalarType::Float32};
+        // Tessera's blocks: the slab's planes split into blocks_per_rank blocks.
+        const Index3 block_size{o.n, o.n, o.n / ranks / o.blocks_per_rank};
         if (o.measure_idle) {
-            // Step times without Tessera, with a renderer made and idle (its workers and MPI
-            // progress thread exist but no frame renders), and without again; after a warm-up.
-            run_steps(o.steps / 4, nullptr);
-            std::vector<double> before, idle, after;
-            run_steps(o.steps, &before);
-            {
-                InSituRenderer idle_renderer(MPI_Comm_c2f(MPI_COMM_WORLD), desc, {o.n, o.n, bz});
-                run_steps(o.steps, &idle);
-            }
-            run_steps(o.steps, &after);
-            const double a = median(before), b = median(idle), c = median(after);
-            if (rank == 0) {
-                std::printf(
-                    "gray_scott: %d ranks, %d^3, %d steps each: median step %.3f ms without "
-                    "Tessera, "
-                    "%.3f ms with Tessera initialized and idle, %.3f ms without again: ratio "
-                    "%.3f\n",
-                    ranks, o.n, o.steps, a * 1e3, b * 1e3, c * 1e3, b / (0.5 * (a + c)));
-            }
-            MPI_Finalize();
-            return 0;
-        }
-
-        // Tessera's blocks: the slab's planes split into blocks_per_rank blocks of bz cells.
-        InSituRenderer renderer(MPI_Comm_c2f(MPI_COMM_WORLD), desc, {o.n, o.n, bz});
-        FrameSettings fs = renderer.default_settings();
-        fs.transfer_function = v_transfer_function();
-        fs.width = o.width;
-        fs.height = o.height;
-        fs.tile_width = 64;
-        fs.tile_height = 64;
-        // No early ray termination and culling only of fully opaque pixels: the frames then do not
-        // depend on the rank count beyond one 8-bit level (at 0.99, the CLI's default, the
-        // documented tolerance is 3 levels: docs/compositing.md#tolerance).
-        fs.termination_alpha = 1.0f;
-        fs.opacity_threshold = 1.0f;
-        auto hand_over = [&] {
-            std::vector<tessera::composite::AppBlock> blocks;
-            for (int b = 0; b < o.blocks_per_rank; ++b) {
-                const int id = rank * o.blocks_per_rank + b;
-                const tessera::render::BlockExtent& e = renderer.layout().extent(id);
-                blocks.push_back({id, s.v.data() + s.at(0, 0, static_cast<int>(e.voxel_lo[2])),
-                                  e.voxel_lo, e.voxel_dims(), true});
-            }
-            renderer.set_blocks(std::move(blocks));  // the fields swap every step: hand over again
-        };
-        {
-            std::future<FrameResult> pending;
-            int pending_frame = -1;
-            auto finish = [&] {
-                if (pending_frame < 0) return;
-                FrameResult r = pending.get();
-                if (renderer.is_output_rank()) {
-                    write_image(o.out + fmt::format("/frame_{:04d}.png", pending_frame), r, o.width,
-                                o.height);
-                }
-                pending_frame = -1;
-            };
-            for (int t = 1; t <= o.steps; ++t) {
-                run_steps(1, nullptr);
-                exchange(s, rank, ranks);  // the ghosts Tessera reads are this step's
-                const bool frame = o.every > 0 && t % o.every == 0;
-                if (!frame && t != o.dump_step) continue;
-                hand_over();
-                const int index = o.every > 0 ? t / o.every : 0;
-                if (t == o.dump_step) {
-                    finish();
-                    FrameResult r = renderer.render(fs);
-                    dump(s, fs, o, renderer.layout().block_size(), rank);
-                    if (renderer.is_output_rank())
-                        write_image(o.out + "/dump.exr", r, o.width, o.height);
-                    continue;
-                }
-                if (o.async) {
-                    finish();
-                    pending = renderer.render_async(fs);  // the next steps overlap this frame
-                    pending_frame = index;
-                } else {
-                    FrameResult r = renderer.render(fs);
-                    if (renderer.is_output_rank()) {
-                        write_image(o.out + fmt::format("/frame_{:04d}.png", index), r, o.width,
-                                    o.height);
-                    }
-                }
-                if (rank == 0) std::printf("gray_scott: step %d, frame %d\n", t, index);
-            }
-            finish();
+            measure_idle(o, s, rank, ranks, desc, block_size);
+        } else {
+            simulate_and_render(o, s, rank, ranks, desc, block_size);
         }
     } catch (const std::exception& e) {
         std::fprintf(stderr, "gray_scott: rank %d: %s\n", rank, e.what());
         MPI_Abort(MPI_COMM_WORLD, dynamic_cast<const tessera::InputError*>(&e) ? 2 : 1);
     }
     MPI_Finalize();
-    return code;
+    return 0;
 }

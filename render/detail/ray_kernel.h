@@ -1,7 +1,10 @@
 #pragma once
-// The inner loop of the ray marcher, in a scalar and an AVX2 version. Both classify every sample
-// bit-identically (same IEEE operations, no FMA contraction); the AVX2 kernel accumulates chunks
-// of 8 samples with a prefix product, so pixels agree to float rounding. Internal to render/.
+// The inner loop of the ray marcher, in three kernels: scalar (portable), AVX2 (8 samples per
+// chunk) and AVX-512 (16), chosen at run time (block_renderer.cpp). All three classify every
+// sample bit-identically (the same IEEE operations on the same half-precision table, no FMA
+// contraction); the SIMD kernels accumulate a chunk's opacity with a prefix product of
+// transmittances, so pixels agree to float rounding. docs/render.md describes them. Internal to
+// render/.
 
 #include "render/volume.h"
 

@@ -325,10 +325,12 @@ VoxelFile::VoxelFile(UniqueFd fd, std::string source, VoxelLayout layout,
     const std::int64_t expected = layout_.offset + voxels;
     const std::int64_t actual = file_size(fd_.get());
     if (actual != expected) {
+        const std::string offset =
+            layout_.offset ? fmt::format("{} {} + ", layout_.offset, offset_what) : std::string();
         throw InputError(fmt::format(
-            "{}: file size is {} bytes; expected {} = {} {} + {}x{}x{} voxels x {} bytes ({})",
-            source_, actual, expected, layout_.offset, offset_what, layout_.dims[0],
-            layout_.dims[1], layout_.dims[2], scalar_size(layout_.type), to_string(layout_.type)));
+            "{}: file size is {} bytes; expected {} = {}{}x{}x{} voxels x {} bytes ({})", source_,
+            actual, expected, offset, layout_.dims[0], layout_.dims[1], layout_.dims[2],
+            scalar_size(layout_.type), to_string(layout_.type)));
     }
 }
 
@@ -343,8 +345,10 @@ BlockData VoxelFile::load_block(const BlockExtent& extent) const {
     const Index3& dims = layout_.dims;
     const Index3 d = extent.voxel_dims();
     std::byte* out = block.storage->data();
-    // As in RawVolume: one pread per z-slice of the block's rows read at full width (more bytes
-    // than the block needs, far fewer system calls).
+    // One pread per z-slice of the block's rows read at full width: the rows voxel_lo[1] ..
+    // voxel_hi[1] are contiguous in the file then, which costs a few times more bytes than the
+    // block's own rows but far fewer system calls (the page cache makes bytes cheap, syscalls
+    // are not).
     const std::int64_t file_row_bytes = dims[0] * file_voxel;
     std::vector<std::byte> slice(static_cast<size_t>(d[1] * file_row_bytes));
     for (std::int64_t k = 0; k < d[2]; ++k) {

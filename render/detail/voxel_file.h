@@ -1,5 +1,5 @@
 #pragma once
-// What the NRRD and NIfTI readers share: an x-fastest voxel array at a byte offset of a file,
+// What the raw, NRRD and NIfTI readers share: an x-fastest voxel array at a byte offset of a file,
 // read one block at a time with pread(), byte-swapped and converted to a Tessera ScalarType on
 // load; and the one-time inflation of a gzip stream into an unlinked temporary file, so that
 // compressed files can be read per block as well (gzip cannot seek).

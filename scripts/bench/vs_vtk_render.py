@@ -1,6 +1,6 @@
 #!/usr/bin/python3
-"""VTK 9.1 side of scripts/bench/vs_vtk: renders the brain turntable of ../shared/docs/peer-setup.md
-with vtkFixedPointVolumeRayCastMapper (CPU, 2 threads, 0.25 mm samples, no shading) and prints
+"""VTK 9.1 side of scripts/bench/vs_vtk: renders the brain turntable of docs/performance.md
+("The comparison scene") with vtkFixedPointVolumeRayCastMapper (CPU, 2 threads, 0.25 mm samples, no shading) and prints
 one line per frame "frame,seconds"; writes frame 0 to the PNG given.
 Usage: vs_vtk_render.py RAW TF_JSON FRAMES WIDTH HEIGHT OUT.png"""
 import json

@@ -15,7 +15,7 @@ target_compile_definitions(test_composite PRIVATE
 catch_discover_tests(test_composite PROPERTIES TIMEOUT 300)
 
 # The in-situ API under mpirun (its own main initializes MPI).
-add_executable(test_in_situ in_situ_test.cpp)
+add_executable(test_in_situ in_situ_test.cpp mpi_catch_main.cpp)
 target_link_libraries(test_in_situ PRIVATE tessera_insitu MPI::MPI_CXX Catch2::Catch2 tessera_warnings)
 foreach(_np 1 2 3)
   add_test(NAME mpi.in_situ_api_np${_np}
@@ -24,7 +24,7 @@ foreach(_np 1 2 3)
 endforeach()
 
 # The MPI transport itself under mpirun: statistics and trace as a caller reads them.
-add_executable(test_mpi_transport mpi_transport_test.cpp)
+add_executable(test_mpi_transport mpi_transport_test.cpp mpi_catch_main.cpp)
 target_link_libraries(test_mpi_transport PRIVATE tessera_mpi MPI::MPI_CXX Catch2::Catch2 tessera_warnings)
 foreach(_np 2 3)
   add_test(NAME mpi.transport_np${_np}

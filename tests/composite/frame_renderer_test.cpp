@@ -25,7 +25,7 @@ render::TransferFunction jet_tf() {
 }
 
 render::TransferFunction brain_tf() {
-    // ../shared/data/tf_brain.json, opacity per voxel (0.5 mm).
+    // configs/tf_brain.json, opacity per voxel (0.5 mm).
     render::TransferFunction tf;
     const double p[][5] = {{0, 0, 0, 0, 0},           {45, 0, 0, 0, 0},
                            {60, .5, .2, .15, 0},      {75, .85, .35, .25, .006},

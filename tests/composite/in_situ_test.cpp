@@ -6,7 +6,6 @@
 #include "render/procedural_volume.h"
 #include "runtime/input_error.h"
 
-#define CATCH_CONFIG_RUNNER
 #include <mpi.h>
 #include <catch2/catch.hpp>
 
@@ -182,14 +181,4 @@ TEST_CASE("renderers on sub-communicators render independently and give the fram
         }
     }
     if (world_rank == 0) CHECK(sub_frame == w.rgba);
-}
-
-int main(int argc, char** argv) {
-    int provided = 0;
-    MPI_Init_thread(&argc, &argv, MPI_THREAD_MULTIPLE, &provided);
-    const int result = Catch::Session().run(argc, argv);
-    int worst = 0;
-    MPI_Allreduce(&result, &worst, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-    MPI_Finalize();
-    return worst;
 }

@@ -3,7 +3,6 @@
 
 #include "composite/mpi_transport.h"
 
-#define CATCH_CONFIG_RUNNER
 #include <mpi.h>
 #include <catch2/catch.hpp>
 
@@ -141,14 +140,4 @@ TEST_CASE("after drain() the ranks' sent and received counts add up",
     CHECK(sums[2] == sums[3]);
     CHECK(sums[2] == std::int64_t(size) * (size - 1) * 20);
     transport.clear_handler();
-}
-
-int main(int argc, char** argv) {
-    int provided = 0;
-    MPI_Init_thread(&argc, &argv, MPI_THREAD_MULTIPLE, &provided);
-    const int result = Catch::Session().run(argc, argv);
-    int worst = 0;
-    MPI_Allreduce(&result, &worst, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
-    MPI_Finalize();
-    return worst;
 }

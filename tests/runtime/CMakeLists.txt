@@ -1,6 +1,7 @@
 # test_runtime: unit and concurrency tests of tessera_runtime (also run under TSan, see the
 # TESSERA_SANITIZE option). Every case is its own ctest test with a timeout.
 add_executable(test_runtime
+  check_test.cpp
   epoch_notifier_test.cpp
   work_stealing_deque_test.cpp
   scheduler_test.cpp
