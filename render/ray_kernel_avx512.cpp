@@ -115,6 +115,10 @@ TESSERA_AVX512 inline void lookup(const std::uint64_t* packed, __m512i entry, __
     a = _mm512_cvtph_ps(_mm512_extracti64x4_epi64(ba, 1));
 }
 
+// One function on purpose, longer than a screen: this is the loop every sample goes through, and
+// its per-call constants and accumulators must stay in registers across the whole loop, which
+// steps the compiler does not inline would spill and reload per chunk. The helpers it does call
+// are small and inline. Its speed is measured by tests/bench/render (docs/performance.md).
 template <typename T>
 TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float stop,
                               std::int64_t limit, RayState& st) {

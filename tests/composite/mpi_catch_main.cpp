@@ -3,8 +3,8 @@
 // fails the ctest test.
 
 #define CATCH_CONFIG_RUNNER
-#include <catch2/catch.hpp>
 #include <mpi.h>
+#include <catch2/catch.hpp>
 
 int main(int argc, char** argv) {
     int provided = 0;

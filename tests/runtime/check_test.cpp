@@ -4,9 +4,9 @@
 
 #include "runtime/check.h"
 
-#include <catch2/catch.hpp>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <catch2/catch.hpp>
 
 #include <csignal>
 #include <functional>
@@ -30,7 +30,8 @@ std::pair<std::string, bool> run_failing(const std::function<void()>& fail) {
     ::close(fds[1]);
     std::string text;
     char buffer[512];
-    for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;) text.append(buffer, size_t(n));
+    for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;)
+        text.append(buffer, size_t(n));
     ::close(fds[0]);
     int status = 0;
     ::waitpid(child, &status, 0);
@@ -39,7 +40,8 @@ std::pair<std::string, bool> run_failing(const std::function<void()>& fail) {
 
 }  // namespace
 
-TEST_CASE("a comparison check prints both operands and its message, then aborts", "[runtime][check]") {
+TEST_CASE("a comparison check prints both operands and its message, then aborts",
+          "[runtime][check]") {
     const int three = 3;
     auto [text, aborted] = run_failing([&] { TESSERA_CHECK_EQ(three + 0, 4, "tile {}", 7); });
     CAPTURE(text);
