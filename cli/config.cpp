@@ -2,6 +2,7 @@
 
 #include "cli/transfer_function_file.h"
 #include "render/bricked_volume.h"
+#include "render/procedural_volume.h"
 #include "render/raw_volume.h"
 #include "runtime/input_error.h"
 
@@ -782,6 +783,33 @@ std::string to_json(const Config& c) {
           {"max_block_memory", c.max_block_memory}}},
     };
     return out.dump();
+}
+
+std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
+    if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
+    if (c.volume.file) return c.volume.file;  // opened (and validated) with the config
+    return std::make_shared<render::RawVolume>(c.volume.path, c.volume.desc, c.volume.header_bytes,
+                                               c.volume.big_endian);
+}
+
+composite::FrameSettings frame_settings(const Config& config) {
+    composite::FrameSettings s;
+    s.width = config.width;
+    s.height = config.height;
+    s.tile_width = config.tile_width;
+    s.tile_height = config.tile_height;
+    s.transfer_function = config.transfer_function;
+    s.step_world = config.step_world();
+    // termination_alpha = 1 means "never stop": a bound no alpha reaches.
+    s.termination_alpha =
+        static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
+    s.skip_empty_blocks = config.empty_blocks;
+    s.skip_empty_space = config.empty_space;
+    s.simd = config.simd;
+    s.opacity_culling = config.opacity_culling;
+    s.priority = config.priority;
+    s.opacity_threshold = static_cast<float>(config.opacity_threshold);
+    return s;
 }
 
 }  // namespace tessera::cli

@@ -24,6 +24,7 @@
 #include "render/volume.h"
 
 #include <array>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -93,5 +94,11 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
 
 // The effective configuration as JSON text (every key, defaults included), for --stats.
 std::string to_json(const Config& config);
+
+// The volume the config names: procedural, the file opened with the config, or a raw file.
+std::shared_ptr<render::VolumeSource> open_volume(const Config& config);
+
+// The frame settings every frame of the config shares (the camera is set per frame).
+composite::FrameSettings frame_settings(const Config& config);
 
 }  // namespace tessera::cli

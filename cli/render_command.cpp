@@ -5,8 +5,6 @@
 #include "cli/run_stats.h"
 #include "cli/trace_output.h"
 #include "composite/compositor.h"
-#include "render/procedural_volume.h"
-#include "render/raw_volume.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
@@ -26,13 +24,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point start) {
     return std::chrono::duration<double>(Clock::now() - start).count();
-}
-
-std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {
-    if (c.volume.procedural) return std::make_shared<render::ProceduralVolume>(c.volume.desc);
-    if (c.volume.file) return c.volume.file;  // opened (and validated) with the config
-    return std::make_shared<render::RawVolume>(c.volume.path, c.volume.desc, c.volume.header_bytes,
-                                               c.volume.big_endian);
 }
 
 // Peak resident set of this process (VmHWM of /proc/self/status), bytes; 0 if unknown.
@@ -94,27 +85,6 @@ Config load_run_config(const RenderOptions& options) {
     if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
     if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
     return config;
-}
-
-// The settings every frame shares (the camera is set per frame).
-composite::FrameSettings frame_settings(const Config& config) {
-    composite::FrameSettings s;
-    s.width = config.width;
-    s.height = config.height;
-    s.tile_width = config.tile_width;
-    s.tile_height = config.tile_height;
-    s.transfer_function = config.transfer_function;
-    s.step_world = config.step_world();
-    // termination_alpha = 1 means "never stop": a bound no alpha reaches.
-    s.termination_alpha =
-        static_cast<float>(config.termination_alpha >= 1.0 ? 2.0 : config.termination_alpha);
-    s.skip_empty_blocks = config.empty_blocks;
-    s.skip_empty_space = config.empty_space;
-    s.simd = config.simd;
-    s.opacity_culling = config.opacity_culling;
-    s.priority = config.priority;
-    s.opacity_threshold = static_cast<float>(config.opacity_threshold);
-    return s;
 }
 
 // Failure injection for the tests of job teardown (docs/running.md): TESSERA_FAULT_RANK=R and

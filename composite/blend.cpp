@@ -1,5 +1,7 @@
 #include "composite/blend.h"
 
+#include "runtime/check.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -84,6 +86,19 @@ PartialImage crop_to_content(PartialImage&& image) {
                     static_cast<size_t>(c.width()) * 4 * sizeof(float));
     }
     return cropped;
+}
+
+PartialImage widen(PartialImage&& image, Rect rect) {
+    if (image.rect == rect) return std::move(image);
+    TESSERA_CHECK(image.rect.empty() || render::contains(rect, image.rect), "widening {} to {}",
+                  image.rect, rect);
+    PartialImage out(rect);
+    const Rect& r = image.rect;
+    for (int y = r.y0; y < r.y1; ++y) {
+        std::memcpy(out.row(y) + (r.x0 - rect.x0) * 4, image.row(y),
+                    static_cast<size_t>(r.width()) * 4 * sizeof(float));
+    }
+    return out;
 }
 
 void over_background_rgb8(const float* rgba, std::int64_t count, std::array<float, 3> background,

@@ -22,6 +22,10 @@ std::int64_t blend_under(render::PartialImage& front, const render::PartialImage
 // compositing message carries between ranks.
 render::PartialImage crop_to_content(render::PartialImage&& image);
 
+// `image` on the larger rectangle `rect` (which contains image.rect, or image.rect is empty),
+// the new pixels transparent zero: the inverse of crop_to_content.
+render::PartialImage widen(render::PartialImage&& image, render::Rect rect);
+
 // front[i] = front[i] + (1 - front[i].a) * back[i] over `count` RGBA pixels, with the AVX2
 // kernel where the CPU has it (chosen once at start-up), else the scalar one.
 void blend_under_span(float* front, const float* back, std::int64_t count);

@@ -15,7 +15,11 @@ struct BlockCache::Entry {
     bool permanent = false;  // in-situ: never evicted, not counted
     bool resident = false;  // guarded by mutex_
     bool loading = false;  // guarded by mutex_
-    int uses = 0;  // guarded by mutex_: pending render uses of this frame
+    int uses = 0;  // guarded by mutex_: render uses begun and not ended
+    bool used_this_frame = false;  // guarded by mutex_: counted as a hit or a miss this frame
+    bool load_pending = false;  // guarded by mutex_: a load() for it is queued or running
+    // Guarded by mutex_: called once the block is resident (or its read failed), outside it.
+    std::vector<std::function<void()>> waiters;
     std::uint64_t last_used = 0;  // guarded by mutex_
     // Written under mutex_ when made resident or evicted; read without it while a use pins it.
     render::BlockData data;
@@ -122,16 +126,25 @@ void BlockCache::make_resident(Entry& e, render::BlockData&& data) {
         std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
 }
 
-bool BlockCache::begin_use(std::int32_t id, int uses) {
+bool BlockCache::begin_use(std::int32_t id, const std::function<void()>& ready, bool& need_load) {
     std::lock_guard lock(mutex_);
     Entry& e = entry(id);
-    e.uses += uses;
+    ++e.uses;
     e.last_used = ++clock_;
-    if (e.permanent || e.resident) {
-        ++stats_.hits;
-        return true;
+    const bool available = e.permanent || e.resident;
+    // A hit: the frame's first use found the block resident, or being read by a prefetch.
+    // Misses are counted by the reads of load().
+    if (!e.used_this_frame && (available || e.loading)) ++stats_.hits;
+    e.used_this_frame = true;
+    need_load = false;
+    if (available) return true;
+    e.waiters.push_back(ready);
+    // A load is needed even while a prefetch reads it: should that read fail, the load reads
+    // it again and reports the error to the frame.
+    if (!e.load_pending) {
+        e.load_pending = true;
+        need_load = true;
     }
-    ++stats_.misses;
     return false;
 }
 
@@ -159,24 +172,37 @@ bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& 
 
 void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
     std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
-    std::unique_lock lock(mutex_);
-    Entry& e = entry(id);
-    TESSERA_CHECK(!e.permanent, "load() of in-situ block {}", id);
-    if (e.resident) return;
-    if (e.uses == 0) return;  // every render of it was cancelled (opacity culling)
-    while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
-        if (evict_one(nullptr, freed)) continue;
-        if (abandon && abandon())
-            throw std::runtime_error(fmt::format("load of block {} abandoned", id));
-        // Every resident block is still needed: wait for a render task to finish with one.
-        room_cv_.wait_for(lock, std::chrono::milliseconds(20));
-        if (e.uses == 0) return;
+    std::vector<std::function<void()>> ready;
+    {
+        std::unique_lock lock(mutex_);
+        Entry& e = entry(id);
+        TESSERA_CHECK(!e.permanent, "load() of in-situ block {}", id);
+        struct Done {
+            Entry& e;
+            ~Done() { e.load_pending = false; }
+        } done{e};
+        // A prefetch is reading it: its end (which wakes the waiters) comes first.
+        while (e.loading) room_cv_.wait_for(lock, std::chrono::milliseconds(20));
+        if (e.resident || e.uses == 0) return;
+        while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+            if (evict_one(nullptr, freed)) continue;
+            if (abandon && abandon()) {
+                throw std::runtime_error(fmt::format("load of block {} abandoned", id));
+            }
+            // Every resident block is in use by a render that can run (renders start only once
+            // their blocks are resident): one will end its use.
+            room_cv_.wait_for(lock, std::chrono::milliseconds(20));
+            if (e.resident || e.uses == 0) return;
+        }
+        read_into(e, lock, ready);
+        ++stats_.loads;
+        ++stats_.misses;
     }
-    read_into(e, lock);
-    ++stats_.loads;
+    for (auto& f : ready) f();
 }
 
-void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
+void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock,
+                           std::vector<std::function<void()>>& ready) {
     reserved_bytes_ += e.bytes;
     stats_.peak_resident_bytes =
         std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
@@ -189,6 +215,8 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
         lock.lock();
         reserved_bytes_ -= e.bytes;
         e.loading = false;
+        // The waiters stay: the pending load reads it again (after a failed prefetch), or the
+        // frame fails with this error and skips their renders.
         room_cv_.notify_all();
         throw;
     }
@@ -197,7 +225,8 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock) {
     e.loading = false;
     stats_.bytes_read += static_cast<std::int64_t>(data.storage->size());
     make_resident(e, std::move(data));
-    if (e.uses == 0) room_cv_.notify_all();  // its renders were all cancelled meanwhile: evictable
+    ready.swap(e.waiters);  // called by the caller once it released the lock
+    room_cv_.notify_all();  // (no use pending) evictable room
 }
 
 void BlockCache::end_use(std::int32_t id) {
@@ -210,21 +239,28 @@ void BlockCache::end_use(std::int32_t id) {
 
 void BlockCache::end_frame() {
     std::lock_guard lock(mutex_);
-    for (auto& [id, e] : entries_) e->uses = 0;
+    for (auto& [id, e] : entries_) {
+        e->uses = 0;
+        e->used_this_frame = false;
+        e->waiters.clear();  // a failed frame's: its renders were submitted by the frame
+    }
     room_cv_.notify_all();
 }
 
 bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
     std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
-    std::unique_lock lock(mutex_);
-    Entry& e = entry(id);
-    if (e.permanent || e.resident || e.loading) return false;
-    while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
-        if (!evict_one(&keep, freed))
-            return false;  // no room without hurting this or the next frame
+    std::vector<std::function<void()>> ready;
+    {
+        std::unique_lock lock(mutex_);
+        Entry& e = entry(id);
+        if (e.permanent || e.resident || e.loading) return false;
+        while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+            if (!evict_one(&keep, freed)) return false;  // no room without hurting these frames
+        }
+        read_into(e, lock, ready);
+        ++stats_.prefetches;
     }
-    read_into(e, lock);
-    ++stats_.prefetches;
+    for (auto& f : ready) f();  // renders that pinned it meanwhile run now
     return true;
 }
 

@@ -4,12 +4,16 @@
 // tasks, under a memory bound: a load first evicts the least recently used resident block that no
 // pending render task of the frame needs, and waits while every resident block is still needed.
 //
-// The frame protocol (FrameRenderer, one frame at a time):
-//   for each block the frame renders: begin_use(id, uses) -> resident?; load tasks call load(id)
-//   for the misses; render tasks call data(id) / accel(id), then end_use(id) (or the canceller
-//   does, for a render task cancelled before it ran); end_frame() once the frame's tasks are
-//   drained. prefetch() may run between the last load of a frame and the first begin_use() of
-//   the next, never concurrently with load().
+// The frame protocol (FrameRenderer, one frame at a time): when a render task of block `id`
+// becomes ready, begin_use(id, ready, need_load) pins the block. If it is resident the render
+// can run; if not, `ready` is called once it is (whoever reads it: a load or a prefetch), and
+// if no read of it is pending the caller runs load(id) on an I/O thread. The render calls
+// data(id) / accel(id), then end_use(id). end_frame() once the frame's tasks are drained.
+// prefetch() reads blocks ahead into free room, concurrently with all of this.
+//
+// Why it cannot deadlock under a bound: a render is submitted only once its blocks are
+// resident, so every resident block in use belongs to a render that can run and will end its
+// use; a load that waits for room therefore always gets it.
 //
 // Thread-safety: every member may be called from any thread; data()/accel() of a block only while
 // one of its uses is pending (it cannot be evicted then).
@@ -33,10 +37,12 @@ namespace tessera::composite {
 
 // Counts since the last take_stats() (i.e. per frame, as FrameRenderer uses it).
 struct CacheStats {
-    std::int64_t hits = 0;  // blocks a frame needed that were resident at its start
-    std::int64_t misses = 0;  // blocks a frame needed that had to be loaded
-    std::int64_t loads =
-        0;  // reads done by load() (a miss whose uses were all cancelled is not read)
+    // Blocks whose first use in the frame found them resident (or being prefetched).
+    std::int64_t hits = 0;
+    // Reads by load(): a ready render's block was not resident (several per block and frame if
+    // the bound evicted it in between).
+    std::int64_t misses = 0;
+    std::int64_t loads = 0;  // reads done by load() (= misses)
     std::int64_t prefetches = 0;  // reads done by prefetch()
     std::int64_t evictions = 0;
     std::int64_t bytes_read = 0;  // voxel bytes loaded (loads and prefetches)
@@ -71,10 +77,13 @@ class BlockCache {
     // (blocks that fit under the bound stay resident). Collective only in the caller's sense.
     std::map<std::int32_t, render::ValueRange> ranges(runtime::Scheduler& scheduler);
 
-    // See the protocol above. begin_use returns true if the block is resident (a hit), which then
-    // stays resident until its uses end; false if load(id) must run first (a miss).
-    bool begin_use(std::int32_t id, int uses);
-    // Reads a missed block, first making room. Skips the read if every use was cancelled.
+    // See the protocol above. Pins the block for one use; it stays resident until the use ends.
+    // Returns true if it is resident. Otherwise returns false, calls `ready` once it is resident
+    // (or its read failed: the frame then fails), on the thread that read it, and sets
+    // `need_load` if the caller must run load(id) to get it read.
+    bool begin_use(std::int32_t id, const std::function<void()>& ready, bool& need_load);
+    // Reads a block that is not resident, first making room, then calls the waiters of
+    // begin_use. Skips the read if it is resident, being read, or no use is pending.
     // While it waits for room it polls `abandon` and throws std::runtime_error once it returns
     // true. Rethrows the source's errors (InputError naming the file).
     void load(std::int32_t id, const std::function<bool()>& abandon);
@@ -110,8 +119,11 @@ class BlockCache {
     // `out`. Caller holds mutex_. Returns false if there is none.
     bool evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out);
     void make_resident(Entry& e, render::BlockData&& data);  // caller holds mutex_
-    // Reads e's block with `lock` (on mutex_) released during the read, room already made.
-    void read_into(Entry& e, std::unique_lock<std::mutex>& lock);
+    // Reads e's block with `lock` (on mutex_) released during the read, room already made;
+    // moves the waiters to call into `ready` (the caller calls them after unlocking). On a read
+    // error the waiters are called here, then the error is rethrown.
+    void read_into(Entry& e, std::unique_lock<std::mutex>& lock,
+                   std::vector<std::function<void()>>& ready);
 
     const render::VolumeSource* source_ = nullptr;
     std::int64_t max_bytes_ = 0;

@@ -2,7 +2,6 @@
 
 #include "composite/blend.h"
 #include "composite/opacity_culling.h"
-#include "composite/plan.h"
 #include "composite/visibility.h"
 #include "render/block_renderer.h"
 #include "runtime/check.h"
@@ -10,12 +9,9 @@
 #include "runtime/log.h"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <condition_variable>
-#include <cstring>
 #include <stdexcept>
-#include <unordered_map>
 
 namespace tessera::composite {
 
@@ -24,21 +20,20 @@ using render::Rect;
 using runtime::TaskInfo;
 using runtime::TaskKind;
 
-struct FrameRenderer::Node {
-    bool planned = false;
-    bool have_own = false;
-    bool busy = false;  // a composite task owns `acc`
-    bool done = false;
-    bool cancelled = false;  // culled by a node in front: never sends, drops what arrives
-    bool culled = false;  // this node skipped its remaining steps (opacity culling)
-    int cull_checked_step = 0;
-    runtime::TaskRef render;
-    int num_receives = 0;
-    int next_step = 1;
-    int parent = -1;
-    int parent_step = 0;
-    PartialImage acc;
-    std::map<int, PartialImage> held;  // steps that arrived before they could be applied
+// A render task and how many of its blocks are not resident yet.
+struct FrameRenderer::PendingRender {
+    runtime::TaskRef task;
+    std::atomic<int> missing{0};
+    std::atomic<bool> submitted{false};
+};
+
+// What this rank knows of one tile's chain in a frame.
+struct FrameRenderer::Chain {
+    // Per position: this rank's positions not yet rendered or skipped are Pending; the others'
+    // are Remote.
+    enum class Status : std::uint8_t { Remote, Pending, Rendering, Done };
+    std::vector<Status> status;
+    std::int64_t priority = 0;  // the tile's place in the frame's schedule (same on every rank)
 };
 
 struct FrameRenderer::FrameState {
@@ -46,20 +41,22 @@ struct FrameRenderer::FrameState {
     std::mutex mutex;
     std::condition_variable cv;
     runtime::TaskGroup group;
-    // Everything below is guarded by `mutex`, except the read-only plan after `planned` is set
-    // and the output frame's pixels, which assemble tasks write in disjoint tiles.
+    // Everything below is guarded by `mutex`, except the read-only plan and chains' priorities
+    // after `planned` is set, and the output frame's pixels, which assemble tasks write in
+    // disjoint tiles.
     bool planned = false;
     bool closed = false;  // render_frame is draining the group: handlers add no more tasks
     FrameSettings settings;
+    float stop = 2.0f;  // a ray stops once its alpha reaches this (termination and culling)
     std::optional<FramePlan> plan;
-    std::unordered_map<NodeKey, Node, NodeKeyHash> nodes;
-    std::vector<Message> early_tiles;
-    std::vector<std::pair<int, PositionSpan>> early_cancels;  // (tile, span) before planning
-    std::int64_t nodes_left = 0;
-    std::int64_t tiles_left = 0;
-    std::atomic<std::int64_t> samples{0}, render_tasks{0}, composite_steps{0};
-    std::atomic<std::int64_t> render_cancelled{0}, steps_culled{0};
-    std::atomic<std::int64_t> loads_left{0};  // this frame's load tasks not yet finished
+    std::vector<Chain> chains;  // by tile
+    std::vector<Message> early;  // messages that arrived before the plan
+    // Render tasks created but maybe not submitted (waiting for their blocks): a failed frame
+    // submits the rest, so that its group drains.
+    std::vector<std::shared_ptr<PendingRender>> pending_renders;
+    std::int64_t positions_left = 0;  // this rank's positions not yet rendered or skipped
+    std::int64_t tiles_left = 0;  // output rank: tiles not yet in the frame
+    std::atomic<std::int64_t> samples{0}, render_tasks{0}, positions_skipped{0};
 
     const std::vector<std::int32_t>& order(int tile) const {
         return plan->orders[static_cast<size_t>(tile)];
@@ -77,67 +74,57 @@ std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame)
     return slot;
 }
 
-void FrameRenderer::plan_nodes(FrameState& s) {
-    const int rank = transport_.rank();
-    for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
-        const auto& order = s.plan->orders[t];
-        const int n = static_cast<int>(order.size());
-        if (n == 0) continue;
-        if (rank == output_rank_) ++s.tiles_left;
-        for (int p = 0; p < n; ++p) {
-            if (owners_[static_cast<size_t>(order[static_cast<size_t>(p)])] != rank) continue;
-            const PlanNode plan = plan_node(n, p);
-            Node& node = s.nodes[{static_cast<int>(t), p}];
-            node.planned = true;
-            node.num_receives = plan.num_receives;
-            for (const auto& [step, image] : node.held) {
-                TESSERA_CHECK(step >= 1 && step <= node.num_receives,
-                              "frame {} tile {} position {}: early step {} outside [1, {}]",
-                              s.frame, t, p, step, node.num_receives);
-            }
-            node.parent = plan.parent;
-            node.parent_step = plan.parent_step;
-            ++s.nodes_left;
-        }
-    }
+int FrameRenderer::owner(const FrameState& s, int tile, int position) const {
+    return owners_[static_cast<size_t>(s.order(tile)[static_cast<size_t>(position)])];
 }
 
-std::vector<FrameRenderer::RenderWork> FrameRenderer::plan_frame(FrameState& s) {
+namespace {
+
+// The order in which the ranks finish tiles: the tiles with the most blocks first (their chains
+// are the longest), ties by index. Every rank computes the same schedule from the plan, so a
+// rank finishes its part of tiles in the order its peers continue them.
+std::vector<std::int64_t> tile_schedule(const FramePlan& plan) {
+    std::vector<int> tiles(plan.tiles.size());
+    for (size_t t = 0; t < tiles.size(); ++t) tiles[t] = static_cast<int>(t);
+    std::stable_sort(tiles.begin(), tiles.end(), [&](int a, int b) {
+        return plan.orders[size_t(a)].size() > plan.orders[size_t(b)].size();
+    });
+    std::vector<std::int64_t> place(tiles.size());
+    for (size_t i = 0; i < tiles.size(); ++i)
+        place[size_t(tiles[i])] = static_cast<std::int64_t>(i);
+    return place;
+}
+
+}  // namespace
+
+void FrameRenderer::plan_frame(FrameState& s) {
     const FrameSettings& fs = s.settings;
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
-    plan_nodes(s);
-    std::vector<std::pair<int, PositionSpan>> cancels;
-    cancels.swap(s.early_cancels);
-    s.planned = true;  // cancel_local needs the plan
-    for (const auto& [tile, span] : cancels) cancel_local(s, tile, span);
-    if (transport_.rank() == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height);
-    std::vector<RenderWork> renders;
+    s.stop = fs.opacity_culling ? std::min(fs.termination_alpha, fs.opacity_threshold)
+                                : fs.termination_alpha;
+    const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
+    const int rank = transport_.rank();
+    s.chains.resize(s.plan->tiles.size());
     for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
         const auto& order = s.plan->orders[t];
+        Chain& c = s.chains[t];
+        c.priority = schedule[t];
+        c.status.assign(order.size(), Chain::Status::Remote);
+        if (!order.empty() && rank == output_rank_) ++s.tiles_left;
         for (size_t p = 0; p < order.size(); ++p) {
-            const NodeKey key{static_cast<int>(t), static_cast<int>(p)};
-            if (owners_[static_cast<size_t>(order[p])] == transport_.rank() &&
-                !s.nodes.at(key).cancelled) {
-                renders.push_back({key, order[p]});
-            }
+            if (owners_[static_cast<size_t>(order[p])] != rank) continue;
+            c.status[p] = Chain::Status::Pending;
+            ++s.positions_left;
         }
     }
-    // Submitted nearest-first too, so that workers that start while the rest are still being
-    // submitted already take the most useful work.
-    if (fs.priority) {
-        const render::Index3 camera = camera_block(layout_, fs.camera.position);
-        std::stable_sort(renders.begin(), renders.end(), [&](const auto& a, const auto& b) {
-            return manhattan_distance(layout_, camera, a.block) <
-                   manhattan_distance(layout_, camera, b.block);
-        });
-    }
-    return renders;
+    if (rank == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height);
+    s.planned = true;
 }
 
 FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings,
                                         const FrameSettings* next) {
     const auto start = std::chrono::steady_clock::now();
-    stop_prefetch();  // the previous frame's prefetch: no load may run beside begin_use()
+    stop_prefetch();  // the previous frame's prefetch
     if (next) {
         next_settings_ = *next;
     } else {
@@ -146,18 +133,18 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     prepare_blocks(settings);
     std::shared_ptr<FrameState> state = frame_state(frame);
     TESSERA_CHECK(state != nullptr, "frame {} rendered twice", frame);
-    std::vector<RenderWork> renders;
-    std::vector<Message> early_tiles;
+    std::vector<Message> early;
     {
         std::lock_guard lock(state->mutex);
         state->settings = settings;
-        renders = plan_frame(*state);
-        early_tiles.swap(state->early_tiles);
+        plan_frame(*state);
+        early.swap(state->early);
     }
     // From here on tasks hold raw pointers to `state` and `this`: whatever happens, close the
     // frame (so message handlers add no more tasks) and drain its group before leaving.
     try {
-        spawn_frame(*state, renders, early_tiles);
+        prefetch_frame(*state->plan, state->settings);
+        start_chains(*state, early);
         wait_for_frame(*state);
     } catch (...) {
         state->group.fail(std::current_exception());
@@ -165,44 +152,42 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     return finish_frame(*state, start);
 }
 
-void FrameRenderer::spawn_frame(FrameState& s, const std::vector<RenderWork>& renders,
-                                std::vector<Message>& early_tiles) {
-    // Block uses: resident blocks are pinned for the frame; the others get a load task that
-    // precedes their render tasks, submitted nearest-first like the renders.
-    std::map<std::int32_t, int> uses;
-    std::vector<std::int32_t> use_order;
-    for (const RenderWork& r : renders) {
-        if (uses[r.block]++ == 0) use_order.push_back(r.block);
+void FrameRenderer::start_chains(FrameState& s, std::vector<Message>& early) {
+    // In the schedule's order, so that workers that start while the rest are being submitted
+    // already take the first tiles.
+    std::vector<size_t> tiles(s.chains.size());
+    for (size_t t = 0; t < tiles.size(); ++t) tiles[t] = t;
+    std::sort(tiles.begin(), tiles.end(),
+              [&](size_t a, size_t b) { return s.chains[a].priority < s.chains[b].priority; });
+    for (size_t t : tiles) {
+        const auto& order = s.order(static_cast<int>(t));
+        if (order.empty() || owner(s, static_cast<int>(t), 0) != transport_.rank()) continue;
+        // Fresh rays: the rectangle only, the pixels allocated when the first render runs (not
+        // every tile's at once).
+        PartialImage fresh;
+        fresh.rect = footprint_of_positions(order, s.plan->footprints, 0,
+                                            static_cast<int>(order.size()), s.plan->tiles[t]);
+        advance(s, static_cast<int>(t), 0, std::move(fresh));
     }
-    std::vector<std::int32_t> misses;
-    for (std::int32_t block : use_order) {
-        if (!cache_->begin_use(block, uses[block])) misses.push_back(block);
+    for (Message& m : early) {
+        switch (m.kind) {
+            case MessageKind::Continue:
+                continue_chain(s, std::move(m));
+                break;
+            case MessageKind::Cancel: {
+                std::lock_guard lock(s.mutex);
+                skip_local(s, m.tile, m.positions());
+                break;
+            }
+            default:
+                add_tile(s, std::move(m));
+        }
     }
-    s.loads_left = static_cast<std::int64_t>(misses.size());
-    const render::Index3 camera = camera_block(layout_, s.settings.camera.position);
-    std::map<std::int32_t, runtime::TaskRef> loads;
-    FrameState* sp = &s;
-    for (std::int32_t block : misses) {
-        TaskInfo info{
-            TaskKind::Load,     s.frame, -1, block, manhattan_distance(layout_, camera, block),
-            s.settings.priority};
-        loads[block] = scheduler_.spawn(s.group, info, [this, sp, block] {
-            cache_->load(block,
-                         [this, sp] { return sp->group.has_failed() || transport_.job_failed(); });
-            if (--sp->loads_left == 0) start_prefetch();
-        });
-    }
-    if (misses.empty()) start_prefetch();
-    for (const RenderWork& r : renders) {
-        auto it = loads.find(r.block);
-        spawn_render(s, r.node, r.block, it == loads.end() ? nullptr : &it->second);
-    }
-    for (Message& m : early_tiles) add_tile(s, std::move(m));
 }
 
 void FrameRenderer::wait_for_frame(FrameState& s) {
     std::unique_lock lock(s.mutex);
-    while (!(s.nodes_left == 0 && s.tiles_left == 0)) {
+    while (!(s.positions_left == 0 && s.tiles_left == 0)) {
         if (s.group.has_failed()) return;
         if (transport_.job_failed()) {
             s.group.fail(
@@ -219,6 +204,16 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
         std::lock_guard lock(s.mutex);
         s.closed = true;
     }
+    // Renders still waiting for blocks (a failed frame's loads were skipped): submitted now,
+    // they are skipped as well. A block's waiters are dropped by end_frame().
+    std::vector<std::shared_ptr<PendingRender>> pending;
+    {
+        std::lock_guard lock(s.mutex);
+        pending.swap(s.pending_renders);
+    }
+    for (const auto& p : pending) {
+        if (!p->submitted.exchange(true)) scheduler_.submit(p->task);
+    }
     auto erase = [&] {
         cache_->end_frame();
         std::lock_guard lock(frames_mutex_);
@@ -228,6 +223,7 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     try {
         s.group.wait();
     } catch (...) {
+        failed_ = true;
         if (output_.is_open()) output_.close();
         erase();
         throw;
@@ -237,9 +233,7 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     FrameStats& st = result.stats;
     st.samples = s.samples.load();
     st.render_tasks = s.render_tasks.load();
-    st.composite_steps = s.composite_steps.load();
-    st.render_tasks_cancelled = s.render_cancelled.load();
-    st.steps_culled = s.steps_culled.load();
+    st.render_tasks_cancelled = s.positions_skipped.load();
     st.cache = cache_->take_stats();
     s.plan->count(st);
     erase();
@@ -247,232 +241,205 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     return result;
 }
 
-void FrameRenderer::spawn_render(FrameState& s, NodeKey key, std::int32_t block,
-                                 const runtime::TaskRef* load) {
-    FrameState* sp = &s;
-    const render::Index3 camera = camera_block(layout_, s.settings.camera.position);
-    TaskInfo info{
-        TaskKind::Render,   s.frame, key.tile, block, manhattan_distance(layout_, camera, block),
-        s.settings.priority};
-    runtime::TaskRef task =
-        scheduler_.create(s.group, info, [this, sp, key, block] { render_node(*sp, key, block); });
-    if (load) scheduler_.precede(*load, task);
-    bool cancelled = false;
-    {
-        std::lock_guard lock(s.mutex);
-        Node& node = s.nodes.at(key);
-        node.render = task;
-        cancelled = node.cancelled;  // culled between planning and now
-    }
-    if (cancelled && scheduler_.cancel(task)) {
-        ++s.render_cancelled;
-        cache_->end_use(block);  // the task will not run, so its guard will not
-    }
-    scheduler_.submit(task);  // a cancelled task is skipped, but must be submitted to finish
-}
-
-void FrameRenderer::render_node(FrameState& s, NodeKey key, std::int32_t block) {
-    // The block stays resident until this use ends, whatever the march throws.
-    struct UseGuard {
-        BlockCache& cache;
-        std::int32_t id;
-        ~UseGuard() { cache.end_use(id); }
-    } guard{*cache_, block};
-    const FrameSettings& fs = s.settings;
-    const render::BlockData& data = cache_->data(block);
-    const render::BlockAccel* accel =
-        fs.skip_empty_space ? cache_->accel(block, device_, table_.lut()) : nullptr;
-    render::MarchStats stats;
-    const render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
-    PartialImage image = render::march_block(
-        data, accel, s.plan->view, s.plan->rect(key.tile, block), table_.lut(), params, stats);
-    s.samples += stats.samples;
-    ++s.render_tasks;
-    add_own_image(s, key, std::move(image));
-}
-
-void FrameRenderer::add_own_image(FrameState& s, NodeKey key, PartialImage&& image) {
-    std::lock_guard lock(s.mutex);
-    Node& node = s.nodes.at(key);
-    if (node.cancelled) return;  // culled while rendering: the image is not needed
-    TESSERA_CHECK(!node.have_own, "tile {} position {} rendered twice", key.tile, key.position);
-    node.acc = std::move(image);
-    node.have_own = true;
-    maybe_schedule(s, key, node);
-}
-
-void FrameRenderer::add_step(FrameState& s, Message&& m) {
-    std::lock_guard lock(s.mutex);
-    const StepAddress to = m.step();
-    const NodeKey key{m.tile, to.position};
-    if (s.closed) return;
-    Node& node = s.nodes[key];  // may precede planning: then only `held` is filled
-    // Late packets of culled work are dropped (freed, never blended).
-    if (node.cancelled || node.done || (node.culled && to.step > node.num_receives)) return;
-    if (node.planned) {
-        TESSERA_CHECK(to.step >= node.next_step && to.step <= node.num_receives,
-                      "frame {} tile {} position {}: step {} from rank {} outside [{}, {}]",
-                      m.frame, m.tile, to.position, to.step, m.source_rank, node.next_step,
-                      node.num_receives);
-    }
-    TESSERA_CHECK_EQ(node.held.count(to.step), 0u, "frame {} tile {} position {}: step {} twice",
-                     m.frame, m.tile, to.position, to.step);
-    node.held.emplace(to.step, std::move(m.image));
-    maybe_schedule(s, key, node);
-}
-
-void FrameRenderer::maybe_schedule(FrameState& s, NodeKey key, Node& node) {
-    if (s.closed || !node.planned || !node.have_own || node.busy || node.done) return;
-    if (node.next_step <= node.num_receives && node.held.count(node.next_step) == 0) return;
-    node.busy = true;
-    TaskInfo info{TaskKind::Composite, s.frame, key.tile, -1, 0, false};
-    scheduler_.spawn(s.group, info, [this, &s, key] { run_composite(s, key); });
-}
-
-bool FrameRenderer::cull_remaining(FrameState& s, NodeKey key, Node& node,
-                                   std::unique_lock<std::mutex>& lock) {
-    // Saturated over everything still behind in this subtree? Then skip the rest.
-    node.cull_checked_step = node.next_step;
-    const auto& order = s.order(key.tile);
-    const int n = static_cast<int>(order.size());
-    const PositionSpan behind =
-        remaining_positions(n, key.position, node.next_step, node.num_receives);
-    lock.unlock();
-    const Rect region = footprint_of_positions(order, s.plan->footprints, behind.first, behind.last,
-                                               s.plan->tiles[static_cast<size_t>(key.tile)]);
-    const bool saturated = is_saturated(node.acc, region, s.settings.opacity_threshold);
-    lock.lock();
-    if (!saturated || node.cancelled) return false;
-    s.steps_culled += node.num_receives - node.next_step + 1;
-    node.num_receives = node.next_step - 1;
-    node.culled = true;
-    node.held.clear();
-    lock.unlock();
-    cull_positions(s, key.tile, behind);
-    lock.lock();
-    return true;
-}
-
-void FrameRenderer::run_composite(FrameState& s, NodeKey key) {
-    std::unique_lock lock(s.mutex);
-    Node& node = s.nodes.at(key);  // unordered_map references stay valid across inserts
-    // Apply every step that is ready, in step order; `acc` is ours while `busy` is set.
-    while (true) {
-        if (node.cancelled) {
-            node.busy = false;
-            return;
-        }
-        if (node.next_step > node.num_receives) break;
-        if (s.settings.opacity_culling && node.cull_checked_step != node.next_step &&
-            cull_remaining(s, key, node, lock)) {
-            continue;
-        }
-        auto it = node.held.find(node.next_step);
-        if (it == node.held.end()) {
-            node.busy = false;
-            return;
-        }
-        PartialImage back = std::move(it->second);
-        node.held.erase(it);
-        lock.unlock();
-        blend_under(node.acc, back);
-        ++s.composite_steps;
-        lock.lock();
-        ++node.next_step;
-    }
-    node.done = true;
-    node.busy = false;
-    PartialImage result = std::move(node.acc);
-    lock.unlock();
-    finish_node(s, key, std::move(result));
-}
-
-void FrameRenderer::cull_positions(FrameState& s, int tile, PositionSpan span) {
+void FrameRenderer::advance(FrameState& s, int tile, int position, PartialImage&& rays) {
+    if (s.group.has_failed()) return;  // the frame failed: its chains stop where they are
     const auto& order = s.order(tile);
+    const int n = static_cast<int>(order.size());
+    const Rect tile_rect = s.plan->tiles[static_cast<size_t>(tile)];
+    int q = position;
+    if (s.settings.opacity_culling && !rays.rgba.empty()) {
+        // Saturated over everything still behind: the tile is finished. Otherwise skip the
+        // positions whose block the rays already saturate, up to the first one they do not.
+        const Rect behind = footprint_of_positions(order, s.plan->footprints, q, n, tile_rect);
+        if (is_saturated(rays, behind, s.stop)) {
+            q = n;
+        } else {
+            while (q < n && is_saturated(rays, s.plan->rect(tile, order[size_t(q)]), s.stop)) ++q;
+        }
+        if (q > position) skip_positions(s, tile, {position, q});
+    }
+    if (q == n) {
+        deliver_tile(s, tile, std::move(rays));
+    } else if (owner(s, tile, q) == transport_.rank()) {
+        // The run of this rank's positions from q on renders as one task. Under a memory bound
+        // a task pins one block only, so that every pinned block's render can run.
+        int end = q + 1;
+        const bool bounded = cache_->offline() && cache_->max_bytes() > 0;
+        while (!bounded && end < n && owner(s, tile, end) == transport_.rank()) ++end;
+        spawn_render(s, tile, {q, end}, std::move(rays));
+    } else {
+        // Only the rays that have taken light travel: the others are exact zeros, which the next
+        // rank starts from anyway.
+        transport_.send(owner(s, tile, q), Message::continuation(s.frame, tile, {q},
+                                                                 crop_to_content(std::move(rays))));
+    }
+}
+
+void FrameRenderer::skip_positions(FrameState& s, int tile, PositionSpan span) {
     std::vector<int> ranks;
     for (int p = span.first; p < span.last; ++p) {
-        const int r = owners_[static_cast<size_t>(order[static_cast<size_t>(p)])];
-        if (std::find(ranks.begin(), ranks.end(), r) == ranks.end()) ranks.push_back(r);
-    }
-    for (int r : ranks) {
-        if (r == transport_.rank()) {
-            std::lock_guard lock(s.mutex);
-            cancel_local(s, tile, span);
-            continue;
-        }
-        transport_.send(r, Message::cancel(s.frame, tile, span));
-    }
-}
-
-void FrameRenderer::cancel_local(FrameState& s, int tile, PositionSpan span) {
-    if (s.closed) return;
-    if (!s.planned) {
-        s.early_cancels.emplace_back(tile, span);
-        return;
-    }
-    const auto& order = s.order(tile);
-    TESSERA_CHECK(
-        span.first >= 0 && span.last <= static_cast<int>(order.size()) && span.first <= span.last,
-        "frame {} tile {}: cancel range [{}, {}) outside {} positions", s.frame, tile, span.first,
-        span.last, order.size());
-    for (int p = span.first; p < span.last; ++p) {
-        const std::int32_t block = order[static_cast<size_t>(p)];
-        if (owners_[static_cast<size_t>(block)] != transport_.rank()) continue;
-        Node& node = s.nodes.at({tile, p});
-        if (node.done || node.cancelled) continue;
-        node.cancelled = true;
-        node.held.clear();
-        --s.nodes_left;
-        if (!node.render.empty() && scheduler_.cancel(node.render)) {
-            ++s.render_cancelled;
-            cache_->end_use(block);  // its task will not run
+        const int r = owner(s, tile, p);
+        if (r != transport_.rank() && std::find(ranks.begin(), ranks.end(), r) == ranks.end()) {
+            ranks.push_back(r);
         }
     }
-    s.cv.notify_all();
-}
-
-void FrameRenderer::finish_node(FrameState& s, NodeKey key, PartialImage&& image) {
-    int parent = -1, parent_step = 0;
     {
         std::lock_guard lock(s.mutex);
-        const Node& node = s.nodes.at(key);
-        parent = node.parent;
-        parent_step = node.parent_step;
+        skip_local(s, tile, span);
     }
-    Message m;
-    int dest;
-    if (parent < 0) {
-        m = Message::tile_image(s.frame, key.tile, std::move(image));
-        dest = output_rank_;
-    } else {
-        m = Message::composite(s.frame, key.tile, {parent, parent_step}, std::move(image));
-        dest = owners_[static_cast<size_t>(s.order(key.tile)[static_cast<size_t>(parent)])];
+    for (int r : ranks) transport_.send(r, Message::cancel(s.frame, tile, span));
+}
+
+void FrameRenderer::skip_local(FrameState& s, int tile, PositionSpan span) {
+    if (s.closed) return;  // the frame failed
+    if (!s.planned) {
+        s.early.push_back(Message::cancel(s.frame, tile, span));
+        return;
     }
-    m.source_rank = transport_.rank();
-    if (dest == transport_.rank()) {
-        if (m.kind == MessageKind::Tile) {
-            add_tile(s, std::move(m));
-        } else {
-            add_step(s, std::move(m));
-        }
-    } else {
-        // Only the non-transparent part travels: bit-identical after blending, and the output
-        // rank's frame buffer is zeroed every frame, so a tile may shrink as well.
-        m.image = crop_to_content(std::move(m.image));
-        transport_.send(dest, std::move(m));
+    Chain& c = s.chains[static_cast<size_t>(tile)];
+    TESSERA_CHECK(span.first >= 0 && span.first <= span.last &&
+                      span.last <= static_cast<int>(c.status.size()),
+                  "frame {} tile {}: skip [{}, {}) outside {} positions", s.frame, tile, span.first,
+                  span.last, c.status.size());
+    for (int p = span.first; p < span.last; ++p) {
+        Chain::Status& status = c.status[static_cast<size_t>(p)];
+        if (status == Chain::Status::Remote) continue;
+        TESSERA_CHECK(status == Chain::Status::Pending,
+                      "frame {} tile {}: position {} skipped after it was reached", s.frame, tile,
+                      p);
+        status = Chain::Status::Done;
+        ++s.positions_skipped;
+        --s.positions_left;
     }
-    std::lock_guard lock(s.mutex);
-    --s.nodes_left;
     s.cv.notify_all();
+}
+
+void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, PartialImage&& rays) {
+    const auto& order = s.order(tile);
+    const Chain& chain = s.chains[static_cast<size_t>(tile)];
+    TaskInfo info{
+        TaskKind::Render,   s.frame, tile, order[static_cast<size_t>(run.first)], chain.priority,
+        s.settings.priority};
+    auto shared = std::make_shared<PartialImage>(std::move(rays));
+    FrameState* sp = &s;
+    auto pending = std::make_shared<PendingRender>();
+    pending->task = scheduler_.create(
+        s.group, info, [this, sp, tile, run, shared] { render(*sp, tile, run, *shared); });
+    // Submitted once every block of the run is resident: a render never waits for a block, so
+    // a block in use always belongs to a render that can run (no deadlock under a bound).
+    pending->missing = run.last - run.first + 1;  // + 1: until every block is pinned
+    auto release = [this, pending] {
+        if (--pending->missing == 0 && !pending->submitted.exchange(true)) {
+            scheduler_.submit(pending->task);
+        }
+    };
+    {
+        std::unique_lock lock(s.mutex);
+        if (s.closed) {
+            // The frame failed while a render ran: this one is skipped with the rest.
+            lock.unlock();
+            pending->submitted = true;
+            scheduler_.submit(pending->task);
+            return;
+        }
+        Chain& c = s.chains[static_cast<size_t>(tile)];
+        for (int p = run.first; p < run.last; ++p) {
+            Chain::Status& status = c.status[static_cast<size_t>(p)];
+            TESSERA_CHECK(status == Chain::Status::Pending,
+                          "frame {} tile {}: position {} reached twice", s.frame, tile, p);
+            status = Chain::Status::Rendering;
+        }
+        s.pending_renders.push_back(pending);
+    }
+    for (int p = run.first; p < run.last; ++p) {
+        const std::int32_t block = order[static_cast<size_t>(p)];
+        bool need_load = false;
+        // The blocks stay resident from now until the render ends (end_use in render()).
+        if (cache_->begin_use(block, release, need_load)) release();
+        if (!need_load) continue;
+        TaskInfo load_info{TaskKind::Load, s.frame, -1, block, chain.priority, s.settings.priority};
+        scheduler_.spawn(s.group, load_info, [this, sp, block] {
+            cache_->load(block,
+                         [this, sp] { return sp->group.has_failed() || transport_.job_failed(); });
+        });
+    }
+    release();
+}
+
+void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
+    const auto& order = s.order(tile);
+    if (rays.rgba.empty()) rays = PartialImage(rays.rect);  // a chain's first render
+    const int count = run.last - run.first;
+    bool reached[64];
+    std::vector<bool> reached_more;
+    {
+        // The blocks stay resident until these uses end, whatever the march throws.
+        struct UseGuard {
+            BlockCache& cache;
+            const std::vector<std::int32_t>& order;
+            PositionSpan run;
+            ~UseGuard() {
+                for (int p = run.first; p < run.last; ++p)
+                    cache.end_use(order[static_cast<size_t>(p)]);
+            }
+        } guard{*cache_, order, run};
+        const FrameSettings& fs = s.settings;
+        std::vector<render::RunBlock> blocks;
+        for (int p = run.first; p < run.last; ++p) {
+            const std::int32_t block = order[static_cast<size_t>(p)];
+            blocks.push_back(
+                {&cache_->data(block),
+                 fs.skip_empty_space ? cache_->accel(block, device_, table_.lut()) : nullptr,
+                 s.plan->rect(tile, block)});
+        }
+        render::MarchStats stats;
+        const render::MarchParams params{fs.step_world, s.stop, fs.simd};
+        std::unique_ptr<bool[]> many;
+        bool* hit = reached;
+        if (count > 64) {
+            many = std::make_unique<bool[]>(static_cast<size_t>(count));
+            hit = many.get();
+        }
+        render::continue_rays(blocks.data(), count, s.plan->view, table_.lut(), params, rays, stats,
+                              hit);
+        s.samples += stats.samples;
+        ++s.render_tasks;
+        if (fs.opacity_culling) {
+            // Positions no ray reached before it stopped: hidden, as the skipped ones are.
+            for (int i = 0; i < count; ++i) s.positions_skipped += !hit[i];
+        }
+    }
+    {
+        std::lock_guard lock(s.mutex);
+        Chain& c = s.chains[static_cast<size_t>(tile)];
+        for (int p = run.first; p < run.last; ++p)
+            c.status[static_cast<size_t>(p)] = Chain::Status::Done;
+        s.positions_left -= count;
+        s.cv.notify_all();
+    }
+    advance(s, tile, run.last, std::move(rays));
+}
+
+void FrameRenderer::deliver_tile(FrameState& s, int tile, PartialImage&& rays) {
+    Message m = Message::tile_image(s.frame, tile, std::move(rays));
+    if (output_rank_ == transport_.rank()) {
+        m.source_rank = transport_.rank();
+        add_tile(s, std::move(m));
+        return;
+    }
+    // Only the non-transparent part travels: the output rank's frame buffer is zeroed every
+    // frame, so the dropped pixels are exactly what it holds.
+    m.image = crop_to_content(std::move(m.image));
+    transport_.send(output_rank_, std::move(m));
 }
 
 void FrameRenderer::add_tile(FrameState& s, Message&& m) {
     std::lock_guard lock(s.mutex);
     TESSERA_CHECK_EQ(transport_.rank(), output_rank_,
                      "tile {} sent to a rank that does not assemble", m.tile);
-    if (s.closed) return;
+    if (s.closed) return;  // the frame failed: what its running tasks still deliver is dropped
     if (!s.planned) {
-        s.early_tiles.push_back(std::move(m));
+        s.early.push_back(std::move(m));
         return;
     }
     if (m.kind == MessageKind::TilePlaced) {
@@ -488,8 +455,8 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
     auto message = std::make_shared<Message>(std::move(m));
     scheduler_.spawn(s.group, info, [this, &s, message] {
         const Rect tile = s.plan->tiles.at(static_cast<size_t>(message->tile));
-        TESSERA_CHECK(render::contains(tile, message->image.rect), "tile {} image {} outside {}",
-                      message->tile, message->image.rect, tile);
+        TESSERA_CHECK(render::contains(tile, message->image.rect) || message->image.rect.empty(),
+                      "tile {} image {} outside {}", message->tile, message->image.rect, tile);
         output_.copy(message->image);
         std::lock_guard lock(s.mutex);
         --s.tiles_left;
@@ -497,30 +464,44 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
     });
 }
 
+void FrameRenderer::continue_chain(FrameState& s, Message&& m) {
+    // Widen the cropped rays back to the chain's rectangle: the positions behind read pixels
+    // anywhere in it.
+    const auto& order = s.order(m.tile);
+    const Rect full =
+        footprint_of_positions(order, s.plan->footprints, 0, static_cast<int>(order.size()),
+                               s.plan->tiles[static_cast<size_t>(m.tile)]);
+    advance(s, m.tile, m.block().position, widen(std::move(m.image), full));
+}
+
 void FrameRenderer::on_message(Message&& m) {
+    // Every message of a frame is needed before this rank can finish it (a position's rays or
+    // its skip, a tile), so none arrives for a finished frame.
     std::shared_ptr<FrameState> state = frame_state(m.frame);
-    if (!state) {
-        // Late cancels and late packets of culled work are normal (culling raced with
-        // completion); a late tile is not.
-        if (m.kind == MessageKind::Tile || m.kind == MessageKind::TilePlaced) {
-            logger("composite")
-                ->warn("rank {}: dropped a message for finished frame {} from rank {}",
-                       transport_.rank(), m.frame, m.source_rank);
-        }
-        return;
-    }
+    if (!state && (failed_.load() || transport_.job_failed())) return;  // a failed frame's
+    TESSERA_CHECK(state != nullptr, "rank {}: a message for finished frame {} from rank {}",
+                  transport_.rank(), m.frame, m.source_rank);
+    FrameState& s = *state;
     switch (m.kind) {
         case MessageKind::Cancel: {
-            std::lock_guard lock(state->mutex);
-            cancel_local(*state, m.tile, m.positions());
+            std::lock_guard lock(s.mutex);
+            skip_local(s, m.tile, m.positions());
             return;
         }
-        case MessageKind::Composite:
-            add_step(*state, std::move(m));
+        case MessageKind::Continue: {
+            {
+                std::lock_guard lock(s.mutex);
+                if (!s.planned) {
+                    s.early.push_back(std::move(m));
+                    return;
+                }
+            }
+            continue_chain(s, std::move(m));
             return;
+        }
         case MessageKind::Tile:
         case MessageKind::TilePlaced:
-            add_tile(*state, std::move(m));
+            add_tile(s, std::move(m));
             return;
         default:
             TESSERA_CHECK(false, "rank {}: a {} message from rank {} for the task scheme",

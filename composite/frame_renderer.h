@@ -1,20 +1,25 @@
 #pragma once
-// One rank's part of a frame: the task graph of render and composite tasks over all tiles, with
-// no barrier anywhere. For each tile every rank derives, on its own, the visible non-empty blocks,
-// their front-to-back order and the binary compositing plan (visibility.h, plan.h). For each of
-// its blocks in each tile it runs a render task (priority: Manhattan distance to the camera), and
-// a composite node that blends the steps it receives, in step order, under its own image, then
-// sends the result on (sender-initiated): to the parent position's rank, or, at position 0, as a
-// finished tile to the output rank, which assembles the frame.
+// One rank's part of a frame in the task scheme: rays that continue across blocks and ranks, in
+// a task graph over all tiles with no barrier anywhere. For each tile every rank derives, on its
+// own, the visible non-empty blocks and their front-to-back order (frame_plan.h). A tile's rays
+// then travel that order as one chain: the render task of a position continues every ray of
+// the tile from where the blocks in front left it (render::continue_rays), so a ray stops at the
+// same sample whatever the blocks, tiles, ranks and threads. When the next position's block is
+// another rank's, the tile's rays go there in a Continue message (sender-initiated); after the
+// last position they go to the output rank as the finished tile. With opacity culling, positions
+// whose block the rays in front already saturate are skipped (their owners told with a Cancel),
+// and a tile saturated over everything left behind is finished at once. Render tasks carry the
+// tile's place in a schedule the same on every rank as priority, so a rank finishes tiles in
+// the order its peers will continue them, and chains of many tiles pipeline across ranks.
 //
-// Messages may arrive before this rank has started the frame: they are kept by (frame, tile,
-// position, step) and applied in step order, so results are bit-identical run to run whatever the
-// arrival order (see docs/compositing.md for why steps are held, not folded out of order).
+// Messages may arrive before this rank has started the frame: they are kept and replayed once
+// the frame is planned. Every position of a tile is rendered or skipped exactly once, by the one
+// rank its chain reaches, so frames are bit-identical run to run whatever the arrival order.
 //
-// Offline, a rank's blocks are loaded on demand (composite/block_cache.h): a block that is not
-// resident gets a load task (I/O lane, same camera priority) that precedes its render tasks, so
-// loads, renders and composites of all tiles interleave with no load phase. Once a frame's last
-// load is done, the blocks the next frame will need are prefetched while the disk would idle.
+// Offline, a rank's blocks are loaded on demand (composite/block_cache.h): when a position
+// becomes ready and its block is not resident, a load task (I/O lane) precedes its render. At the
+// start of a frame the frame's blocks, then the next frame's, are prefetched nearest first into
+// the room the memory bound leaves, so reads overlap rendering.
 //
 // Threading: render_frame() is called by one application thread per rank (not a worker of the
 // scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
@@ -73,8 +78,8 @@ class FrameRenderer : public Compositor {
     // Renders frame number `frame` (strictly increasing from call to call; the same on all ranks)
     // and returns when this rank's part is done. Throws the first exception of this rank's tasks,
     // or std::runtime_error when another rank failed the job. Not reentrant. `next`, if given,
-    // is the next frame's settings: offline, its blocks are prefetched once this frame's loads
-    // are done.
+    // is the next frame's settings: offline, its blocks are prefetched into the room this
+    // frame's blocks leave.
     FrameResult render_frame(int frame, const FrameSettings& settings,
                              const FrameSettings* next = nullptr) override;
 
@@ -89,24 +94,8 @@ class FrameRenderer : public Compositor {
 
   private:
     struct FrameState;
-    struct Node;
-    // A node: the (tile, position) of one of this rank's blocks in a tile's order.
-    struct NodeKey {
-        int tile = 0;
-        int position = 0;
-        bool operator==(const NodeKey& o) const { return tile == o.tile && position == o.position; }
-    };
-    struct NodeKeyHash {
-        size_t operator()(const NodeKey& k) const {
-            return std::hash<std::uint64_t>()((std::uint64_t(std::uint32_t(k.tile)) << 32) |
-                                              std::uint32_t(k.position));
-        }
-    };
-    // A render task to spawn: the node and its block.
-    struct RenderWork {
-        NodeKey node;
-        std::int32_t block = -1;
-    };
+    struct Chain;
+    struct PendingRender;
 
     // What both public constructors share: members and the owners check.
     FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
@@ -115,46 +104,41 @@ class FrameRenderer : public Compositor {
 
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
-    // Under the state's mutex: the frame's plan, this rank's nodes, the early cancels, the
-    // output frame. Returns the render tasks to spawn (nodes not cancelled), nearest first with
-    // settings.priority.
-    std::vector<RenderWork> plan_frame(FrameState& state);
-    void plan_nodes(FrameState& state);
-    // Spawns the load tasks of blocks that are not resident and the render tasks, and replays
-    // the tiles that arrived before the plan.
-    void spawn_frame(FrameState& state, const std::vector<RenderWork>& renders,
-                     std::vector<Message>& early_tiles);
-    // Blocks until this rank's nodes and (output rank) tiles are done, the group failed or the
-    // job failed elsewhere.
+    // Under the state's mutex: the plan, this rank's chains, the output frame, and the
+    // messages that arrived before it.
+    void plan_frame(FrameState& state);
+    // Starts the chains whose first position is this rank's and replays the early messages.
+    void start_chains(FrameState& state, std::vector<Message>& early);
+    // Queues prefetches of this frame's blocks and then the next frame's (offline).
+    void prefetch_frame(const FramePlan& plan, const FrameSettings& settings);
+    // Blocks until this rank's positions and (output rank) tiles are done, the group failed or
+    // the job failed elsewhere.
     void wait_for_frame(FrameState& state);
     // Closes the frame, drains its group (rethrowing its error), and returns the frame's pixels
     // (output rank) and statistics.
     FrameResult finish_frame(FrameState& state, std::chrono::steady_clock::time_point start);
-    // These take the state by reference: it lives until its task group is drained, which
-    // render_frame() waits for, and message handlers hold a shared_ptr while they run.
-    void spawn_render(FrameState& state, NodeKey key, std::int32_t block,
-                      const runtime::TaskRef* load);
-    void render_node(FrameState& state, NodeKey key, std::int32_t block);
-    void start_prefetch();
+    // The tile's rays are here, at `position` (this rank's or past the end): skip what opacity
+    // culling allows, then render the next position here, send the rays to its rank, or finish
+    // the tile. Any thread; takes the state's mutex for its bookkeeping.
+    void advance(FrameState& state, int tile, int position, render::PartialImage&& rays);
+    // Spawns the render task of this rank's positions `run` of `tile` (after the loads of the
+    // blocks that are not resident).
+    void spawn_render(FrameState& state, int tile, PositionSpan run, render::PartialImage&& rays);
+    // The render task: continues the rays through the run's blocks, then advances.
+    void render(FrameState& state, int tile, PositionSpan run, render::PartialImage& rays);
+    // Marks this rank's positions of `tile` in `span` as skipped. Caller holds state.mutex.
+    void skip_local(FrameState& state, int tile, PositionSpan span);
+    // Skips positions [first, last) of `tile`: here, and by a Cancel to every other rank that
+    // owns one of them.
+    void skip_positions(FrameState& state, int tile, PositionSpan span);
+    void deliver_tile(FrameState& state, int tile, render::PartialImage&& rays);
+    // A Continue message: its (cropped) rays widened to the chain's rectangle, then advance.
+    void continue_chain(FrameState& state, Message&& message);
+    void add_tile(FrameState& state, Message&& message);
     void stop_prefetch();
     void exchange_ranges();
-    void add_own_image(FrameState& state, NodeKey key, render::PartialImage&& image);
-    void add_step(FrameState& state, Message&& message);
-    void add_tile(FrameState& state, Message&& message);
-    // Spawns the node's composite task if it can make progress. Caller holds state.mutex.
-    void maybe_schedule(FrameState& state, NodeKey key, Node& node);
-    void run_composite(FrameState& state, NodeKey key);
-    // Opacity culling in run_composite: true if the node's image is saturated over everything
-    // its remaining steps would bring; then those steps are skipped and their nodes cancelled.
-    // Called with `lock` held (released while the image is read).
-    bool cull_remaining(FrameState& state, NodeKey key, Node& node,
-                        std::unique_lock<std::mutex>& lock);
-    void finish_node(FrameState& state, NodeKey key, render::PartialImage&& image);
-    // Opacity culling: cancels the nodes of `tile` at positions [first, last) here and on their
-    // owner ranks. cancel_local: caller holds state.mutex.
-    void cull_positions(FrameState& state, int tile, PositionSpan span);
-    void cancel_local(FrameState& state, int tile, PositionSpan span);
     void prepare_blocks(const FrameSettings& settings);
+    int owner(const FrameState& state, int tile, int position) const;
 
     render::BlockLayout layout_;
     std::vector<std::int32_t> owners_;
@@ -169,8 +153,8 @@ class FrameRenderer : public Compositor {
     OutputFrame output_;
     TransferTable table_;
 
-    // Prefetch for the next frame (offline): started by the last load task of a frame, stopped
-    // at the start of the next render_frame.
+    // Prefetch of a frame's and the next frame's blocks (offline): queued at the start of a
+    // frame, stopped at the start of the next render_frame.
     std::optional<FrameSettings> next_settings_;
     runtime::TaskGroup prefetch_group_;
     std::mutex prefetch_mutex_;
@@ -180,6 +164,8 @@ class FrameRenderer : public Compositor {
     std::mutex frames_mutex_;
     std::map<int, std::shared_ptr<FrameState>> frames_;  // guarded by frames_mutex_
     int finished_below_ = 0;  // frames < this are done; guarded by frames_mutex_
+    // A frame failed here: messages for it that still arrive are dropped.
+    std::atomic<bool> failed_{false};
 };
 
 }  // namespace tessera::composite

@@ -87,35 +87,56 @@ void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
     if (table_.update(settings.transfer_function, settings.step_world)) cache_->reset_accels();
 }
 
-void FrameRenderer::start_prefetch() {
-    if (!cache_->offline() || !next_settings_ || prefetch_stop_.load()) return;
-    const FrameSettings& next = *next_settings_;
-    // The next frame's blocks: local, visible, not empty (under the next transfer function if it
-    // is the current one; otherwise every block counts, which at worst reads a few extra).
-    const bool same_tf = table_.matches(next.transfer_function, next.step_world);
-    const render::CameraView view(next.camera, next.width, next.height);
-    const render::Index3 camera = camera_block(layout_, next.camera.position);
-    std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (distance, block)
-    std::vector<bool> keep(static_cast<size_t>(layout_.num_blocks()), false);
+namespace {
+
+// I/O lane keys: a frame's demand loads (keys below 2^32, the tiles' schedule) go first, then the
+// prefetches of the frame's blocks, then those of the next frame's, nearest the camera first.
+constexpr std::int64_t kThisFrameKey = std::int64_t(1) << 32;
+constexpr std::int64_t kNextFrameKey = std::int64_t(1) << 33;
+
+}  // namespace
+
+void FrameRenderer::prefetch_frame(const FramePlan& plan, const FrameSettings& settings) {
+    if (!cache_->offline()) return;
+    std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (key, block)
+    auto keep =
+        std::make_shared<std::vector<bool>>(static_cast<size_t>(layout_.num_blocks()), false);
+    // This frame's blocks: local ones with a footprint in the plan.
+    const render::Index3 camera = camera_block(layout_, settings.camera.position);
     for (std::int32_t id : cache_->ids()) {
-        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
-        if (same_tf && !is_candidate(r, table_.lut(), next.skip_empty_blocks)) continue;
-        if (view.footprint(layout_.extent(id).world).empty()) continue;
-        keep[static_cast<size_t>(id)] = true;
-        if (!cache_->is_resident(id)) {
-            wanted.emplace_back(manhattan_distance(layout_, camera, id), id);
+        if (plan.footprints[static_cast<size_t>(id)].empty()) continue;
+        (*keep)[static_cast<size_t>(id)] = true;
+        wanted.emplace_back(kThisFrameKey + manhattan_distance(layout_, camera, id), id);
+    }
+    // The next frame's: local, visible, not empty (under the next transfer function if it is the
+    // current one; otherwise every block counts, which at worst reads a few extra). They take
+    // only room this frame's blocks leave.
+    auto next_keep = std::make_shared<std::vector<bool>>(*keep);
+    if (next_settings_) {
+        const FrameSettings& next = *next_settings_;
+        const bool same_tf = table_.matches(next.transfer_function, next.step_world);
+        const render::CameraView view(next.camera, next.width, next.height);
+        const render::Index3 next_camera = camera_block(layout_, next.camera.position);
+        for (std::int32_t id : cache_->ids()) {
+            const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+            if (same_tf && !is_candidate(r, table_.lut(), next.skip_empty_blocks)) continue;
+            if (view.footprint(layout_.extent(id).world).empty()) continue;
+            if ((*next_keep)[static_cast<size_t>(id)]) continue;
+            (*next_keep)[static_cast<size_t>(id)] = true;
+            wanted.emplace_back(kNextFrameKey + manhattan_distance(layout_, next_camera, id), id);
         }
     }
     std::stable_sort(wanted.begin(), wanted.end());
-    auto shared_keep = std::make_shared<const std::vector<bool>>(std::move(keep));
     std::lock_guard lock(prefetch_mutex_);
-    for (const auto& [distance, id] : wanted) {
-        TaskInfo info{TaskKind::Prefetch, -1, -1, id, distance, true};
+    for (const auto& [key, id] : wanted) {
+        if (cache_->is_resident(id)) continue;
+        auto keep_set = key < kNextFrameKey ? keep : next_keep;
+        TaskInfo info{TaskKind::Prefetch, -1, -1, id, key, true};
         prefetch_tasks_.push_back(
-            scheduler_.spawn(prefetch_group_, info, [this, id = id, shared_keep] {
+            scheduler_.spawn(prefetch_group_, info, [this, id = id, keep_set] {
                 if (prefetch_stop_.load()) return;
                 try {
-                    cache_->prefetch(id, *shared_keep);
+                    cache_->prefetch(id, *keep_set);
                 } catch (const std::exception& e) {
                     // The frame that needs the block reads it again and reports the error there.
                     logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());

@@ -22,8 +22,8 @@ constexpr std::uint32_t kLastKind = static_cast<std::uint32_t>(MessageKind::Swap
 // The address of `m` as the header's two integers, checked against its kind.
 std::pair<std::int32_t, std::int32_t> pack(const Message& m) {
     switch (m.kind) {
-        case MessageKind::Composite:
-            return {m.step().position, m.step().step};
+        case MessageKind::Continue:
+            return {m.block().position, 0};
         case MessageKind::Cancel:
             return {m.positions().first, m.positions().last};
         case MessageKind::BlockImage:
@@ -41,8 +41,8 @@ std::pair<std::int32_t, std::int32_t> pack(const Message& m) {
 
 void unpack(Message& m, std::int32_t a, std::int32_t b) {
     switch (m.kind) {
-        case MessageKind::Composite:
-            m.address = StepAddress{a, b};
+        case MessageKind::Continue:
+            m.address = BlockAddress{a};
             break;
         case MessageKind::Cancel:
             m.address = PositionSpan{a, b};
@@ -71,9 +71,9 @@ Message make(MessageKind kind, int frame, int tile, render::PartialImage image) 
 
 }  // namespace
 
-Message Message::composite(int frame, int tile, StepAddress to, render::PartialImage image) {
-    Message m = make(MessageKind::Composite, frame, tile, std::move(image));
-    m.address = to;
+Message Message::continuation(int frame, int tile, BlockAddress at, render::PartialImage rays) {
+    Message m = make(MessageKind::Continue, frame, tile, std::move(rays));
+    m.address = at;
     return m;
 }
 

@@ -14,16 +14,17 @@
 namespace tessera::composite {
 
 enum class MessageKind : std::uint8_t {
-    // Task scheme: a compositing step, the sender's accumulated image for the receiver's node
-    // StepAddress::position and its step StepAddress::step.
-    Composite = 1,
+    // Task scheme: the rays of a tile as the blocks in front of position BlockAddress::position
+    // left them (premultiplied colour and alpha per pixel), for the rank of that position to
+    // continue them there.
+    Continue = 1,
     // A finished tile (position 0's image) for the output rank.
     Tile = 2,
     // A finished tile already written into the output rank's frame buffer by a one-sided put:
     // carries the rect, no pixels.
     TilePlaced = 3,
-    // Task scheme, opacity culling: the receiver cancels its nodes of the tile at the positions
-    // of the PositionSpan. No pixels.
+    // Task scheme, opacity culling: the rays of the tile are saturated over the blocks at the
+    // positions of the PositionSpan, so the receiver does not render its blocks there. No pixels.
     Cancel = 4,
     // bsp-direct-send: the partial image of the block at BlockAddress::position of the tile,
     // for the tile's compositor.
@@ -32,12 +33,6 @@ enum class MessageKind : std::uint8_t {
     SwapPiece = 6,
 };
 
-// The receiving node of a compositing step: its position in the tile's order and the step's
-// number there (1-based).
-struct StepAddress {
-    std::int32_t position = 0;
-    std::int32_t step = 0;
-};
 // Positions [first, last) of a tile's order.
 struct PositionSpan {
     std::int32_t first = 0;
@@ -54,24 +49,23 @@ struct SwapAddress {
 };
 
 struct Message {
-    MessageKind kind = MessageKind::Composite;
+    MessageKind kind = MessageKind::Continue;
     std::int32_t frame = 0;
     std::int32_t tile = 0;
     std::int32_t source_rank = -1;  // set by the transport
-    // The kind's address: StepAddress (Composite), PositionSpan (Cancel), BlockAddress
-    // (BlockImage), SwapAddress (SwapPiece), none (Tile, TilePlaced). The factories below
-    // keep kind and address together; encode() checks that they agree.
-    std::variant<std::monostate, StepAddress, PositionSpan, BlockAddress, SwapAddress> address;
+    // The kind's address: BlockAddress (Continue, BlockImage), PositionSpan (Cancel),
+    // SwapAddress (SwapPiece), none (Tile, TilePlaced). The factories below keep kind and
+    // address together; encode() checks that they agree.
+    std::variant<std::monostate, PositionSpan, BlockAddress, SwapAddress> address;
     render::PartialImage image;  // the pixels (none for TilePlaced and Cancel)
 
-    static Message composite(int frame, int tile, StepAddress to, render::PartialImage image);
+    static Message continuation(int frame, int tile, BlockAddress at, render::PartialImage rays);
     static Message tile_image(int frame, int tile, render::PartialImage image);
     static Message cancel(int frame, int tile, PositionSpan positions);
     static Message block_image(int frame, int tile, BlockAddress block, render::PartialImage image);
     static Message swap_piece(int frame, int tile, SwapAddress to, render::PartialImage image);
 
     // The address of its kind; calling the wrong one is a bug (std::bad_variant_access).
-    const StepAddress& step() const { return std::get<StepAddress>(address); }
     const PositionSpan& positions() const { return std::get<PositionSpan>(address); }
     const BlockAddress& block() const { return std::get<BlockAddress>(address); }
     const SwapAddress& swap() const { return std::get<SwapAddress>(address); }

@@ -31,10 +31,36 @@ struct MarchStats {
     std::int64_t rays = 0;  // pixels whose ray owned at least one sample of the block
 };
 
-// Renders `block` for the pixels of `rect` (clipped to the image by the caller). `accel` may be
-// null (no skipping inside the block). Thread-safe for concurrent calls.
+// Renders `block` for the pixels of `rect` (clipped to the image by the caller) from fresh rays.
+// `accel` may be null (no skipping inside the block). Thread-safe for concurrent calls.
 PartialImage march_block(const BlockData& block, const BlockAccel* accel, const CameraView& view,
                          Rect rect, const TransferLut& lut, const MarchParams& params,
                          MarchStats& stats);
+
+// Continues the rays of `rect` through `block`: each pixel of `rays` (whose rect contains `rect`)
+// holds its ray's premultiplied colour and alpha after the blocks in front of this one, and gets
+// them after this block. A ray whose alpha already reaches params.termination_alpha is not
+// marched. Marching the blocks a ray crosses front to back this way takes exactly the samples,
+// and stops at the same sample, as marching one block that held them all would (the sums agree
+// to float rounding). Thread-safe for calls on disjoint images.
+void continue_rays(const BlockData& block, const BlockAccel* accel, const CameraView& view,
+                   Rect rect, const TransferLut& lut, const MarchParams& params, PartialImage& rays,
+                   MarchStats& stats);
+
+// One block of a run: its voxels, its hull (or null) and the pixels it may cover.
+struct RunBlock {
+    const BlockData* block = nullptr;
+    const BlockAccel* accel = nullptr;
+    Rect rect;
+};
+
+// continue_rays through `num_blocks` blocks, given front to back (a valid order for every ray:
+// a tile's visibility order, or a run of it): the same as calling it block by block, but each
+// packet of rays goes through all of them at once, so that directions are computed once and
+// ray states stay in registers from block to block. If `reached` is given, reached[b] tells
+// whether any ray owned samples of block b while it still went on.
+void continue_rays(const RunBlock* blocks, int num_blocks, const CameraView& view,
+                   const TransferLut& lut, const MarchParams& params, PartialImage& rays,
+                   MarchStats& stats, bool* reached = nullptr);
 
 }  // namespace tessera::render

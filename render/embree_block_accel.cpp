@@ -63,7 +63,9 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
         opaque_[m] = lut.is_transparent(r.min, r.max) ? 0 : 1;
         num_opaque_ += opaque_[m];
     }
+    content_box_ = block.extent.world;
     if (num_opaque_ == 0 || num_opaque_ == num_cells_) return;
+    compute_content_box();
 
     auto opaque_at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
         if (i < 0 || j < 0 || k < 0 || i >= g[0] || j >= g[1] || k >= g[2]) return true;
@@ -130,6 +132,32 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
     rtcCommitScene(scene);
     check_device(rtc_device, "rtcCommitScene");
     scene_ = scene;
+}
+
+void BlockAccel::compute_content_box() {
+    const Index3 g = block_.macro_grid;
+    std::int64_t lo[3] = {g[0], g[1], g[2]}, hi[3] = {-1, -1, -1};
+    for (std::int64_t k = 0; k < g[2]; ++k) {
+        for (std::int64_t j = 0; j < g[1]; ++j) {
+            for (std::int64_t i = 0; i < g[0]; ++i) {
+                if (!opaque_[static_cast<size_t>(i + g[0] * (j + g[1] * k))]) continue;
+                const std::int64_t m[3] = {i, j, k};
+                for (int a = 0; a < 3; ++a)
+                    lo[a] = std::min(lo[a], m[a]), hi[a] = std::max(hi[a], m[a]);
+            }
+        }
+    }
+    // The non-transparent macro-cells' bounds, one cell wider on each side (float positions of
+    // samples near a face may fall either way), within the block.
+    const BlockExtent& e = block_.extent;
+    for (int a = 0; a < 3; ++a) {
+        const double cell = (e.world.hi[a] - e.world.lo[a]) / double(e.cell_hi[a] - e.cell_lo[a]);
+        const std::int64_t c0 = e.cell_lo[a] + lo[a] * kMacroCellSize - 1;
+        const std::int64_t c1 =
+            std::min(e.cell_lo[a] + (hi[a] + 1) * kMacroCellSize, e.cell_hi[a]) + 1;
+        content_box_.lo[a] = std::max(e.world.lo[a], double(c0) * cell);
+        content_box_.hi[a] = std::min(e.world.hi[a], double(c1) * cell);
+    }
 }
 
 BlockAccel::~BlockAccel() {

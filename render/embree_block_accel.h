@@ -53,6 +53,11 @@ class BlockAccel {
         return num_opaque_ == 0 || num_opaque_ == num_cells_ ? nullptr : opaque_.data();
     }
 
+    // A box within the block's that holds every non-transparent macro-cell (one cell wider each
+    // way): a ray segment outside it adds exactly nothing. The block's box when no cell is
+    // transparent.
+    const Box3& content_box() const { return content_box_; }
+
     // Narrows `range` (samples of the ray eye + t*dir, t = k*dt, inside this block) so that every
     // sample removed lies in a transparent macro-cell: its start moves to the first hull
     // crossing, and it becomes empty when the ray meets no non-transparent macro-cell.
@@ -63,12 +68,14 @@ class BlockAccel {
 
   private:
     bool macro_is_opaque_at(Vec3 p) const;
+    void compute_content_box();
 
     const BlockData& block_;
     std::vector<std::uint8_t> opaque_;  // per macro-cell
     std::int64_t num_opaque_ = 0;
     std::int64_t num_cells_ = 0;
     double macro_per_world_[3] = {};  // macro-cells per world unit along each axis
+    Box3 content_box_;
     void* scene_ = nullptr;  // RTCScene; null when all macro-cells are opaque (nothing to skip)
 };
 

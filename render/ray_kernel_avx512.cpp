@@ -139,9 +139,11 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
     const T* typed = reinterpret_cast<const T*>(s.data);
 
     // The transmittance before the chunk, in every lane; colour sums stay per lane (lane j sums
-    // the samples k = j mod 16) and are reduced once per call, in a fixed order.
+    // the samples k = j mod 16) from call to call (RayState::lanes) and are reduced once, in a
+    // fixed order, when the ray leaves the segment: where calls end changes no bit.
     __m512 before_chunk = _mm512_set1_ps(st.transmittance);
-    __m512 sum_r = zero, sum_g = zero, sum_b = zero;
+    __m512 sum_r = _mm512_load_ps(st.lanes[0]), sum_g = _mm512_load_ps(st.lanes[1]),
+           sum_b = _mm512_load_ps(st.lanes[2]);
     const __m512 floor_t = _mm512_set1_ps(1.0f - stop);
     const __m512i last_lane = _mm512_set1_epi32(15);
     const std::int64_t first = s.begin;
@@ -256,15 +258,21 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         k += 16;
     }
     const float transmittance = _mm512_cvtss_f32(before_chunk);
-    const float r = st.r + sum_lanes(sum_r);
-    const float g = st.g + sum_lanes(sum_g);
-    const float b = st.b + sum_lanes(sum_b);
     k = std::min(std::max(k, first), s.end);
     st.samples += std::max<std::int64_t>(0, k - k_start) - skipped;
-    st.r = r, st.g = g, st.b = b, st.transmittance = transmittance;
+    st.transmittance = transmittance;
     st.k = k;
     st.done = stopped || k >= s.end;
-    if (st.done) st.alpha = 1.0f - transmittance;
+    if (st.done) {
+        st.r += sum_lanes(sum_r);
+        st.g += sum_lanes(sum_g);
+        st.b += sum_lanes(sum_b);
+        sum_r = sum_g = sum_b = zero;
+        st.alpha = 1.0f - transmittance;
+    }
+    _mm512_store_ps(st.lanes[0], sum_r);
+    _mm512_store_ps(st.lanes[1], sum_g);
+    _mm512_store_ps(st.lanes[2], sum_b);
 }
 
 }  // namespace

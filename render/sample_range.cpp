@@ -29,6 +29,12 @@ std::int64_t first_at_or_after(double t, double dt, bool strict, std::int64_t li
 }  // namespace
 
 SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt, std::int64_t max_samples) {
+    return sample_range(eye, dir, Vec3{1.0 / dir.x, 1.0 / dir.y, 1.0 / dir.z}, box, dt,
+                        max_samples);
+}
+
+SampleRange sample_range(Vec3 eye, Vec3 dir, Vec3 inv_dir, const Box3& box, double dt,
+                         std::int64_t max_samples) {
     // Each axis bounds the samples from below by "k*dt >= t" (or "> t", strict) and from above
     // likewise. first_at_or_after is monotone in t, and at equal t the strict bound is the
     // tighter one, so intersecting the axes' ranges equals one call at the largest lower bound
@@ -42,7 +48,7 @@ SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt, std::in
             if (e >= lo && e < hi) continue;
             return SampleRange{};
         }
-        double inv = 1.0 / d;
+        const double inv = inv_dir[a];
         double t_lo = (lo - e) * inv;
         double t_hi = (hi - e) * inv;
         // Position in [lo, hi)  <=>  t in [t_lo, t_hi) for d > 0, t in (t_hi, t_lo] for d < 0.
@@ -51,6 +57,9 @@ SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt, std::in
         if (enter > t_begin || (enter == t_begin && strict)) t_begin = enter, strict_begin = strict;
         if (leave < t_end || (leave == t_end && !strict)) t_end = leave, strict_end = strict;
     }
+    // A ray that misses the box: first_at_or_after is monotone in t, so t_begin > t_end gives
+    // begin >= end (equal t goes the exact way below, where strictness decides).
+    if (t_begin > t_end) return SampleRange{};
     SampleRange range{first_at_or_after(t_begin, dt, strict_begin, max_samples),
                       t_end == std::numeric_limits<double>::infinity()
                           ? max_samples

@@ -21,4 +21,9 @@ struct SampleRange {
 SampleRange sample_range(Vec3 eye, Vec3 dir, const Box3& box, double dt,
                          std::int64_t max_samples = std::int64_t(1) << 40);
 
+// The same, with inv_dir[a] = 1.0 / dir[a] computed once by a caller that asks for many boxes
+// along one ray (bit-identical results).
+SampleRange sample_range(Vec3 eye, Vec3 dir, Vec3 inv_dir, const Box3& box, double dt,
+                         std::int64_t max_samples = std::int64_t(1) << 40);
+
 }  // namespace tessera::render

@@ -2,7 +2,8 @@
 """plot_timeline.py TRACE.json OUT.png [--frame F]: draws a Chrome trace written by
 `tessera render --trace` as a Gantt chart like Figure 6 of Biedert et al. 2017: one row per
 (rank, worker or I/O thread), tasks coloured by kind (load, prefetch, render, composite,
-assemble), time in ms."""
+assemble), time in ms. It also prints, per worker, its busy and idle time between the first
+task's start and the last task's end (over all rows), and the idle share over all workers."""
 import argparse
 import collections
 import json
@@ -51,7 +52,30 @@ def main():
               loc="upper right", fontsize="small")
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
+    report_idle(events, rows, names, t0)
 
+
+def report_idle(events, rows, names, t0):
+    """Prints each worker's busy and idle milliseconds over the span of the events shown. Idle
+    splits into gaps (before the worker's last task ends: waiting for work that was still to
+    come, such as rays from another rank) and the tail (after it: nothing left to do)."""
+    end = max(e["ts"] + e["dur"] for e in events)
+    span = (end - t0) / 1e3
+    busy = collections.defaultdict(float)
+    last = collections.defaultdict(float)
+    for e in events:
+        row = (e["pid"], e["tid"])
+        busy[row] += e["dur"] / 1e3
+        last[row] = max(last[row], e["ts"] + e["dur"])
+    workers = [r for r in rows if names.get(r, "worker").startswith("worker")]
+    for p, t in workers:
+        b = busy[(p, t)]
+        tail = (end - last[(p, t)]) / 1e3
+        print(f"rank {p} {names.get((p, t), f'worker {t}')}: busy {b:.1f} ms, idle {span - b:.1f} ms "
+              f"of {span:.1f} ms (gaps {span - b - tail:.1f}, tail {tail:.1f})")
+    if workers:
+        idle = sum(span - busy[r] for r in workers)
+        print(f"workers idle {idle / (span * len(workers)) * 100:.1f} % of {len(workers)} x {span:.1f} ms")
 
 if __name__ == "__main__":
     main()

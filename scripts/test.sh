@@ -2,7 +2,7 @@
 # The whole test suite: installs what is missing, checks the C++ formatting (clang-format, with
 # .clang-format), fetches the brain data set, builds (Release, -Werror), runs every test through
 # ctest (unit, end-to-end and mpirun tests), then builds the runtime under ThreadSanitizer and
-# runs its tests there.
+# runs its tests there, and the frame renderer's threaded tests (chains, block cache, prefetch).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/scripts/install_deps.sh"
@@ -16,3 +16,12 @@ cmake -S "$root" -B "$root/build-tsan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInf
 cmake --build "$root/build-tsan" -j "$(nproc)"
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" \
   ctest --test-dir "$root/build-tsan" -j "$(nproc)" --output-on-failure
+# The task scheme's chains, the block cache and the prefetches under ThreadSanitizer: every
+# offline test, the run-to-run, culling and orbit tests (Embree is not instrumented:
+# tests/tsan_embree.supp).
+cmake -S "$root" -B "$root/build-tsan-composite" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DTESSERA_SANITIZE=thread >/dev/null
+cmake --build "$root/build-tsan-composite" -j "$(nproc)" --target test_composite
+TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$root/tests/tsan_embree.supp" \
+  "$root/build-tsan-composite/tests/composite/test_composite" \
+  "[offline],frames are bit-identical run to run,an orbit of frames renders each frame with its own camera,opacity culling skips hidden blocks and keeps frames within one level"

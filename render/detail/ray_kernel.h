@@ -33,16 +33,22 @@ struct LutView {
     float scale, offset, max_index;
 };
 
-// Samples a kernel call advances a ray by (the block renderer's turn length, so the call limits
-// are multiples of it). The SIMD kernels prefetch the voxels of a ray's next turn, which comes
-// after the other rays of its packet have had theirs: the loads are in flight meanwhile.
+// Samples a kernel call advances a ray by (the block renderer's turn length). The SIMD kernels
+// prefetch the voxels of a ray's next turn, which comes after the other rays of its packet have
+// had theirs: the loads are in flight meanwhile.
 constexpr std::int64_t kTurnSamples = 64;
 
-// The state of a ray between kernel calls. A kernel call advances the ray up to (not including)
-// sample `limit` and may be called again to continue; rays of a pixel packet are advanced in
-// turns so that neighbouring rays read the same cache lines at about the same time. Call limits
-// are absolute sample indices, so the arithmetic does not depend on where a range begins.
-struct RayState {
+// The state of a ray between kernel calls. A kernel call advances the ray to at least sample
+// `limit` (whole chunks: the SIMD kernels' chunks start at multiples of their width in absolute
+// sample index) and may be called again to continue; rays of a pixel packet are advanced in
+// turns so that neighbouring rays read the same cache lines at about the same time. No kernel's
+// arithmetic depends on where calls end: chunks are aligned, the AVX2 kernel adds each chunk's
+// sum in turn, the AVX-512 kernel keeps per-lane sums in the state, the scalar kernel goes
+// sample by sample. So turns may start wherever a range begins.
+struct alignas(64) RayState {
+    // The AVX-512 kernel's colour sums per lane (lane j: samples k = j mod 16) while the ray is
+    // in a segment, reduced into r, g, b when it leaves it; zero between segments.
+    alignas(64) float lanes[3][16] = {};
     float r = 0, g = 0, b = 0;
     float alpha = 0;  // scalar kernel's accumulator; final alpha when done
     float transmittance = 1;  // AVX2 kernel's accumulator

@@ -12,3 +12,6 @@ if(TBB_FOUND)
 else()
   message(STATUS "oneTBB not found (apt-get install libtbb-dev): bench_scheduler is not built")
 endif()
+# One rank, every block size of a list in turn per frame: what blocks cost, paired frame by frame.
+add_executable(bench_decomposition composite/decomposition_bench.cpp)
+target_link_libraries(bench_decomposition PRIVATE tessera_cli_config tessera_warnings)

@@ -33,10 +33,11 @@ tessera_cli_test(bad_output_format 2 "-o x.jpg: unsupported image format" render
 tessera_cli_test(bad_flag 2 "--frobnicate" render ${_cfg}/tiny.toml --frobnicate)
 tessera_cli_test(renders_png 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.png --stats tiny.json)
 
-# MPI: the same frame at every rank count (mpirun -np 1, 2, 3, 4, 7 and 2 ranks x 2 threads).
+# MPI: the same frame within one level at every rank count (mpirun -np 1 to 7 and 2 ranks x 2
+# threads), with early termination and opacity culling at their defaults.
 set(_mpi ${CMAKE_CURRENT_SOURCE_DIR}/mpi_ranks.sh)
 add_test(NAME mpi.jet_same_image_at_every_rank_count
-  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_jet 1 1x1 2x1 3x1 4x1 7x1 2x2)
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_jet 1 1x1 2x1 3x1 4x1 5x1 6x1 7x1 2x2)
 add_test(NAME mpi.brain_same_image_at_every_rank_count
   COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_brain.toml ${_work}/mpi_brain 1 1x1 2x1 3x1 4x1 2x2)
 add_test(NAME mpi.round_robin_distribution_same_image
@@ -56,11 +57,11 @@ add_test(NAME mpi.two_sided_tile_transfer_same_image
   -- --set composite.tile_transfer="two-sided")
 set_tests_properties(mpi.two_sided_tile_transfer_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
-# Every optimization on (np 1 and 3) against all off: within 1 + floor(255 * (1 - 0.99)) = 3 levels.
+# Every optimization on (np 1 and 3) against all off, rays stopping at the same alpha: 1 level.
 add_test(NAME mpi.optimizations_keep_the_picture_jet
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_jet.toml ${_work}/opt_jet 1)
 add_test(NAME mpi.optimizations_keep_the_picture_opaque
-  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_opaque.toml ${_work}/opt_opaque 3)
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/optimizations.sh ${_bin} ${_cfg}/mpi_opaque.toml ${_work}/opt_opaque 1)
 set_tests_properties(mpi.optimizations_keep_the_picture_jet mpi.optimizations_keep_the_picture_opaque
   PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 tessera_cli_test(renders_exr 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.exr)
@@ -135,14 +136,14 @@ add_test(NAME mpi.gray_scott_in_situ_example
 set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
 # The bulk-synchronous baseline under mpirun: the same picture at every rank count, and exactly
-# the task scheme's picture (culling off in both).
+# the task scheme's picture (no opacity culling or early termination in either).
 add_test(NAME mpi.bsp_direct_send_same_image
-  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_bsp 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-direct-send\\\" --set optimize.opacity_culling=false && source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 3 ${_bin} render ${_cfg}/mpi_jet.toml -o ${_work}/mpi_bsp/task_np3.png --set optimize.opacity_culling=false && idiff -fail 0 -warn 0 ${_work}/mpi_bsp/np3x1.png ${_work}/mpi_bsp/task_np3.png")
+  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_bsp 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-direct-send\\\" --set optimize.opacity_culling=false --set render.termination_alpha=1.0 && source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 3 ${_bin} render ${_cfg}/mpi_jet.toml -o ${_work}/mpi_bsp/task_np3.png --set optimize.opacity_culling=false --set render.termination_alpha=1.0 && idiff -fail 0 -warn 0 ${_work}/mpi_bsp/np3x1.png ${_work}/mpi_bsp/task_np3.png")
 set_tests_properties(mpi.bsp_direct_send_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 tessera_cli_test(bad_scheme 2 "composite.scheme = \"radix-k\". expected \"task\""
   render ${_cfg}/tiny.toml --set composite.scheme=\"radix-k\")
 add_test(NAME mpi.bsp_binary_swap_same_image
-  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_swap 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-binary-swap\\\" --set optimize.opacity_culling=false && idiff -fail 0 -warn 0 ${_work}/mpi_swap/np3x1.png ${_work}/mpi_bsp/task_np3.png")
+  COMMAND bash -c "bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_swap 0 1x1 2x1 3x1 4x1 -- --set composite.scheme=\\\"bsp-binary-swap\\\" --set optimize.opacity_culling=false --set render.termination_alpha=1.0 && idiff -fail 0 -warn 0 ${_work}/mpi_swap/np3x1.png ${_work}/mpi_bsp/task_np3.png")
 set_tests_properties(mpi.bsp_binary_swap_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE DEPENDS mpi.bsp_direct_send_same_image)
 tessera_cli_test(bsp_offline_refused 2 "composite.scheme = \"bsp-direct-send\" renders in-situ blocks only"
   render ${_cfg}/tiny.toml --set composite.scheme=\"bsp-direct-send\" --set volume.mode=\"offline\")

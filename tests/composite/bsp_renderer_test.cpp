@@ -1,5 +1,7 @@
-// The bulk-synchronous baseline (composite/bsp_renderer.h): the same frames as the task scheme,
-// bit for bit, with opacity culling off, for every rank, thread, block and tile count.
+// The bulk-synchronous baselines (composite/bsp_renderer.h): the same frames at every rank,
+// thread, block and tile count, and, without early termination and culling, the task scheme's
+// frames within one 8-bit level (the task scheme continues rays across blocks, the baselines
+// blend per-block images: the same sum, associated differently).
 
 #include "local_cluster.h"
 
@@ -34,8 +36,8 @@ std::vector<FrameSettings> two_views(const render::VolumeDesc& desc, int tile) {
             {0, 0.1, 0.2, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
         s.transfer_function.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
         s.step_world = 0.5;
-        s.termination_alpha = 0.99f;
-        s.opacity_culling = false;  // the baseline has none
+        s.termination_alpha = 2.0f;  // none: the baselines stop rays at block boundaries
+        s.opacity_culling = false;  // the baselines have none
         out.push_back(s);
     }
     return out;
@@ -43,22 +45,27 @@ std::vector<FrameSettings> two_views(const render::VolumeDesc& desc, int tile) {
 
 }  // namespace
 
-TEST_CASE("the bulk-synchronous baselines render the task scheme's frames exactly",
+TEST_CASE("the bulk-synchronous baselines render the task scheme's frames within one level",
           "[composite][bsp]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const int tile = GENERATE(24, 120);
+    const auto frames = two_views(volume.desc(), tile);
+    const test::ClusterRun task =
+        test::run_cluster(volume, {1, 1, {1 << 20, 1 << 20, 1 << 20}}, frames);
     const bool swap = GENERATE(false, true);
     const int ranks = GENERATE(1, 2, 3, 4);
     const int threads = GENERATE(1, 2);
     const std::int64_t block = GENERATE(16, 37);
-    const int tile = GENERATE(24, 120);
     CAPTURE(swap, ranks, threads, block, tile);
-    const auto frames = two_views(volume.desc(), tile);
-    test::ClusterConfig task{ranks, threads, {block, block, block}};
-    test::ClusterConfig bsp = task;
+    test::ClusterConfig bsp{ranks, threads, {block, block, block}};
     bsp.scheme = swap ? Scheme::BspBinarySwap : Scheme::BspDirectSend;
-    const test::ClusterRun a = test::run_cluster(volume, task, frames);
     const test::ClusterRun b = test::run_cluster(volume, bsp, frames);
-    for (size_t f = 0; f < frames.size(); ++f) REQUIRE(a.frames[f] == b.frames[f]);
+    for (size_t f = 0; f < frames.size(); ++f) {
+        CHECK(test::max_abs_diff(test::to_rgb8(task.frames[f]), test::to_rgb8(b.frames[f])) <= 1);
+    }
+    // The baselines' own frames do not depend on the decomposition's timing: run to run equal.
+    const test::ClusterRun again = test::run_cluster(volume, bsp, frames);
+    for (size_t f = 0; f < frames.size(); ++f) REQUIRE(again.frames[f] == b.frames[f]);
     std::int64_t renders = 0;
     for (const FrameStats& st : b.stats) renders += st.render_tasks;
     CHECK(renders == b.stats[0].visible_pairs);  // every visible pair rendered once, nothing culled

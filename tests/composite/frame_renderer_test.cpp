@@ -40,6 +40,16 @@ render::TransferFunction brain_tf() {
     return tf;
 }
 
+// The Colin27 brain (scripts/fetch_brain.sh).
+render::RawVolume brain_volume() {
+    const std::string path = TESSERA_BRAIN_RAW;
+    if (!std::filesystem::exists(path)) {
+        FAIL("missing " << path
+                        << "; run scripts/fetch_brain.sh first (the README's test command does)");
+    }
+    return render::RawVolume(path, {{301, 370, 316}, {0.5, 0.5, 0.5}, render::ScalarType::UInt8});
+}
+
 FrameSettings settings_for(const render::VolumeDesc& desc, Vec3 eye_dir, double distance_factor,
                            int width, int height, render::TransferFunction tf, double step_voxels) {
     FrameSettings s;
@@ -116,12 +126,7 @@ TEST_CASE(
 
 TEST_CASE("the brain frame is seam-free for every block, tile and rank count",
           "[composite][frame_renderer]") {
-    const std::string path = TESSERA_BRAIN_RAW;
-    if (!std::filesystem::exists(path)) {
-        FAIL("missing " << path
-                        << "; run scripts/fetch_brain.sh first (the README's test command does)");
-    }
-    render::RawVolume volume(path, {{301, 370, 316}, {0.5, 0.5, 0.5}, render::ScalarType::UInt8});
+    render::RawVolume volume = brain_volume();
     auto where = GENERATE(as<double>{}, 3.86, 0.25);
     FrameSettings base =
         settings_for(volume.desc(), {1.0, 0.3, 0.36}, where, 128, 96, brain_tf(), 0.5);
@@ -134,16 +139,37 @@ TEST_CASE("the brain frame is seam-free for every block, tile and rank count",
     check_decompositions(volume, base, cases, 1);
 }
 
-TEST_CASE("early ray termination keeps frames within its documented tolerance",
+TEST_CASE("with early termination and opacity culling on, frames agree within one level",
           "[composite][frame_renderer]") {
-    // Terminating at alpha >= a leaves at most (1 - a) of the light unaccounted for in either
-    // frame: tolerance = 1 + floor(255 * (1 - a)) levels.
+    // The defaults (termination_alpha = 0.99, culling on): a ray continues across blocks, tiles
+    // and ranks, so it stops at the same sample in every decomposition, and culling skips only
+    // what that ray would not reach.
     render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
+    auto where = GENERATE(as<double>{}, 2.6, 0.3);
     FrameSettings base =
-        settings_for(volume.desc(), {1.0, 0.6, 0.45}, 2.6, 160, 120, jet_tf(), 0.5);
+        settings_for(volume.desc(), {1.0, 0.6, 0.45}, where, 160, 120, jet_tf(), 0.5);
     base.termination_alpha = 0.99f;
+    base.opacity_culling = true;
+    CAPTURE(where);
+    std::vector<Case> cases = sweep(1 << 20);
+    cases.push_back({{16, 16, 16}, 37, 29, 7, 1});
+    cases.push_back({{13, 29, 41}, 23, 61, 5, 2});
+    check_decompositions(volume, base, cases, 1);
+}
+
+TEST_CASE("the brain frame with the default termination and culling agrees within one level",
+          "[composite][frame_renderer]") {
+    render::RawVolume volume = brain_volume();
+    FrameSettings base =
+        settings_for(volume.desc(), {1.0, 0.3, 0.36}, 3.86, 128, 96, brain_tf(), 0.5);
+    base.termination_alpha = 0.99f;
+    base.opacity_culling = true;
     check_decompositions(volume, base,
-                         {{{37, 37, 37}, 61, 47, 3, 2}, {{64, 64, 64}, 128, 128, 4, 1}}, 1 + 2);
+                         {{{64, 64, 64}, 0, 0, 1, 2},
+                          {{37, 37, 37}, 61, 47, 3, 1},
+                          {{32, 32, 32}, 29, 31, 4, 2},
+                          {{128, 128, 128}, 47, 53, 7, 1}},
+                         1);
 }
 
 TEST_CASE("a volume that the transfer function makes transparent gives the background",
@@ -179,10 +205,11 @@ TEST_CASE("an orbit of frames renders each frame with its own camera",
     REQUIRE(test::max_abs_diff(test::to_rgb8(single.rgba), test::to_rgb8(run.rgba)) <= 1);
 }
 
-TEST_CASE("opacity culling cancels hidden work and keeps frames within its tolerance",
+TEST_CASE("opacity culling skips hidden blocks and keeps frames within one level",
           "[composite][frame_renderer]") {
-    // An opaque transfer function: front blocks saturate their tiles, so blocks behind them are
-    // culled. Tolerance: 1 + floor(255 * (1 - threshold)) levels (what culled steps could add).
+    // An opaque transfer function: front blocks saturate the rays, so blocks behind them are
+    // skipped. Rays stop at the sample where the alpha of the whole ray reaches the threshold,
+    // whatever the decomposition, so frames agree with the single-block frame within one level.
     render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
     render::TransferFunction tf = jet_tf();
     for (auto& p : tf.opacity) p.alpha = p.x < 12 ? 0.0 : 1.0;
@@ -195,18 +222,21 @@ TEST_CASE("opacity culling cancels hidden work and keeps frames within its toler
     culled.opacity_culling = true;
     culled.opacity_threshold = 0.99f;
     auto ranks = GENERATE(1, 3, 4);
-    ClusterRun run = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
     CAPTURE(ranks);
-    CHECK(test::max_abs_diff(test::to_rgb8(reference.rgba), test::to_rgb8(run.rgba)) <= 1 + 2);
-    std::int64_t skipped = 0;
-    for (const auto& st : run.stats) skipped += st.steps_culled;
-    CHECK(skipped > 0);  // depends only on the images: deterministic
-    // Whether a render task is cancelled before it starts depends on timing, except with one
-    // worker: it runs composites (its own deque) before the next render (the priority lane), so
-    // a saturated tile cancels the farther renders still queued.
-    ClusterRun serial = test::run_cluster(volume, {1, 1, {16, 16, 16}}, culled);
-    CHECK(serial.stats[0].render_tasks_cancelled > 0);
-    // Culling never changes the picture from run to run, whatever was cancelled in time.
+    ClusterRun run = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
+    ClusterRun unculled = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, base);
+    CHECK(test::max_abs_diff(test::to_rgb8(reference.rgba), test::to_rgb8(run.rgba)) <= 1);
+    std::int64_t skipped = 0, samples = 0, samples_unculled = 0;
+    for (const auto& st : run.stats) skipped += st.render_tasks_cancelled, samples += st.samples;
+    for (const auto& st : unculled.stats) samples_unculled += st.samples;
+    CHECK(skipped > 0);
+    // Skipped blocks would only have met rays that stopped in front: nothing changes but work.
+    CHECK(unculled.rgba == run.rgba);
+    CHECK(samples == samples_unculled);
+    // Which positions are skipped depends only on the rays: the same from run to run.
     ClusterRun again = test::run_cluster(volume, {ranks, 2, {16, 16, 16}}, culled);
     REQUIRE(again.rgba == run.rgba);
+    std::int64_t skipped_again = 0;
+    for (const auto& st : again.stats) skipped_again += st.render_tasks_cancelled;
+    CHECK(skipped_again == skipped);
 }

@@ -7,7 +7,7 @@ using namespace tessera::composite;
 TEST_CASE("a message survives encoding and decoding", "[composite][message]") {
     tessera::render::PartialImage image({5, 6, 9, 8});
     for (size_t i = 0; i < image.rgba.size(); ++i) image.rgba[i] = float(i) * 0.5f;
-    Message m = Message::composite(3, 17, {4, 2}, image);
+    Message m = Message::continuation(3, 17, {4}, image);
     m.source_rank = 1;
     auto bytes = encode(m);
     CHECK(bytes.size() == encoded_size(m));
@@ -15,8 +15,7 @@ TEST_CASE("a message survives encoding and decoding", "[composite][message]") {
     CHECK(d.kind == m.kind);
     CHECK(d.frame == 3);
     CHECK(d.tile == 17);
-    CHECK(d.step().position == 4);
-    CHECK(d.step().step == 2);
+    CHECK(d.block().position == 4);
     CHECK(d.source_rank == 1);
     CHECK(d.image.rect == m.image.rect);
     CHECK(d.image.rgba == m.image.rgba);

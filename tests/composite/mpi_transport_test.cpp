@@ -94,10 +94,10 @@ TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][m
     transport.set_handler([&](Message&&) { received.fetch_add(1); });
     if (rank == 0) transport.open_frame_buffer(3, 32, 32);
     MPI_Barrier(MPI_COMM_WORLD);
-    // Every rank sends a composite packet to its successor; the others send tiles to rank 0.
+    // Every rank sends rays to continue to its successor; the others send tiles to rank 0.
     transport.send(
         (rank + 1) % size,
-        Message::composite(3, 0, {0, 1}, render::PartialImage(render::Rect{2, 3, 9, 11})));
+        Message::continuation(3, 0, {1}, render::PartialImage(render::Rect{2, 3, 9, 11})));
     if (rank > 0) transport.send(0, tile_message(3, rank, 32, 32));
     const int expected = 1 + (rank == 0 ? size - 1 : 0);
     CHECK(wait_until([&] { return received.load() == expected; }));
@@ -122,13 +122,13 @@ TEST_CASE("after drain() the ranks' sent and received counts add up",
     MpiTransport transport(0, 0, 0);
     const int rank = transport.rank(), size = transport.num_ranks();
     transport.set_handler([](Message&&) {});
-    // Every rank sends to every other rank: cancels (header only) and composite packets.
+    // Every rank sends to every other rank: cancels (header only) and rays to continue.
     for (int dest = 0; dest < size; ++dest) {
         if (dest == rank) continue;
         for (int i = 0; i < 20; ++i) {
             transport.send(
                 dest, i % 2 ? Message::cancel(0, i, {0, 1})
-                            : Message::composite(0, i, {0, 1}, render::PartialImage({0, 0, i, 3})));
+                            : Message::continuation(0, i, {1}, render::PartialImage({0, 0, i, 3})));
         }
     }
     transport.drain();  // no wait for delivery before it: it must do the waiting

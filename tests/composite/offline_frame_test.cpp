@@ -141,9 +141,13 @@ TEST_CASE(
     c.io_threads = 1;
     ClusterRun offline = test::run_cluster(counting, c, frames);
     REQUIRE(offline.frames[0] == insitu.frames[0]);
-    // Ranges come from the header: only blocks the frame renders are read, never an empty one.
-    std::int64_t misses = 0;
-    for (const FrameStats& st : offline.frame_stats[0]) misses += st.cache.misses;
+    // Ranges come from the header: only blocks the frame may render are read (by its loads or
+    // its prefetch), each once, never an empty one.
+    std::int64_t reads = 0;
+    for (const FrameStats& st : offline.frame_stats[0]) {
+        CHECK(st.cache.misses == st.cache.loads);
+        reads += st.cache.loads + st.cache.prefetches;
+    }
     render::TransferLut lut(frames[0].transfer_function, frames[0].step_world);
     render::BlockLayout layout(volume.desc(), bs);
     int empty = 0;
@@ -153,8 +157,8 @@ TEST_CASE(
         empty += lut.is_transparent(r->min, r->max);
     }
     REQUIRE(empty > 0);
-    CHECK(counting.loads.load() == misses);
-    CHECK(misses <= layout.num_blocks() - empty);
+    CHECK(counting.loads.load() == reads);
+    CHECK(reads <= layout.num_blocks() - empty);
     std::remove(path.c_str());
 }
 
@@ -190,8 +194,7 @@ TEST_CASE(
     for (size_t f = 0; f < frames.size(); ++f) REQUIRE(bounded.frames[f] == unbounded.frames[f]);
 }
 
-TEST_CASE("the next frame's blocks are prefetched once a frame's loads are done",
-          "[composite][offline]") {
+TEST_CASE("the next frame's blocks are prefetched while a frame renders", "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
     const std::string path =
