@@ -129,7 +129,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
     const std::int64_t first = s.begin;
     std::int64_t k = st.k < 0 ? (first & ~std::int64_t(7)) : st.k;
     const std::int64_t k_start = std::max(k, first);
-    // Limits are multiples of 8, so chunks stay aligned across calls.
+    // A call runs whole chunks whatever the limit, so chunks stay aligned across calls.
     const std::int64_t end = std::min(limit, s.end);
     bool stopped = false;
     std::int64_t skipped = 0;  // samples of skipped chunks: not classified, not counted
