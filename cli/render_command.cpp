@@ -241,6 +241,7 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
         write_frame(frame_path(options_.output, f), result.rgba, config_.width, config_.height,
                     config_.background);
     }
+    compositor_->recycle(std::move(result.rgba));
 }
 
 void RenderRun::log_frame(int f, const composite::FrameStats& s) {

@@ -398,6 +398,7 @@ void BspRenderer::assemble(int frame, std::int64_t pieces) {
 
 FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs, const FrameSettings*) {
     const auto start = std::chrono::steady_clock::now();
+    const FrameScope scope(transport_);
     if (table_.update(fs.transfer_function, fs.step_world)) accels_.clear();
     const FramePlan plan(layout_, ranges_, table_.lut(), fs);
     const bool output = transport_.rank() == output_rank_;

@@ -75,6 +75,7 @@ class BspRenderer : public Compositor {
     FrameResult render_frame(int frame, const FrameSettings& settings,
                              const FrameSettings* next = nullptr) override;
     int num_empty_blocks(const FrameSettings& settings) const override;
+    void recycle(std::vector<float>&& rgba) override { output_.recycle(std::move(rgba)); }
 
   private:
     struct Inbox;
@@ -125,6 +126,7 @@ class BspRenderer : public Compositor {
     std::mutex mutex_;
     std::condition_variable cv_;
     std::map<int, std::unique_ptr<Inbox>> inboxes_;  // guarded by mutex_; by frame
+    WaitWiring wiring_{transport_, scheduler_};  // last: gone first
 };
 
 // Evaluates the binary plan over one tile's images (index = position in the visibility order):

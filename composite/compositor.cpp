@@ -44,4 +44,15 @@ std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
                                            p.output_rank);
 }
 
+WaitWiring::WaitWiring(Transport& transport, runtime::Scheduler& scheduler)
+    : transport_(transport), scheduler_(scheduler) {
+    transport_.set_waiting_probe([this] { return scheduler_.sleeping_workers() > 0; });
+    scheduler_.set_idle_hook([this] { transport_.poke(); });
+}
+
+WaitWiring::~WaitWiring() {
+    scheduler_.set_idle_hook({});
+    transport_.set_waiting_probe({});
+}
+
 }  // namespace tessera::composite

@@ -47,8 +47,41 @@ class Compositor {
     virtual FrameResult render_frame(int frame, const FrameSettings& settings,
                                      const FrameSettings* next = nullptr) = 0;
 
+    // Hands back the pixels of a FrameResult once the caller is done with them, so that the next
+    // frame is copied into the same memory (optional: without it every frame gets a fresh
+    // buffer, whose first touch is slow).
+    virtual void recycle(std::vector<float>&& rgba) = 0;
+
     // Blocks of the layout (every rank's) that `settings`' transfer function makes empty.
     virtual int num_empty_blocks(const FrameSettings& settings) const = 0;
+};
+
+// While it lives: the transport learns when this rank's workers wait for work (its progress
+// agent then polls for messages instead of backing off), and each render_frame is bracketed by
+// frame_begun()/frame_ended() (FrameScope). One per compositor; the transport and scheduler must
+// outlive it.
+class WaitWiring {
+  public:
+    WaitWiring(Transport& transport, runtime::Scheduler& scheduler);
+    ~WaitWiring();
+    WaitWiring(const WaitWiring&) = delete;
+    WaitWiring& operator=(const WaitWiring&) = delete;
+
+  private:
+    Transport& transport_;
+    runtime::Scheduler& scheduler_;
+};
+
+// Marks a render_frame call on the transport (Transport::frame_begun / frame_ended).
+class FrameScope {
+  public:
+    explicit FrameScope(Transport& transport) : transport_(transport) { transport_.frame_begun(); }
+    ~FrameScope() { transport_.frame_ended(); }
+    FrameScope(const FrameScope&) = delete;
+    FrameScope& operator=(const FrameScope&) = delete;
+
+  private:
+    Transport& transport_;
 };
 
 // What every compositor is built on. The references must outlive the compositor.

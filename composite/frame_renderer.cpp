@@ -124,6 +124,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
 FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings,
                                         const FrameSettings* next) {
     const auto start = std::chrono::steady_clock::now();
+    const FrameScope scope(transport_);
     stop_prefetch();  // the previous frame's prefetch
     if (next) {
         next_settings_ = *next;

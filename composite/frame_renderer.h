@@ -91,6 +91,7 @@ class FrameRenderer : public Compositor {
     const render::BlockLayout& layout() const { return layout_; }
     const std::vector<std::int32_t>& owners() const { return owners_; }
     int num_empty_blocks(const FrameSettings& settings) const override;
+    void recycle(std::vector<float>&& rgba) override { output_.recycle(std::move(rgba)); }
 
   private:
     struct FrameState;
@@ -166,6 +167,7 @@ class FrameRenderer : public Compositor {
     int finished_below_ = 0;  // frames < this are done; guarded by frames_mutex_
     // A frame failed here: messages for it that still arrive are dropped.
     std::atomic<bool> failed_{false};
+    WaitWiring wiring_{transport_, scheduler_};  // last: gone first
 };
 
 }  // namespace tessera::composite

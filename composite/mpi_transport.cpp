@@ -119,6 +119,9 @@ struct MpiTransport::Impl {
         std::int32_t frame = -1, tile_index = -1;  // for the trace
     };
     std::deque<Outgoing> outbox;  // guarded by mutex
+    int active_frames = 0;  // render_frame calls in progress; guarded by mutex
+    bool poked = false;  // a worker just went idle; guarded by mutex
+    std::function<bool()> waiting;  // a worker sleeps for lack of work; guarded by mutex
     // Messages handed to send() whose MPI_Issend has not completed yet; guarded by mutex.
     // drain() waits on `drained` for it to reach 0.
     std::int64_t unfinished_sends = 0;
@@ -147,6 +150,7 @@ struct MpiTransport::Impl {
     std::atomic<std::int64_t> bytes_sent{0}, bytes_received{0}, messages_sent{0},
         messages_received{0};
     std::atomic<std::int64_t> idle_ns{0};
+    std::atomic<std::int64_t> wakeups{0};
     std::thread progress;
 
     std::atomic<bool> tracing{false};
@@ -392,16 +396,34 @@ void MpiTransport::Impl::run() {
             continue;
         }
         if (!outbox.empty()) continue;
-        // While bytes are moving (a send not yet received, a receive not yet complete) the
-        // peers' fragments need this side's calls: poll every 50 us, not after up to 2 ms.
         const bool moving = !in_flight.empty() || !receiving.empty();
-        const auto wait = moving ? std::min(sleep_us, std::chrono::microseconds(50)) : sleep_us;
         const auto start = std::chrono::steady_clock::now();
-        wake.wait_for(lock, wait);
+        if (!moving && (active_frames == 0 || size == 1) && !stop && barrier == MPI_REQUEST_NULL) {
+            // Between frames (or alone) with nothing in flight: nothing can be on its way that
+            // this rank needs now, so block until there is work: a send, a frame, the stop. A
+            // peer's message for a later frame waits in MPI until this rank begins that frame.
+            wake.wait(lock, [&] {
+                return stop || abandon || !outbox.empty() || (active_frames > 0 && size > 1);
+            });
+            sleep_us = std::chrono::microseconds(200);
+        } else {
+            // While bytes are moving (a send not yet received, a receive not yet complete) the
+            // peers' fragments need this side's calls: poll every 50 us. Inside a frame while a
+            // worker sleeps for lack of work the rank waits for a message: poll every 100 us
+            // (the idle core pays for it). Otherwise back off from 200 us to 2 ms.
+            auto wait = sleep_us;
+            if (active_frames > 0 && (poked || (waiting && waiting()))) {
+                wait = std::min(wait, std::chrono::microseconds(100));
+            }
+            if (moving) wait = std::min(wait, std::chrono::microseconds(50));
+            poked = false;
+            wake.wait_for(lock, wait);
+            sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(2000));
+        }
+        ++wakeups;
         idle_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                        std::chrono::steady_clock::now() - start)
                        .count();
-        sleep_us = std::min(sleep_us * 2, std::chrono::microseconds(2000));
     }
 }
 
@@ -501,7 +523,40 @@ void MpiTransport::send(int dest, Message&& message) {
     impl_->wake.notify_one();
 }
 
+void MpiTransport::frame_begun() {
+    {
+        std::lock_guard lock(impl_->mutex);
+        ++impl_->active_frames;
+    }
+    impl_->wake.notify_one();
+}
+
+void MpiTransport::frame_ended() {
+    std::lock_guard lock(impl_->mutex);
+    --impl_->active_frames;
+}
+
+void MpiTransport::set_waiting_probe(std::function<bool()> waiting) {
+    std::lock_guard lock(impl_->mutex);
+    impl_->waiting = std::move(waiting);
+}
+
+void MpiTransport::poke() {
+    {
+        std::lock_guard lock(impl_->mutex);
+        if (impl_->active_frames == 0) return;
+        impl_->poked = true;
+    }
+    impl_->wake.notify_one();
+}
+
 void MpiTransport::drain() {
+    // The agent keeps receiving meanwhile, as inside a frame.
+    frame_begun();
+    struct End {
+        MpiTransport& t;
+        ~End() { t.frame_ended(); }
+    } end{*this};
     {
         std::unique_lock lock(impl_->mutex);
         impl_->drained.wait(lock, [&] { return impl_->unfinished_sends == 0; });
@@ -576,6 +631,8 @@ void MpiTransport::close_frame_buffer(int frame) {
 }
 
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }
+
+std::int64_t MpiTransport::agent_wakeups() const { return impl_->wakeups.load(); }
 
 void MpiTransport::enable_trace() { impl_->tracing.store(true, std::memory_order_relaxed); }
 

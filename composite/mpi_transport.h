@@ -6,9 +6,12 @@
 // non-blocking point-to-point messages on a private duplicate of it. One progress agent thread
 // per rank posts sends (MPI_Issend: synchronous, which the shutdown relies on), matches incoming
 // messages (MPI_Improbe) and receives them without blocking (MPI_Imrecv), checks each one's size
-// and header before use, and completes sends and receives (MPI_Testsome). When there is nothing
-// to do it sleeps with exponential back-off (200 us .. 2 ms; at most 50 us while bytes are in
-// flight) and is woken at once when a send is queued, so a waiting rank uses next to no CPU.
+// and header before use, and completes sends and receives (MPI_Testsome). MPI offers no wait
+// that does not spin, so when there is nothing to do the agent sleeps: between frames (and with
+// nothing in flight) until there is work, so an idle renderer costs nothing; inside a frame for
+// 100 us while a worker of this rank waits for work (the rank waits for a message then), at
+// most 50 us while bytes are in flight, and otherwise with back-off from 200 us to 2 ms. A queued
+// send, a frame's start and a worker going idle wake it at once.
 //
 // One-sided tiles: the output rank's frame buffer lives in an MPI window whose first 64 bytes
 // hold the number of the frame it is open for. A peer with a finished tile locks the window
@@ -77,6 +80,13 @@ class MpiTransport : public Transport {
     void drain() override;
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;
+    // Between frames with nothing in flight the progress agent blocks; inside a frame it
+    // polls every 100 us while a worker of this rank sleeps for lack of work (and right after a
+    // poke), every 50 us while bytes move, and otherwise backs off from 200 us to 2 ms.
+    void frame_begun() override;
+    void frame_ended() override;
+    void set_waiting_probe(std::function<bool()> waiting) override;
+    void poke() override;
     // Records one event per message the progress agent posts (Send: the one-sided put and the
     // MPI_Issend) and receives (Receive: decoding and handing over, once its bytes are in), so
     // the events of the agent's lane never overlap.
@@ -84,6 +94,9 @@ class MpiTransport : public Transport {
     std::vector<runtime::TraceEvent> take_trace() override;
     // Seconds the progress agent slept waiting for work since construction.
     double idle_seconds() const;
+    // How often the progress agent has woken from a wait so far (tests: between frames it must
+    // not wake until there is work).
+    std::int64_t agent_wakeups() const;
 
   private:
     struct Impl;

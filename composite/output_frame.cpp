@@ -12,6 +12,10 @@ void OutputFrame::open(Transport& transport, int frame, int width, int height) {
     frame_ = frame;
     width_ = width;
     height_ = height;
+    // The result buffer is sized (and its pages faulted in) now, before the frame's tiles
+    // arrive, unless a recycled one of this size is there.
+    const size_t floats = static_cast<size_t>(width) * static_cast<size_t>(height) * 4;
+    if (result_.size() != floats) result_.assign(floats, 0.0f);
     pixels_ = transport.open_frame_buffer(frame, width, height);
     window_ = pixels_ != nullptr;
     if (!window_) {
@@ -32,16 +36,18 @@ void OutputFrame::copy(const render::PartialImage& image) {
 
 std::vector<float> OutputFrame::close() {
     TESSERA_CHECK(is_open(), "close() of a frame that is not open");
+    if (window_) transport_->close_frame_buffer(frame_);
+    // A copy: the window, or own_, keeps its pages for the next frame.
     std::vector<float> rgba;
-    if (window_) {
-        transport_->close_frame_buffer(frame_);
-        rgba.assign(pixels_, pixels_ + static_cast<size_t>(width_) * height_ * 4);
-    } else {
-        rgba = own_;  // a copy: own_ keeps its pages for the next frame
-    }
+    rgba.swap(result_);
+    std::memcpy(rgba.data(), pixels_, rgba.size() * sizeof(float));
     pixels_ = nullptr;
     window_ = false;
     return rgba;
+}
+
+void OutputFrame::recycle(std::vector<float>&& rgba) {
+    if (result_.empty()) result_ = std::move(rgba);
 }
 
 }  // namespace tessera::composite

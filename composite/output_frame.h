@@ -24,6 +24,11 @@ class OutputFrame {
     void copy(const render::PartialImage& image);
     // Closes the frame (making the peers' puts visible) and returns its premultiplied pixels.
     std::vector<float> close();
+    // Hands back a frame close() returned, once the caller is done with it: the next close()
+    // then copies into the same pages instead of faulting in a fresh frame-sized buffer (on a VM
+    // that costs 50-130 ms for a 1280x720 frame, which delayed the output rank's next frame and
+    // so every rank's).
+    void recycle(std::vector<float>&& rgba);
 
   private:
     Transport* transport_ = nullptr;
@@ -31,6 +36,7 @@ class OutputFrame {
     float* pixels_ = nullptr;  // the window or own_.data() while open
     bool window_ = false;
     std::vector<float> own_;
+    std::vector<float> result_;  // the buffer the next close() returns, sized at open()
 };
 
 }  // namespace tessera::composite

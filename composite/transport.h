@@ -69,6 +69,18 @@ class Transport {
     // of a finished frame drops them).
     virtual void drain() = 0;
 
+    // How long the rank may wait for incoming messages (transports with a progress agent; the
+    // others ignore these). Between frame_begun() and frame_ended() (they nest: one pair per
+    // render_frame) a message may be on its way; outside them, and with nothing in flight, an
+    // agent blocks until there is work. While `waiting()` is true (a worker of this rank sleeps
+    // for lack of work) an agent inside a frame polls often; poke() says a worker has just gone
+    // idle: poll now. The probe must be cheap and not block; set before frames, cleared (empty
+    // function) before what it reads goes away. Any thread.
+    virtual void frame_begun() {}
+    virtual void frame_ended() {}
+    virtual void set_waiting_probe(std::function<bool()> waiting) {}
+    virtual void poke() {}
+
     // Tracing of the transport's own work (a progress agent's sends and receives), off until
     // enabled; take_trace moves out what was recorded since the last call (Send and Receive
     // events, worker -1). Transports without an agent of their own record nothing. Any thread.

@@ -101,6 +101,9 @@ struct Scheduler::Impl {
     std::atomic<std::uint64_t> next_sequence{0};
 
     EpochNotifier notifier;  // idle workers sleep on it; every push notifies it
+    std::atomic<int> sleeping{0};  // compute workers in notifier.wait
+    std::mutex idle_hook_mutex;
+    std::function<void()> idle_hook;  // guarded by idle_hook_mutex
 
     // The I/O lane, served only by io_workers, who sleep on io_notifier (a compute worker
     // woken by a load's notify could not take it, and the wake-up would be lost).
@@ -266,7 +269,14 @@ void Scheduler::Impl::wait_for_work(Worker& self) {
     // more, and sleep only if nothing was pushed in between.
     const std::uint64_t seen = notifier.prepare_wait();
     if (TaskState* task = find_work(self)) return execute(self, task);
+    {
+        std::lock_guard lock(idle_hook_mutex);
+        if (idle_hook) idle_hook();
+    }
+    // After the hook: a worker counted as sleeping has called it.
+    sleeping.fetch_add(1, std::memory_order_relaxed);
     notifier.wait(seen);
+    sleeping.fetch_sub(1, std::memory_order_relaxed);
 }
 
 void Scheduler::Impl::make_ready(std::shared_ptr<TaskState> task) {
@@ -369,6 +379,13 @@ Scheduler::~Scheduler() = default;
 int Scheduler::num_workers() const { return static_cast<int>(impl_->workers.size()); }
 
 int Scheduler::num_io_workers() const { return static_cast<int>(impl_->io_workers.size()); }
+
+int Scheduler::sleeping_workers() const { return impl_->sleeping.load(std::memory_order_relaxed); }
+
+void Scheduler::set_idle_hook(std::function<void()> hook) {
+    std::lock_guard lock(impl_->idle_hook_mutex);
+    impl_->idle_hook = std::move(hook);
+}
 
 TaskRef Scheduler::create(TaskGroup& group, TaskInfo info, std::function<void()> fn) {
     TESSERA_CHECK(fn != nullptr, "Scheduler::create() needs a function (task kind {})",

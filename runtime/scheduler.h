@@ -153,6 +153,14 @@ class Scheduler {
     // [num_workers(), num_workers() + num_io_workers()) for I/O workers, or -1.
     int current_worker() const;
 
+    // Compute workers asleep for lack of work right now (a snapshot).
+    int sleeping_workers() const;
+
+    // Calls `hook` (on the worker's thread) each time a compute worker is about to sleep for
+    // lack of work: the MPI progress agent uses it to poll at once while the rank waits for
+    // messages. An empty function removes it. Any thread; the hook must not block.
+    void set_idle_hook(std::function<void()> hook);
+
     // Moves out the trace events recorded so far (all workers), sorted by start time. Call while
     // no tasks run (e.g. after TaskGroup::wait()), or accept that running tasks are missing.
     std::vector<TraceEvent> take_trace();

@@ -50,6 +50,7 @@ TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns
     // Senders (rank > 0) send these to the output rank 0, the way tiles travel.
     const std::vector<std::pair<int, int>> shapes = {{0, 0},   {16, 16}, {0, 0},
                                                      {64, 48}, {1, 1},   {0, 0}};
+    transport.frame_begun();  // messages are taken in inside frames
     std::atomic<int> received{0};
     transport.set_handler([&](Message&& m) {
         CHECK(m.frame == frame);
@@ -81,6 +82,7 @@ TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns
         CHECK(transport.stats().messages_received == expected);
     }
     MPI_Barrier(MPI_COMM_WORLD);
+    transport.frame_ended();
     transport.clear_handler();
 }
 
@@ -89,6 +91,7 @@ TEST_CASE("bytes_sent and packets_sent count a message as soon as send() returns
 TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][mpi_transport]") {
     MpiTransport transport(0, std::size_t(32) * 32 * 4, 0);
     transport.enable_trace();
+    transport.frame_begun();
     const int rank = transport.rank(), size = transport.num_ranks();
     std::atomic<int> received{0};
     transport.set_handler([&](Message&&) { received.fetch_add(1); });
@@ -112,6 +115,7 @@ TEST_CASE("the progress lane's send events add up to bytes_sent", "[composite][m
     }
     CHECK(sends == transport.stats().messages_sent);
     CHECK(traced == transport.stats().bytes_sent);
+    transport.frame_ended();
     transport.clear_handler();
 }
 
@@ -140,4 +144,30 @@ TEST_CASE("after drain() the ranks' sent and received counts add up",
     CHECK(sums[2] == sums[3]);
     CHECK(sums[2] == std::int64_t(size) * (size - 1) * 20);
     transport.clear_handler();
+}
+
+// Between frames an idle renderer costs nothing: with nothing in flight the progress agent
+// blocks until there is work, instead of polling every 200 us - 2 ms (issue 15). A message sent
+// to a rank between its frames waits in MPI until that rank begins a frame.
+TEST_CASE("between frames the progress agent blocks until there is work",
+          "[composite][mpi_transport]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank();
+    REQUIRE(transport.num_ranks() >= 2);
+    std::atomic<int> received{0};
+    transport.set_handler([&](Message&&) { received.fetch_add(1); });
+    transport.all_gather({});  // every agent has started and gone idle
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const std::int64_t before = transport.agent_wakeups();
+    if (rank == 1) transport.send(0, tile_message(3, 0, 4, 4));
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    if (rank == 0) {
+        // Not a timing bound: an agent that polled would have taken the message in by now.
+        CHECK(transport.agent_wakeups() - before <= 2);  // spurious wake-ups aside
+        CHECK(received.load() == 0);
+        transport.frame_begun();
+        CHECK(wait_until([&] { return received.load() == 1; }));
+        transport.frame_ended();
+    }
+    transport.drain();
 }

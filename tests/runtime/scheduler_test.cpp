@@ -351,5 +351,29 @@ TEST_CASE("idle workers sleep instead of burning CPU", "[runtime][scheduler]") {
     CHECK(cpu < 0.1 * wall);
 }
 
+// The MPI progress agent learns from this hook that the rank waits for messages (issue 15).
+TEST_CASE("a worker that runs out of work calls the idle hook and counts as sleeping",
+          "[runtime][scheduler]") {
+    Scheduler scheduler({2});
+    std::atomic<int> calls{0};
+    scheduler.set_idle_hook([&] { calls.fetch_add(1); });
+    TaskGroup group;
+    std::atomic<int> ran{0};
+    for (int i = 0; i < 100; ++i) scheduler.spawn(group, {}, [&] { ran.fetch_add(1); });
+    group.wait();
+    REQUIRE(ran.load() == 100);
+    // Idle workers go to sleep (no deadline: they must, eventually); one that ran tasks calls
+    // the hook before it counts as sleeping.
+    while (scheduler.sleeping_workers() < 2) std::this_thread::yield();
+    CHECK(calls.load() >= 1);
+    scheduler.set_idle_hook({});
+    const int before = calls.load();
+    TaskGroup again;
+    scheduler.spawn(again, {}, [] {});
+    again.wait();
+    while (scheduler.sleeping_workers() < 2) std::this_thread::yield();
+    CHECK(calls.load() == before);  // removed: no more calls
+}
+
 }  // namespace
 }  // namespace tessera::runtime
