@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <regex>
@@ -598,7 +599,8 @@ std::int64_t parse_bytes(Section& s, const char* key, const toml::node& n) {
                          : unit == "MiB" ? 1048576.0
                          : unit == "GiB" ? 1073741824.0
                                          : 1099511627776.0;
-    const double bytes = std::stod(m[1].str()) * scale;
+    // strtod, not stod: a number past the double range gives inf (refused below), not a throw.
+    const double bytes = std::strtod(m[1].str().c_str(), nullptr) * scale;
     if (bytes > 9.0e18) s.fail(key, fmt::format("= {}; too large", show(n)));
     return static_cast<std::int64_t>(bytes);
 }

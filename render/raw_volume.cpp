@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <regex>
 
@@ -19,7 +21,19 @@ std::optional<RawName> parse_raw_name(const std::string& path) {
     std::smatch match;
     if (!std::regex_search(path, match, pattern)) return std::nullopt;
     RawName name;
-    for (int a = 0; a < 3; ++a) name.dims[a] = std::stoll(match[a + 1].str());
+    for (int a = 0; a < 3; ++a) {
+        // Digits only (the pattern), but maybe more than an int64 holds.
+        const std::string digits = match[a + 1].str();
+        errno = 0;
+        char* end = nullptr;
+        const long long v = std::strtoll(digits.c_str(), &end, 10);
+        if (errno == ERANGE || v > (std::int64_t(1) << 40)) {
+            throw InputError(fmt::format(
+                "{}: the name says dims {} x {} x {}; expected at most 2^40 voxels per axis", path,
+                match[1].str(), match[2].str(), match[3].str()));
+        }
+        name.dims[a] = v;
+    }
     name.type = *parse_scalar_type(match[4].str());
     return name;
 }

@@ -93,6 +93,19 @@ void validate(const TransferFunction& tf, const std::string& source) {
     for (size_t i = 0; i < tf.opacity.size(); ++i) {
         check_unit(source, "opacity", i, "alpha", tf.opacity[i].alpha);
     }
+    // The table maps [domain_lo, domain_hi] onto its entries in single precision: the ends and
+    // the entries per unit must be finite floats, or lookups compute NaN indices.
+    const double lo = tf.domain_lo(), hi = tf.domain_hi();
+    const double span = hi > lo ? hi - lo : 1.0;
+    const double per_unit = (TransferLut::kLutSize - 1) / span;
+    constexpr double kMaxFloat = 3.0e38;
+    if (!(std::fabs(lo) < kMaxFloat && std::fabs(hi) < kMaxFloat && std::isfinite(span) &&
+          per_unit < kMaxFloat)) {
+        throw InputError(fmt::format(
+            "{}: scalar values span [{}, {}]; expected ends within +-3e38 and a span of at least "
+            "{:.3g} (the table is indexed in single precision)",
+            source, lo, hi, (TransferLut::kLutSize - 1) / kMaxFloat));
+    }
     if (!(tf.unit_distance > 0) || !std::isfinite(tf.unit_distance)) {
         throw InputError(fmt::format("{}: unit_distance = {}; expected a finite value > 0", source,
                                      tf.unit_distance));

@@ -31,6 +31,16 @@ tessera_cli_test(fov_zero 2 "camera.fov_deg = 0; expected a value in \\(0, 180\\
 tessera_cli_test(fov_180 2 "camera.fov_deg = 180; expected a value in \\(0, 180\\)" render ${_cfg}/tiny.toml --set camera.fov_deg=180)
 tessera_cli_test(bad_output_format 2 "-o x.jpg: unsupported image format" render ${_cfg}/tiny.toml -o x.jpg)
 tessera_cli_test(bad_flag 2 "--frobnicate" render ${_cfg}/tiny.toml --frobnicate)
+string(REPEAT 9 400 _400_nines)
+# Numbers past what the code can hold are input errors naming what was given (issue 17).
+tessera_cli_test(tf_span_beyond_float 2 "transfer_function: scalar values span \\[-1e\\+300, 1e\\+300\\]; expected ends within"
+  render ${_cfg}/tiny.toml --set "transfer_function.points=[[-1e300,0,0,0,0],[1e300,1,1,1,1]]")
+tessera_cli_test(tf_span_too_narrow 2 "scalar values span \\[0, 1e-36\\]; expected ends within .* a span of at least"
+  render ${_cfg}/tiny.toml --set "transfer_function.points=[[0,0,0,0,0],[1e-36,1,1,1,1]]")
+tessera_cli_test(raw_name_dims_overflow 2 "v_99999999999999999999x2x2_uint8.raw: the name says dims 99999999999999999999 x 2 x 2; expected at most 2\\^40"
+  render ${_cfg}/missing_file.toml --set "volume.path=\"v_99999999999999999999x2x2_uint8.raw\"")
+tessera_cli_test(memory_bound_beyond_double 2 "runtime.max_block_memory = .*; too large"
+  render ${_cfg}/tiny.toml --set "runtime.max_block_memory=\"1${_400_nines} MiB\"")
 tessera_cli_test(renders_png 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.png --stats tiny.json)
 
 # MPI: the same frame within one level at every rank count (mpirun -np 1 to 7 and 2 ranks x 2
