@@ -34,6 +34,7 @@ struct FrameRenderer::Chain {
     enum class Status : std::uint8_t { Remote, Pending, Rendering, Done };
     std::vector<Status> status;
     std::int64_t priority = 0;  // the tile's place in the frame's schedule (same on every rank)
+    render::Rect rect;  // the footprints of all positions within the tile: where the rays are
 };
 
 struct FrameRenderer::FrameState {
@@ -109,6 +110,8 @@ void FrameRenderer::plan_frame(FrameState& s) {
         const auto& order = s.plan->orders[t];
         Chain& c = s.chains[t];
         c.priority = schedule[t];
+        c.rect = footprint_of_positions(order, s.plan->footprints, 0,
+                                        static_cast<int>(order.size()), s.plan->tiles[t]);
         c.status.assign(order.size(), Chain::Status::Remote);
         if (!order.empty() && rank == output_rank_) ++s.tiles_left;
         for (size_t p = 0; p < order.size(); ++p) {
@@ -166,8 +169,7 @@ void FrameRenderer::start_chains(FrameState& s, std::vector<Message>& early) {
         // Fresh rays: the rectangle only, the pixels allocated when the first render runs (not
         // every tile's at once).
         PartialImage fresh;
-        fresh.rect = footprint_of_positions(order, s.plan->footprints, 0,
-                                            static_cast<int>(order.size()), s.plan->tiles[t]);
+        fresh.rect = s.chains[t].rect;
         advance(s, static_cast<int>(t), 0, std::move(fresh));
     }
     for (Message& m : early) {
@@ -371,8 +373,6 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
     const auto& order = s.order(tile);
     if (rays.rgba.empty()) rays = PartialImage(rays.rect);  // a chain's first render
     const int count = run.last - run.first;
-    bool reached[64];
-    std::vector<bool> reached_more;
     {
         // The blocks stay resident until these uses end, whatever the march throws.
         struct UseGuard {
@@ -395,14 +395,9 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
         }
         render::MarchStats stats;
         const render::MarchParams params{fs.step_world, s.stop, fs.simd};
-        std::unique_ptr<bool[]> many;
-        bool* hit = reached;
-        if (count > 64) {
-            many = std::make_unique<bool[]>(static_cast<size_t>(count));
-            hit = many.get();
-        }
+        const std::unique_ptr<bool[]> hit(new bool[static_cast<size_t>(count)]);
         render::continue_rays(blocks.data(), count, s.plan->view, table_.lut(), params, rays, stats,
-                              hit);
+                              hit.get());
         s.samples += stats.samples;
         ++s.render_tasks;
         if (fs.opacity_culling) {
@@ -468,10 +463,7 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
 void FrameRenderer::continue_chain(FrameState& s, Message&& m) {
     // Widen the cropped rays back to the chain's rectangle: the positions behind read pixels
     // anywhere in it.
-    const auto& order = s.order(m.tile);
-    const Rect full =
-        footprint_of_positions(order, s.plan->footprints, 0, static_cast<int>(order.size()),
-                               s.plan->tiles[static_cast<size_t>(m.tile)]);
+    const Rect full = s.chains[static_cast<size_t>(m.tile)].rect;
     advance(s, m.tile, m.block().position, widen(std::move(m.image), full));
 }
 

@@ -189,6 +189,7 @@ void continue_rays(const RunBlock* blocks, int num_blocks, const CameraView& vie
                    const TransferLut& lut, const MarchParams& params, PartialImage& rays,
                    MarchStats& stats, bool* reached) {
     std::vector<BlockMarch> marches;
+    std::vector<int> reach_index;  // marches[i] is blocks[reach_index[i]]
     Rect all;
     for (int b = 0; b < num_blocks; ++b) {
         if (reached) reached[b] = false;
@@ -196,16 +197,13 @@ void continue_rays(const RunBlock* blocks, int num_blocks, const CameraView& vie
         TESSERA_CHECK(contains(rays.rect, blocks[b].rect), "rays {} do not cover {}", rays.rect,
                       blocks[b].rect);
         marches.push_back(setup(blocks[b], view, params));
+        reach_index.push_back(b);
         all = unite(all, blocks[b].rect);
     }
     if (marches.empty()) return;
     const detail::LutView lut_view{lut.data(), lut.packed(), lut.scale(), lut.offset(),
                                    float(TransferLut::kLutSize - 1)};
     std::int64_t samples = 0, owned = 0;
-    std::vector<int> reach_index;  // marches[i] is blocks[reach_index[i]]
-    for (int b = 0; b < num_blocks; ++b) {
-        if (!blocks[b].rect.empty()) reach_index.push_back(b);
-    }
     Packet p;
     std::vector<int> row_blocks;  // the blocks whose rectangle meets the packet row
     for (int py0 = all.y0; py0 < all.y1; py0 += kPacket) {
