@@ -491,6 +491,8 @@ void read_image(Config& c, Reader& r, const toml::table& root) {
     }
 }
 
+std::int64_t parse_bytes(Section& s, const char* key, const toml::node& n);
+
 void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "decomposition"), "decomposition");
     if (auto b = s.numbers("block_size", 3)) {
@@ -517,6 +519,27 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
                    fmt::format("= \"{}\"; expected \"contiguous\" or \"round-robin\"", *d));
         c.distribution = *parsed;
     }
+    if (const toml::node* n = s.take("replication")) {
+        if (auto str = n->as_string(); str && str->get() == "auto") {
+            c.replication = 0;
+        } else if (auto i = n->as_integer(); i && i->get() >= 1 && i->get() <= 1 << 20) {
+            c.replication = static_cast<int>(i->get());
+        } else {
+            s.fail("replication", fmt::format("= {}; expected \"auto\" or an integer in [1, "
+                                              "1048576] (ranks that hold each block)",
+                                              show(*n)));
+        }
+        if (c.replication > 1 && c.distribution != composite::Distribution::Contiguous) {
+            s.fail("replication",
+                   fmt::format("= {} needs distribution = \"contiguous\" (replicas are the owner "
+                               "runs next to a rank's own on the Morton curve)",
+                               show(*n)));
+        }
+    }
+    if (const toml::node* n = s.take("replication_memory")) {
+        c.replication_memory = parse_bytes(s, "replication_memory", *n);
+    }
+    if (auto v = s.boolean("balance")) c.balance = *v;
 }
 
 void read_render(Config& c, Reader& r, const toml::table& root) {
@@ -765,7 +788,10 @@ std::string to_json(const Config& c) {
         {"decomposition",
          {{"block_size", c.block_size},
           {"tile_size", {c.tile_width, c.tile_height}},
-          {"distribution", composite::to_string(c.distribution)}}},
+          {"distribution", composite::to_string(c.distribution)},
+          {"replication", c.replication == 0 ? json("auto") : json(c.replication)},
+          {"replication_memory", c.replication_memory},
+          {"balance", c.balance}}},
         {"render",
          {{"step", c.step_voxels},
           {"termination_alpha", c.termination_alpha},
@@ -811,6 +837,7 @@ composite::FrameSettings frame_settings(const Config& config) {
     s.opacity_culling = config.opacity_culling;
     s.priority = config.priority;
     s.opacity_threshold = static_cast<float>(config.opacity_threshold);
+    s.balance = config.balance;
     return s;
 }
 

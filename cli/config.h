@@ -9,7 +9,8 @@
 //   [transfer_function] file | points = [[x, r, g, b, a], ...] | color + opacity, unit_distance
 //   [camera]            position, look_at, up, fov_deg; [camera.orbit] frames, elevation_deg, axis
 //   [image]             width, height, background
-//   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution
+//   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution, replication,
+//                       replication_memory, balance
 //   [render]            step (voxels), termination_alpha, opacity_threshold
 //   [composite]         tile_transfer, scheme
 //   [optimize]          empty_blocks, empty_space, simd, opacity_culling, priority
@@ -63,6 +64,11 @@ struct Config {
     int tile_width = 128;
     int tile_height = 128;
     composite::Distribution distribution = composite::Distribution::Contiguous;
+    // decomposition.replication: ranks that hold each block in-situ; 0 = "auto" (as many as
+    // replication_memory allows). decomposition.balance: move render work between holders.
+    int replication = 0;
+    std::int64_t replication_memory = std::int64_t(1) << 30;
+    bool balance = true;
 
     double step_voxels = 0.5;
     double termination_alpha = 0.99;

@@ -46,15 +46,12 @@ std::string frame_path(const std::string& pattern, int frame) {
     return m.prefix().str() + fmt::format("{:0{}d}", frame, width) + m.suffix().str();
 }
 
-// Loads this rank's blocks in parallel on the scheduler.
+// Loads the blocks this rank holds in parallel on the scheduler.
 std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& source,
                                                  const render::BlockLayout& layout,
-                                                 const std::vector<std::int32_t>& owners, int rank,
+                                                 const composite::Holdings& holdings, int rank,
                                                  runtime::Scheduler& scheduler) {
-    std::vector<std::int32_t> mine;
-    for (std::int32_t id = 0; id < layout.num_blocks(); ++id) {
-        if (owners[static_cast<size_t>(id)] == rank) mine.push_back(id);
-    }
+    const std::vector<std::int32_t> mine = holdings.held_by(rank);
     std::vector<render::BlockData> blocks(mine.size());
     runtime::TaskGroup group;
     for (size_t i = 0; i < mine.size(); ++i) {
@@ -168,11 +165,30 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, int rank, int 
     open_compositor();
 }
 
+// The ranks that hold each block in-situ: decomposition.replication, "auto" as many as
+// replication_memory allows for each rank's share of the volume, never more than the ranks.
+int resolve_replication(const Config& config, const render::BlockLayout& layout, int num_ranks) {
+    if (config.distribution != composite::Distribution::Contiguous) return 1;
+    if (config.replication > 0) return std::min(config.replication, num_ranks);
+    double bytes = 0;
+    for (std::int32_t id = 0; id < layout.num_blocks(); ++id)
+        bytes += double(render::block_memory_bytes(layout.extent(id), layout.volume().type));
+    const double fits = double(config.replication_memory) * num_ranks / std::max(bytes, 1.0);
+    return std::clamp(static_cast<int>(std::min(fits, double(num_ranks))), 1, num_ranks);
+}
+
 void RenderRun::open_compositor() {
     auto log = logger("cli");
-    const std::vector<std::int32_t> owners =
-        composite::assign_blocks(layout_, num_ranks_, config_.distribution);
     const bool offline = config_.volume.offline;
+    // Offline, any rank may read any block (contiguous distribution: the balancing's curve).
+    const int replication =
+        offline ? (config_.distribution == composite::Distribution::Contiguous ? num_ranks_ : 1)
+                : resolve_replication(config_, layout_, num_ranks_);
+    const composite::Holdings holdings =
+        replication > 1 ? composite::Holdings::replicated(layout_, num_ranks_, replication)
+                        : composite::Holdings(
+                              composite::assign_blocks(layout_, num_ranks_, config_.distribution));
+    const std::vector<std::int32_t>& owners = holdings.owners();
     log->info(
         "{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}", source_->name(),
         layout_.num_blocks(), config_.block_size[0], config_.block_size[1], config_.block_size[2],
@@ -183,6 +199,13 @@ void RenderRun::open_compositor() {
                           ? fmt::format("at most {} MiB of blocks", config_.max_block_memory >> 20)
                           : std::string("no memory bound"))
                 : std::string());
+    if (num_ranks_ > 1) {
+        log->info("each block on {} of {} rank(s){}{}", holdings.can_balance() ? replication : 1,
+                  num_ranks_, offline ? " (offline: any rank may read any block)" : "",
+                  !config_.balance         ? "; balancing off"
+                  : holdings.can_balance() ? "; render work balanced over the holders per frame"
+                                           : "; every block rendered by its owner");
+    }
     if (offline && !source_->stored_range(layout_.extent(0))) {
         log->info(
             "{} stores no per-block value ranges for this block size: every block is read once "
@@ -192,7 +215,7 @@ void RenderRun::open_compositor() {
     log->debug("effective config: {}", to_json(config_));
     const auto start = Clock::now();
     for (std::int32_t owner : owners) totals_.blocks += owner == rank_;
-    composite::CompositorParts parts{layout_, owners, transport_, scheduler_, device_, 0};
+    composite::CompositorParts parts{layout_, holdings, transport_, scheduler_, device_, 0};
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
         compositor_ = composite::make_offline_compositor(std::move(parts), *source_,
@@ -200,7 +223,7 @@ void RenderRun::open_compositor() {
     } else {
         compositor_ = composite::make_compositor(
             config_.scheme, std::move(parts),
-            load_local_blocks(*source_, layout_, owners, rank_, scheduler_));
+            load_local_blocks(*source_, layout_, holdings, rank_, scheduler_));
     }
     totals_.load_seconds = seconds_since(start);
 }
@@ -233,8 +256,10 @@ void RenderRun::render_frames() {
 void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
                              const composite::FrameSettings* next) {
     composite::FrameResult result = compositor_->render_frame(f, settings, next);
-    stats_.push_back(result.stats);
+    const double busy_before = busy_seconds_;
     take_traces();  // every frame: without --trace a long orbit then holds none of it
+    result.stats.busy_seconds = busy_seconds_ - busy_before;
+    stats_.push_back(result.stats);
     if (rank_ != 0) return;
     log_frame(f, result.stats);
     if (!options_.output.empty() && (f == 0 || frame_path(options_.output, 1) != options_.output)) {
@@ -288,6 +313,7 @@ void RenderRun::finish() {
     double frame_seconds = 0;
     for (const composite::FrameStats& s : stats_) frame_seconds += s.seconds;
     totals_.wait_seconds = std::max(0.0, threads_ * frame_seconds - busy_seconds_);
+    totals_.busy_seconds = busy_seconds_;
     totals_.peak_rss_bytes = peak_rss_bytes();
     totals_.peak_block_bytes = stats_.empty() ? 0 : stats_.back().cache.peak_resident_bytes;
     const auto gathered = transport_.all_gather(pack_stats(totals_, stats_));

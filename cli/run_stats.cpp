@@ -42,6 +42,12 @@ json frame_json(int index, const std::vector<composite::FrameStats>& ranks) {
     json frame = {{"index", index}};
     composite::FrameStats::fields([&](const char* key, auto get, composite::Reduction how) {
         if (how == composite::Reduction::Rank) return;
+        if (how == composite::Reduction::PerRank) {
+            json list = json::array();
+            for (const composite::FrameStats& s : ranks) list.push_back(get(s));
+            frame[key] = list;
+            return;
+        }
         auto value = get(ranks.front());
         if (how == composite::Reduction::Sum) value = {};
         for (const composite::FrameStats& s : ranks) {

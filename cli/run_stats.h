@@ -19,6 +19,7 @@ struct RankStats {
     std::int64_t bytes_sent = 0, bytes_received = 0;  // composite/transport.h's TransportStats
     std::int64_t packets_sent = 0, packets_received = 0;
     double wait_seconds = 0;  // compute workers' time in the frames not spent in tasks
+    double busy_seconds = 0;  // compute workers' time in the frames' tasks
     std::int64_t peak_rss_bytes = 0;
     std::int64_t peak_block_bytes = 0;  // offline: resident blocks at their peak
 
@@ -57,6 +58,7 @@ void RankStats::fields(Visit&& visit) {
     visit("packets_sent", TESSERA_STAT(packets_sent));
     visit("packets_received", TESSERA_STAT(packets_received));
     visit("wait_seconds", TESSERA_STAT(wait_seconds));
+    visit("busy_seconds", TESSERA_STAT(busy_seconds));
     visit("peak_rss_bytes", TESSERA_STAT(peak_rss_bytes));
     visit("peak_block_bytes", TESSERA_STAT(peak_block_bytes));
 }

@@ -36,6 +36,11 @@ BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
         e->data = std::move(b);
         TESSERA_CHECK_EQ(entries_.count(e->extent.id), 0u, "block {} handed over twice",
                          e->extent.id);
+        // Counted in the statistics (not against any bound): what the rank's blocks take.
+        if (e->data.storage) {
+            permanent_bytes_ += static_cast<std::int64_t>(
+                e->data.storage->size() + e->data.macro_ranges.size() * sizeof(render::ValueRange));
+        }
         entries_.emplace(e->extent.id, std::move(e));
     }
 }
@@ -82,30 +87,50 @@ const BlockCache::Entry& BlockCache::entry(std::int32_t id) const {
 
 const render::BlockExtent& BlockCache::extent(std::int32_t id) const { return entry(id).extent; }
 
-std::map<std::int32_t, render::ValueRange> BlockCache::ranges(runtime::Scheduler& scheduler) {
-    std::map<std::int32_t, render::ValueRange> out;
-    std::vector<Entry*> unknown;
-    for (auto& [id, e] : entries_) {
-        if (e->permanent) {
-            out[id] = e->data.range;
-        } else if (auto r = source_->stored_range(e->extent)) {
-            out[id] = *r;
+std::map<std::int32_t, BlockSummary> BlockCache::summaries(const std::vector<std::int32_t>& ids,
+                                                           int group,
+                                                           runtime::Scheduler& scheduler) {
+    std::map<std::int32_t, BlockSummary> out;
+    std::vector<Entry*> unknown, given;
+    for (std::int32_t id : ids) {
+        Entry& e = entry(id);
+        if (e.permanent) {
+            given.push_back(&e);
+            continue;
+        }
+        auto range = source_->stored_range(e.extent);
+        auto macro = range ? source_->stored_macro_ranges(e.extent) : std::nullopt;
+        if (range && macro) {
+            render::BlockData shape;  // the ranges only, as a loaded block would carry them
+            shape.extent = e.extent;
+            shape.range = *range;
+            shape.macro_grid = render::macro_grid_of(e.extent);
+            shape.macro_ranges = std::move(*macro);
+            out[id] = summarize(shape, group);
         } else {
-            unknown.push_back(e.get());
+            unknown.push_back(&e);
         }
     }
-    if (unknown.empty()) return out;
+    std::mutex out_mutex;
+    runtime::TaskGroup group_tasks;
+    // In-situ blocks: their histograms take a pass over the voxels, in parallel.
+    for (Entry* e : given) {
+        runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, e->extent.id, 0, false};
+        scheduler.spawn(group_tasks, info, [e, group, &out, &out_mutex] {
+            BlockSummary s = summarize(e->data, group);
+            std::lock_guard lock(out_mutex);
+            out[e->extent.id] = std::move(s);
+        });
+    }
     // No stored ranges (raw, NRRD, NIfTI, HDF5): read each block once. Keep what fits, so that
     // without a bound this is the in-situ load and the first frame reads nothing again.
-    std::mutex out_mutex;
-    runtime::TaskGroup group;
     for (Entry* e : unknown) {
         runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, e->extent.id, 0, false};
-        scheduler.spawn(group, info, [this, e, &out, &out_mutex] {
+        scheduler.spawn(group_tasks, info, [this, e, group, &out, &out_mutex] {
             render::BlockData data = source_->load_block(e->extent);
             {
                 std::lock_guard lock(out_mutex);
-                out[e->extent.id] = data.range;
+                out[e->extent.id] = summarize(data, group);
             }
             std::lock_guard lock(mutex_);
             stats_.bytes_read += static_cast<std::int64_t>(data.storage ? data.storage->size() : 0);
@@ -113,7 +138,7 @@ std::map<std::int32_t, render::ValueRange> BlockCache::ranges(runtime::Scheduler
                 make_resident(*e, std::move(data));
         });
     }
-    group.wait();
+    group_tasks.wait();
     return out;
 }
 
@@ -293,7 +318,8 @@ void BlockCache::reset_accels() {
 CacheStats BlockCache::take_stats() {
     std::lock_guard lock(mutex_);
     CacheStats out = stats_;
-    out.resident_bytes = resident_bytes_;
+    out.resident_bytes = resident_bytes_ + permanent_bytes_;
+    out.peak_resident_bytes += permanent_bytes_;
     const std::int64_t peak = stats_.peak_resident_bytes;
     stats_ = CacheStats{};
     stats_.peak_resident_bytes = peak;

@@ -18,6 +18,7 @@
 // Thread-safety: every member may be called from any thread; data()/accel() of a block only while
 // one of its uses is pending (it cannot be evicted then).
 
+#include "composite/block_summary.h"
 #include "render/block.h"
 #include "render/block_layout.h"
 #include "render/embree_block_accel.h"
@@ -46,8 +47,10 @@ struct CacheStats {
     std::int64_t prefetches = 0;  // reads done by prefetch()
     std::int64_t evictions = 0;
     std::int64_t bytes_read = 0;  // voxel bytes loaded (loads and prefetches)
-    std::int64_t resident_bytes = 0;  // now (a snapshot)
-    std::int64_t peak_resident_bytes = 0;  // since the cache was made
+    // Now (a snapshot) and since the cache was made: the loaded blocks, plus in-situ the blocks
+    // the cache was given with storage of their own (not views of application memory).
+    std::int64_t resident_bytes = 0;
+    std::int64_t peak_resident_bytes = 0;
 };
 
 class BlockCache {
@@ -72,10 +75,12 @@ class BlockCache {
     std::vector<std::int32_t> ids() const;
     const render::BlockExtent& extent(std::int32_t id) const;
 
-    // The value range of every block (BlockData::range): from the data in-situ; offline from the
-    // source's stored ranges, or else by reading each block once on `scheduler`'s load tasks
-    // (blocks that fit under the bound stay resident). Collective only in the caller's sense.
-    std::map<std::int32_t, render::ValueRange> ranges(runtime::Scheduler& scheduler);
+    // The summaries (cost_estimate.h: value range and coarse ranges with `group`) of the blocks
+    // `ids` (each one of this cache's): from the data in-situ; offline from the source's stored
+    // ranges, or else by reading each block once on `scheduler`'s load tasks (blocks that fit
+    // under the bound stay resident).
+    std::map<std::int32_t, BlockSummary> summaries(const std::vector<std::int32_t>& ids, int group,
+                                                   runtime::Scheduler& scheduler);
 
     // See the protocol above. Pins the block for one use; it stays resident until the use ends.
     // Returns true if it is resident. Otherwise returns false, calls `ready` once it is resident
@@ -132,6 +137,7 @@ class BlockCache {
     mutable std::mutex mutex_;
     std::condition_variable room_cv_;  // notified when a block becomes evictable or leaves
     std::int64_t resident_bytes_ = 0;  // guarded by mutex_ (offline blocks only)
+    std::int64_t permanent_bytes_ = 0;  // in-situ blocks owned by the cache (set at construction)
     std::int64_t reserved_bytes_ = 0;  // guarded by mutex_: loads in progress
     std::uint64_t clock_ = 0;  // guarded by mutex_: LRU time
     CacheStats stats_;  // guarded by mutex_

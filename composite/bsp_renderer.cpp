@@ -113,25 +113,32 @@ struct BspRenderer::Counters {
     std::atomic<std::int64_t> samples{0}, renders{0}, steps{0};
 };
 
-BspRenderer::BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+BspRenderer::BspRenderer(render::BlockLayout layout, Holdings holdings,
                          std::vector<render::BlockData> local_blocks, Transport& transport,
                          runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
                          Scheme scheme, int output_rank)
     : scheme_(scheme),
       layout_(std::move(layout)),
-      owners_(std::move(owners)),
+      holdings_(std::move(holdings)),
       transport_(transport),
       scheduler_(scheduler),
       device_(device),
       output_rank_(output_rank) {
     TESSERA_CHECK(scheme == Scheme::BspDirectSend || scheme == Scheme::BspBinarySwap,
                   "BspRenderer for scheme {}", to_string(scheme));
-    std::map<std::int32_t, render::ValueRange> mine;
+    const int group = summary_group(layout_);
+    std::map<std::int32_t, BlockSummary> mine;
     for (render::BlockData& b : local_blocks) {
-        mine[b.extent.id] = b.range;
+        TESSERA_CHECK(holdings_.holds(transport_.rank(), b.extent.id),
+                      "block {} handed to rank {}, which does not hold it", b.extent.id,
+                      transport_.rank());
+        if (holdings_.owners()[static_cast<size_t>(b.extent.id)] == transport_.rank())
+            mine[b.extent.id] = summarize(b, group);
         local_.emplace(b.extent.id, std::move(b));
     }
-    ranges_ = exchange_block_ranges(transport_, mine, layout_.num_blocks());
+    std::vector<BlockSummary> all = exchange_block_summaries(transport_, mine, layout_, group);
+    ranges_ = ranges_of(all);
+    costs_.emplace(layout_, std::move(all), group);
     transport_.set_handler([this](Message&& m) { on_message(std::move(m)); });
 }
 
@@ -147,7 +154,8 @@ void BspRenderer::deliver(Message&& m, int dest) {
 }
 
 int BspRenderer::owner(const FramePlan& plan, size_t tile, int position) const {
-    return owners_[static_cast<size_t>(plan.orders[tile][static_cast<size_t>(position)])];
+    TESSERA_DCHECK(assignment_.rank.size() == plan.orders.size(), "assignment of another plan");
+    return assignment_.rank[tile][static_cast<size_t>(position)];
 }
 
 std::int64_t BspRenderer::binary_swap(int frame, const FramePlan& plan, Images& held,
@@ -319,7 +327,7 @@ BspRenderer::Images BspRenderer::render_all(int frame, const FramePlan& plan,
     for (size_t t = 0; t < plan.tiles.size(); ++t) {
         for (size_t p = 0; p < plan.orders[t].size(); ++p) {
             const std::int32_t block = plan.orders[t][p];
-            if (owners_[static_cast<size_t>(block)] != transport_.rank()) continue;
+            if (owner(plan, t, static_cast<int>(p)) != transport_.rank()) continue;
             std::unique_ptr<render::BlockAccel>& accel = accels_[block];
             if (fs.skip_empty_space && !accel) {
                 accel =
@@ -399,8 +407,19 @@ void BspRenderer::assemble(int frame, std::int64_t pieces) {
 FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs, const FrameSettings*) {
     const auto start = std::chrono::steady_clock::now();
     const FrameScope scope(transport_);
-    if (table_.update(fs.transfer_function, fs.step_world)) accels_.clear();
+    if (table_.update(fs.transfer_function, fs.step_world)) {
+        accels_.clear();
+        costs_->set_table(table_.lut());
+    }
     const FramePlan plan(layout_, ranges_, table_.lut(), fs);
+    // The task scheme's assignment for the same frame: the baselines balance alike.
+    const int ranks = transport_.num_ranks();
+    if (ranks == 1) {
+        assignment_ = assign_work(plan, holdings_, ranks, nullptr, false);
+    } else {
+        const FrameCosts costs = costs_->estimate(plan, fs, stop_alpha(fs));
+        assignment_ = assign_work(plan, holdings_, ranks, &costs, fs.balance);
+    }
     const bool output = transport_.rank() == output_rank_;
     if (output) output_.open(transport_, frame, fs.width, fs.height);
     Counters counts;
@@ -421,6 +440,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs, const 
     result.stats.render_tasks = counts.renders.load();
     result.stats.composite_steps = counts.steps.load();
     plan.count(result.stats);
+    result.stats.estimated_cost = assignment_.cost[static_cast<size_t>(transport_.rank())];
     result.stats.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

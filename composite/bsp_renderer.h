@@ -23,14 +23,17 @@
 // Threading: as FrameRenderer (one caller thread, frames in increasing order).
 
 #include "composite/compositor.h"
+#include "composite/cost_estimate.h"
 #include "composite/frame_plan.h"
 #include "composite/output_frame.h"
+#include "composite/work_assignment.h"
 
 #include <condition_variable>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <tuple>
 #include <vector>
 
@@ -61,7 +64,7 @@ class BspRenderer : public Compositor {
   public:
     // In-situ blocks, as FrameRenderer's first constructor; collective (exchanges the ranges).
     // `scheme` is Scheme::BspDirectSend or Scheme::BspBinarySwap.
-    BspRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+    BspRenderer(render::BlockLayout layout, Holdings holdings,
                 std::vector<render::BlockData> local_blocks, Transport& transport,
                 runtime::Scheduler& scheduler, const render::EmbreeDevice& device, Scheme scheme,
                 int output_rank = 0);
@@ -108,12 +111,16 @@ class BspRenderer : public Compositor {
                     Images& held, Counters& counts);
     // The output rank: waits for `pieces` tile pieces of the frame and copies them in.
     void assemble(int frame, std::int64_t pieces);
+    // Who renders `position` of `tile` in the current frame (the frame's assignment, the same
+    // as the task scheme's for the same frame).
     int owner(const FramePlan& plan, size_t tile, int position) const;
 
     Scheme scheme_;
     render::BlockLayout layout_;
-    std::vector<std::int32_t> owners_;
+    Holdings holdings_;
     std::vector<render::ValueRange> ranges_;
+    std::optional<CostModel> costs_;
+    Assignment assignment_;  // the current frame's (set before its tasks, read by them)
     std::map<std::int32_t, render::BlockData> local_;
     std::map<std::int32_t, std::unique_ptr<render::BlockAccel>> accels_;
     Transport& transport_;

@@ -27,11 +27,11 @@ std::string_view to_string(Scheme scheme) {
 std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts p,
                                             std::vector<render::BlockData> local_blocks) {
     if (scheme == Scheme::Task) {
-        return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.owners),
+        return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.holdings),
                                                std::move(local_blocks), p.transport, p.scheduler,
                                                p.device, p.output_rank);
     }
-    return std::make_unique<BspRenderer>(std::move(p.layout), std::move(p.owners),
+    return std::make_unique<BspRenderer>(std::move(p.layout), std::move(p.holdings),
                                          std::move(local_blocks), p.transport, p.scheduler,
                                          p.device, scheme, p.output_rank);
 }
@@ -39,7 +39,7 @@ std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts p,
 std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
                                                     const render::VolumeSource& source,
                                                     std::int64_t max_block_memory) {
-    return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.owners), source,
+    return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.holdings), source,
                                            max_block_memory, p.transport, p.scheduler, p.device,
                                            p.output_rank);
 }

@@ -9,6 +9,7 @@
 
 #include "composite/frame.h"
 #include "composite/transport.h"
+#include "composite/work_assignment.h"
 #include "render/block.h"
 #include "render/block_layout.h"
 #include "render/embree_block_accel.h"
@@ -87,7 +88,9 @@ class FrameScope {
 // What every compositor is built on. The references must outlive the compositor.
 struct CompositorParts {
     render::BlockLayout layout;
-    std::vector<std::int32_t> owners;  // owners[id]: the rank of block id
+    // Which ranks hold which block: an owner map (owners[id]: the rank of block id) or
+    // replicated blocks (work_assignment.h).
+    Holdings holdings;
     Transport& transport;
     runtime::Scheduler& scheduler;
     const render::EmbreeDevice& device;

@@ -22,4 +22,11 @@ std::optional<Distribution> parse_distribution(std::string_view name);
 std::vector<std::int32_t> assign_blocks(const render::BlockLayout& layout, int num_ranks,
                                         Distribution distribution);
 
+// The blocks in Morton order of their grid coordinates (ties by id): curve[i] is a block id.
+std::vector<std::int32_t> morton_curve(const render::BlockLayout& layout);
+
+// Contiguous distribution: rank `rank`'s blocks are curve positions
+// [run_begin(n, ranks, rank), run_begin(n, ranks, rank + 1)).
+std::int32_t run_begin(std::int32_t num_blocks, int num_ranks, int rank);
+
 }  // namespace tessera::composite

@@ -35,7 +35,17 @@ struct FrameSettings {
     bool priority = true;
     // Alpha at which a pixel counts as saturated.
     float opacity_threshold = 0.99f;
+    // Cross-rank load balancing (work_assignment.h): render work moves between the ranks that
+    // hold a block. Off: every block is rendered by its owner.
+    bool balance = true;
 };
+
+// The alpha at which a ray stops: early termination, and with opacity culling the saturation
+// threshold if that is lower.
+inline float stop_alpha(const FrameSettings& s) {
+    return s.opacity_culling && s.opacity_threshold < s.termination_alpha ? s.opacity_threshold
+                                                                          : s.termination_alpha;
+}
 
 // How the statistics of the ranks combine into a frame's figure.
 enum class Reduction : std::uint8_t {
@@ -43,6 +53,7 @@ enum class Reduction : std::uint8_t {
     Max,  // the largest rank's
     Whole,  // a property of the whole frame, the same on every rank (rank 0's is taken)
     Rank,  // per rank only: not part of the per-frame figures
+    PerRank,  // a list in the frame's figures, one value per rank
 };
 
 // One rank's statistics of one frame.
@@ -57,6 +68,12 @@ struct FrameStats {
     std::int64_t visible_pairs = 0;  // (tile, block) pairs in all visibility orders
     // Block residency (offline mode; in-situ only hits): composite/block_cache.h.
     CacheStats cache;
+    // Compute workers' time in this frame's tasks on this rank (set by the caller, which reads
+    // the scheduler's trace; 0 if it does not).
+    double busy_seconds = 0;
+    // This rank's share of the frame's estimated cost (work_assignment.h), in samples; 0 with
+    // one rank.
+    double estimated_cost = 0;
 
     // Calls visit(key, get, reduction) for every statistic, in the order --stats lists them:
     // get(stats) returns a reference to the field (a double or std::int64_t) of any FrameStats,
@@ -92,6 +109,8 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_prefetched", TESSERA_STAT(cache.prefetches), Reduction::Sum);
     visit("evictions", TESSERA_STAT(cache.evictions), Reduction::Sum);
     visit("bytes_read", TESSERA_STAT(cache.bytes_read), Reduction::Sum);
+    visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
+    visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);
     visit("resident_bytes", TESSERA_STAT(cache.resident_bytes), Reduction::Rank);
     visit("peak_resident_bytes", TESSERA_STAT(cache.peak_resident_bytes), Reduction::Rank);
 }

@@ -50,6 +50,7 @@ struct FrameRenderer::FrameState {
     FrameSettings settings;
     float stop = 2.0f;  // a ray stops once its alpha reaches this (termination and culling)
     std::optional<FramePlan> plan;
+    Assignment assignment;  // who renders each position of the plan
     std::vector<Chain> chains;  // by tile
     std::vector<Message> early;  // messages that arrived before the plan
     // Render tasks created but maybe not submitted (waiting for their blocks): a failed frame
@@ -76,7 +77,7 @@ std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame)
 }
 
 int FrameRenderer::owner(const FrameState& s, int tile, int position) const {
-    return owners_[static_cast<size_t>(s.order(tile)[static_cast<size_t>(position)])];
+    return s.assignment.rank[static_cast<size_t>(tile)][static_cast<size_t>(position)];
 }
 
 namespace {
@@ -101,8 +102,8 @@ std::vector<std::int64_t> tile_schedule(const FramePlan& plan) {
 void FrameRenderer::plan_frame(FrameState& s) {
     const FrameSettings& fs = s.settings;
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
-    s.stop = fs.opacity_culling ? std::min(fs.termination_alpha, fs.opacity_threshold)
-                                : fs.termination_alpha;
+    s.stop = stop_alpha(fs);
+    s.assignment = assign(*s.plan, fs, s.stop);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
     const int rank = transport_.rank();
     s.chains.resize(s.plan->tiles.size());
@@ -115,7 +116,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
         c.status.assign(order.size(), Chain::Status::Remote);
         if (!order.empty() && rank == output_rank_) ++s.tiles_left;
         for (size_t p = 0; p < order.size(); ++p) {
-            if (owners_[static_cast<size_t>(order[p])] != rank) continue;
+            if (s.assignment.rank[t][p] != rank) continue;
             c.status[p] = Chain::Status::Pending;
             ++s.positions_left;
         }
@@ -147,7 +148,7 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     // From here on tasks hold raw pointers to `state` and `this`: whatever happens, close the
     // frame (so message handlers add no more tasks) and drain its group before leaving.
     try {
-        prefetch_frame(*state->plan, state->settings);
+        prefetch_frame(*state->plan, state->assignment, state->settings);
         start_chains(*state, early);
         wait_for_frame(*state);
     } catch (...) {
@@ -238,6 +239,7 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     st.render_tasks = s.render_tasks.load();
     st.render_tasks_cancelled = s.positions_skipped.load();
     st.cache = cache_->take_stats();
+    st.estimated_cost = s.assignment.cost[static_cast<size_t>(transport_.rank())];
     s.plan->count(st);
     erase();
     st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -27,9 +27,11 @@
 
 #include "composite/block_cache.h"
 #include "composite/compositor.h"
+#include "composite/cost_estimate.h"
 #include "composite/frame_plan.h"
 #include "composite/output_frame.h"
 #include "composite/transport.h"
+#include "composite/work_assignment.h"
 #include "render/block.h"
 #include "render/block_layout.h"
 #include "render/embree_block_accel.h"
@@ -49,11 +51,13 @@ namespace tessera::composite {
 
 class FrameRenderer : public Compositor {
   public:
-    // `owners[id]` is the rank of block `id`; `local_blocks` are this rank's blocks (ghosts
-    // included). Collective over the transport: exchanges every block's value range so each rank
-    // knows which blocks are empty under any transfer function. The transport, scheduler and
-    // device must outlive the renderer.
-    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+    // `holdings` says which blocks each rank holds (work_assignment.h: an owner map, or blocks
+    // replicated on several ranks); `local_blocks` are the blocks this rank holds (ghosts
+    // included). Collective over the transport: exchanges every block's summary (value range
+    // and coarse ranges) so each rank knows which blocks are empty under any transfer function
+    // and can estimate every frame's costs. The transport, scheduler and device must outlive the
+    // renderer.
+    FrameRenderer(render::BlockLayout layout, Holdings holdings,
                   std::vector<render::BlockData> local_blocks, Transport& transport,
                   runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
                   int output_rank = 0, int first_frame = 0);
@@ -61,16 +65,17 @@ class FrameRenderer : public Compositor {
     // transport after another (one per time step) starts where the previous one stopped, so
     // that late packets of the earlier frames are recognised and dropped.
     //
-    // Offline: this rank's blocks (owners[id] == rank) are read from `source` on demand, at most
+    // Offline: the blocks this rank holds (with Holdings::any_rank, every block) are read from
+    // `source` on demand, at most
     // `max_block_memory` bytes of them resident at a time (0: no bound). Throws InputError if
     // one block exceeds the bound. Without per-block ranges stored in the source, each block is
     // read once here to learn its value range (what fits stays resident). `source` must outlive
     // the renderer. Load tasks run on the scheduler's I/O workers if it has any; a bound needs at
     // least one (InputError otherwise: a load waiting for room must not hold a render worker).
-    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
-                  const render::VolumeSource& source, std::int64_t max_block_memory,
-                  Transport& transport, runtime::Scheduler& scheduler,
-                  const render::EmbreeDevice& device, int output_rank = 0, int first_frame = 0);
+    FrameRenderer(render::BlockLayout layout, Holdings holdings, const render::VolumeSource& source,
+                  std::int64_t max_block_memory, Transport& transport,
+                  runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                  int output_rank = 0, int first_frame = 0);
     ~FrameRenderer();
     FrameRenderer(const FrameRenderer&) = delete;
     FrameRenderer& operator=(const FrameRenderer&) = delete;
@@ -89,7 +94,7 @@ class FrameRenderer : public Compositor {
     void wait_for_prefetch();
 
     const render::BlockLayout& layout() const { return layout_; }
-    const std::vector<std::int32_t>& owners() const { return owners_; }
+    const std::vector<std::int32_t>& owners() const { return holdings_.owners(); }
     int num_empty_blocks(const FrameSettings& settings) const override;
     void recycle(std::vector<float>&& rgba) override { output_.recycle(std::move(rgba)); }
 
@@ -99,9 +104,9 @@ class FrameRenderer : public Compositor {
     struct PendingRender;
 
     // What both public constructors share: members and the owners check.
-    FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
-                  Transport& transport, runtime::Scheduler& scheduler,
-                  const render::EmbreeDevice& device, int output_rank, int first_frame);
+    FrameRenderer(render::BlockLayout layout, Holdings holdings, Transport& transport,
+                  runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                  int output_rank, int first_frame);
 
     std::shared_ptr<FrameState> frame_state(int frame);
     void on_message(Message&& message);
@@ -111,7 +116,8 @@ class FrameRenderer : public Compositor {
     // Starts the chains whose first position is this rank's and replays the early messages.
     void start_chains(FrameState& state, std::vector<Message>& early);
     // Queues prefetches of this frame's blocks and then the next frame's (offline).
-    void prefetch_frame(const FramePlan& plan, const FrameSettings& settings);
+    void prefetch_frame(const FramePlan& plan, const Assignment& assignment,
+                        const FrameSettings& settings);
     // Blocks until this rank's positions and (output rank) tiles are done, the group failed or
     // the job failed elsewhere.
     void wait_for_frame(FrameState& state);
@@ -137,13 +143,17 @@ class FrameRenderer : public Compositor {
     void continue_chain(FrameState& state, Message&& message);
     void add_tile(FrameState& state, Message&& message);
     void stop_prefetch();
-    void exchange_ranges();
+    // Collective: every block's summary from the rank that owns it; sets ranges_ and costs_.
+    void exchange_summaries();
+    // Who renders each position of `plan` (the frame's costs estimated with more than one rank).
+    Assignment assign(const FramePlan& plan, const FrameSettings& settings, float stop) const;
     void prepare_blocks(const FrameSettings& settings);
     int owner(const FrameState& state, int tile, int position) const;
 
     render::BlockLayout layout_;
-    std::vector<std::int32_t> owners_;
+    Holdings holdings_;
     std::vector<render::ValueRange> ranges_;  // every block's, from all ranks
+    std::optional<CostModel> costs_;  // every block's summary, from all ranks
     std::unique_ptr<BlockCache> cache_;  // this rank's blocks
     Transport& transport_;
     runtime::Scheduler& scheduler_;

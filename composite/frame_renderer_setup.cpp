@@ -18,44 +18,45 @@ namespace tessera::composite {
 using runtime::TaskInfo;
 using runtime::TaskKind;
 
-FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
-                             Transport& transport, runtime::Scheduler& scheduler,
-                             const render::EmbreeDevice& device, int output_rank, int first_frame)
+FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings, Transport& transport,
+                             runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
+                             int output_rank, int first_frame)
     : layout_(std::move(layout)),
-      owners_(std::move(owners)),
+      holdings_(std::move(holdings)),
       transport_(transport),
       scheduler_(scheduler),
       device_(device),
       output_rank_(output_rank),
       finished_below_(first_frame) {
-    TESSERA_CHECK_EQ(static_cast<std::int32_t>(owners_.size()), layout_.num_blocks(),
+    TESSERA_CHECK_EQ(static_cast<std::int32_t>(holdings_.owners().size()), layout_.num_blocks(),
                      "owners against blocks");
+    TESSERA_CHECK(!holdings_.can_balance() || holdings_.ranks() == transport_.num_ranks(),
+                  "holdings for {} ranks on {}", holdings_.ranks(), transport_.num_ranks());
 }
 
-FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                              std::vector<render::BlockData> local_blocks, Transport& transport,
                              runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
                              int output_rank, int first_frame)
-    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank,
-                    first_frame) {
-    for (const render::BlockData& block : local_blocks) {
-        TESSERA_CHECK_EQ(owners_[static_cast<size_t>(block.extent.id)], transport_.rank(),
-                         "the owner of block {} handed to this rank", block.extent.id);
-    }
+    : FrameRenderer(std::move(layout), std::move(holdings), transport, scheduler, device,
+                    output_rank, first_frame) {
+    std::vector<std::int32_t> handed;
+    for (const render::BlockData& block : local_blocks) handed.push_back(block.extent.id);
+    std::sort(handed.begin(), handed.end());
+    TESSERA_CHECK(handed == holdings_.held_by(transport_.rank()),
+                  "rank {} was handed {} blocks, not the {} it holds", transport_.rank(),
+                  handed.size(), holdings_.held_by(transport_.rank()).size());
     cache_ = std::make_unique<BlockCache>(std::move(local_blocks));
-    exchange_ranges();
+    exchange_summaries();
 }
 
-FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_t> owners,
+FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                              const render::VolumeSource& source, std::int64_t max_block_memory,
                              Transport& transport, runtime::Scheduler& scheduler,
                              const render::EmbreeDevice& device, int output_rank, int first_frame)
-    : FrameRenderer(std::move(layout), std::move(owners), transport, scheduler, device, output_rank,
-                    first_frame) {
-    std::vector<std::int32_t> mine;
-    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
-        if (owners_[static_cast<size_t>(id)] == transport_.rank()) mine.push_back(id);
-    }
+    : FrameRenderer(std::move(layout), std::move(holdings), transport, scheduler, device,
+                    output_rank, first_frame) {
+    const std::vector<std::int32_t> mine = holdings_.held_by(transport_.rank());
     if (max_block_memory > 0 && scheduler_.num_io_workers() == 0) {
         // A load waiting for room would hold a render worker, and with every worker waiting no
         // render could finish to make room.
@@ -65,12 +66,28 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, std::vector<std::int32_
                         max_block_memory));
     }
     cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
-    exchange_ranges();
+    exchange_summaries();
 }
 
-void FrameRenderer::exchange_ranges() {
-    ranges_ = exchange_block_ranges(transport_, cache_->ranges(scheduler_), layout_.num_blocks());
+void FrameRenderer::exchange_summaries() {
+    std::vector<std::int32_t> owned;
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        if (holdings_.owners()[static_cast<size_t>(id)] == transport_.rank()) owned.push_back(id);
+    }
+    const int group = summary_group(layout_);
+    std::vector<BlockSummary> all = exchange_block_summaries(
+        transport_, cache_->summaries(owned, group, scheduler_), layout_, group);
+    ranges_ = ranges_of(all);
+    costs_.emplace(layout_, std::move(all), group);
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
+}
+
+Assignment FrameRenderer::assign(const FramePlan& plan, const FrameSettings& settings,
+                                 float stop) const {
+    const int ranks = transport_.num_ranks();
+    if (ranks == 1) return assign_work(plan, holdings_, ranks, nullptr, false);
+    const FrameCosts costs = costs_->estimate(plan, settings, stop);
+    return assign_work(plan, holdings_, ranks, &costs, settings.balance);
 }
 
 FrameRenderer::~FrameRenderer() {
@@ -84,7 +101,10 @@ int FrameRenderer::num_empty_blocks(const FrameSettings& settings) const {
 
 void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
     // Hulls are rebuilt on first use with the new classification.
-    if (table_.update(settings.transfer_function, settings.step_world)) cache_->reset_accels();
+    if (table_.update(settings.transfer_function, settings.step_world)) {
+        cache_->reset_accels();
+        costs_->set_table(table_.lut());
+    }
 }
 
 namespace {
@@ -96,32 +116,48 @@ constexpr std::int64_t kNextFrameKey = std::int64_t(1) << 33;
 
 }  // namespace
 
-void FrameRenderer::prefetch_frame(const FramePlan& plan, const FrameSettings& settings) {
+void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assignment,
+                                   const FrameSettings& settings) {
     if (!cache_->offline()) return;
     std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (key, block)
     auto keep =
         std::make_shared<std::vector<bool>>(static_cast<size_t>(layout_.num_blocks()), false);
-    // This frame's blocks: local ones with a footprint in the plan.
+    // This frame's blocks: those of the positions this rank renders.
+    const int rank = transport_.rank();
+    auto mark_assigned = [&](const FramePlan& p, const Assignment& a, std::vector<bool>& mark) {
+        for (size_t t = 0; t < p.orders.size(); ++t) {
+            for (size_t q = 0; q < p.orders[t].size(); ++q) {
+                if (a.rank[t][q] == rank) mark[static_cast<size_t>(p.orders[t][q])] = true;
+            }
+        }
+    };
+    mark_assigned(plan, assignment, *keep);
     const render::Index3 camera = camera_block(layout_, settings.camera.position);
     for (std::int32_t id : cache_->ids()) {
-        if (plan.footprints[static_cast<size_t>(id)].empty()) continue;
-        (*keep)[static_cast<size_t>(id)] = true;
+        if (!(*keep)[static_cast<size_t>(id)]) continue;
         wanted.emplace_back(kThisFrameKey + manhattan_distance(layout_, camera, id), id);
     }
-    // The next frame's: local, visible, not empty (under the next transfer function if it is the
-    // current one; otherwise every block counts, which at worst reads a few extra). They take
-    // only room this frame's blocks leave.
+    // The next frame's: those of the positions this rank will render then, under the next
+    // transfer function if it is the current one (otherwise every visible block held here
+    // counts, which at worst reads a few extra). They take only room this frame's blocks leave.
     auto next_keep = std::make_shared<std::vector<bool>>(*keep);
     if (next_settings_) {
         const FrameSettings& next = *next_settings_;
-        const bool same_tf = table_.matches(next.transfer_function, next.step_world);
-        const render::CameraView view(next.camera, next.width, next.height);
+        std::vector<bool> next_blocks(static_cast<size_t>(layout_.num_blocks()), false);
+        if (table_.matches(next.transfer_function, next.step_world)) {
+            const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
+            mark_assigned(next_plan, assign(next_plan, next, stop_alpha(next)), next_blocks);
+        } else {
+            const render::CameraView view(next.camera, next.width, next.height);
+            for (std::int32_t id : cache_->ids()) {
+                next_blocks[static_cast<size_t>(id)] =
+                    !view.footprint(layout_.extent(id).world).empty();
+            }
+        }
         const render::Index3 next_camera = camera_block(layout_, next.camera.position);
         for (std::int32_t id : cache_->ids()) {
-            const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
-            if (same_tf && !is_candidate(r, table_.lut(), next.skip_empty_blocks)) continue;
-            if (view.footprint(layout_.extent(id).world).empty()) continue;
-            if ((*next_keep)[static_cast<size_t>(id)]) continue;
+            if (!next_blocks[static_cast<size_t>(id)] || (*next_keep)[static_cast<size_t>(id)])
+                continue;
             (*next_keep)[static_cast<size_t>(id)] = true;
             wanted.emplace_back(kNextFrameKey + manhattan_distance(layout_, next_camera, id), id);
         }

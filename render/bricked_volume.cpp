@@ -222,6 +222,31 @@ std::optional<ValueRange> BrickedVolume::stored_range(const BlockExtent& extent)
     return entries_[static_cast<size_t>(extent.id)].range;
 }
 
+std::optional<std::vector<ValueRange>> BrickedVolume::stored_macro_ranges(
+    const BlockExtent& extent) const {
+    if (!is_stored_block(extent)) return std::nullopt;
+    const Entry& e = entries_[static_cast<size_t>(extent.id)];
+    std::vector<ValueRange> ranges(static_cast<size_t>(macro_bytes_of(extent)) /
+                                   sizeof(ValueRange));
+    auto* out = reinterpret_cast<std::byte*>(ranges.data());
+    const auto total = static_cast<std::int64_t>(ranges.size() * sizeof(ValueRange));
+    std::int64_t done = 0;
+    while (done < total) {
+        const ssize_t n = ::pread(fd_, out + done, static_cast<size_t>(total - done),
+                                  static_cast<off_t>(e.offset + e.bytes + done));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+            throw InputError(fmt::format(
+                "{}: short read at byte {} (macro-cell ranges of block {}): {}; the file is "
+                "truncated or changed while reading",
+                path_, e.offset + e.bytes + done, extent.id,
+                n < 0 ? std::strerror(errno) : "end of file"));
+        }
+        done += n;
+    }
+    return ranges;
+}
+
 BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
     if (is_stored_block(extent)) {
         // One preadv: the voxels into the block's storage, the macro ranges into their vector.

@@ -51,6 +51,9 @@ class BrickedVolume : public VolumeSource {
     Index3 block_size() const { return layout_.block_size(); }
     BlockData load_block(const BlockExtent& extent) const override;
     std::optional<ValueRange> stored_range(const BlockExtent& extent) const override;
+    // One pread of the ranges stored after the block's voxels.
+    std::optional<std::vector<ValueRange>> stored_macro_ranges(
+        const BlockExtent& extent) const override;
     std::string name() const override { return path_; }
 
   private:

@@ -8,6 +8,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace tessera::render {
 
@@ -22,6 +23,13 @@ class VolumeSource {
     // The value range load_block(extent) would compute (BlockData::range), if the source knows it
     // without reading the voxels (the bricked format stores it per block); nullopt otherwise.
     virtual std::optional<ValueRange> stored_range(const BlockExtent& extent) const {
+        return std::nullopt;
+    }
+    // The macro-cell ranges load_block(extent) would compute (BlockData::macro_ranges), if the
+    // source can read them without the voxels; nullopt otherwise. Throws InputError naming the
+    // file on a read error.
+    virtual std::optional<std::vector<ValueRange>> stored_macro_ranges(
+        const BlockExtent& extent) const {
         return std::nullopt;
     }
     // A short human-readable name for logs ("procedural jet 256x256x256", a file path).

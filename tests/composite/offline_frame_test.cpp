@@ -78,6 +78,10 @@ class CountingSource : public render::VolumeSource {
     std::optional<render::ValueRange> stored_range(const render::BlockExtent& e) const override {
         return inner_.stored_range(e);
     }
+    std::optional<std::vector<render::ValueRange>> stored_macro_ranges(
+        const render::BlockExtent& e) const override {
+        return inner_.stored_macro_ranges(e);
+    }
     std::string name() const override { return "counting " + inner_.name(); }
     mutable std::atomic<int> loads{0};
     std::int32_t fail_block = -1;

@@ -1,0 +1,105 @@
+#include "composite/block_summary.h"
+
+#include "runtime/check.h"
+
+#include <algorithm>
+
+namespace tessera::composite {
+namespace {
+
+constexpr std::int64_t kMaxCoarseCells = std::int64_t(1) << 18;
+
+template <typename T>
+void fill_histograms(const render::BlockData& block, int group, const render::Index3& c,
+                     BlockSummary& s) {
+    const render::BlockExtent& e = block.extent;
+    const render::Index3 d = e.voxel_dims();
+    const T* voxels = reinterpret_cast<const T*>(block.data);
+    const std::int64_t edge = std::int64_t(group) * render::kMacroCellSize;
+    std::vector<std::uint32_t> counts(s.histogram.size(), 0);
+    for (std::int64_t k = e.cell_lo[2]; k < e.cell_hi[2]; ++k) {
+        const std::int64_t ck = (k - e.cell_lo[2]) / edge;
+        for (std::int64_t j = e.cell_lo[1]; j < e.cell_hi[1]; ++j) {
+            const std::int64_t cj = (j - e.cell_lo[1]) / edge;
+            const T* row = voxels + (e.cell_lo[0] - e.voxel_lo[0]) +
+                           d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]));
+            for (std::int64_t i = 0; i < e.cell_hi[0] - e.cell_lo[0]; ++i) {
+                const std::int64_t cell = i / edge + c[0] * (cj + c[1] * ck);
+                const render::ValueRange& r = s.coarse[static_cast<size_t>(cell)];
+                const float v = static_cast<float>(row[i]);
+                if (!(v >= r.min && v <= r.max)) continue;  // NaN
+                const float width = r.max - r.min;
+                int bin = width > 0 ? static_cast<int>((v - r.min) / width * kHistogramBins) : 0;
+                bin = std::min(bin, kHistogramBins - 1);
+                ++counts[static_cast<size_t>(cell * kHistogramBins + bin)];
+            }
+        }
+    }
+    for (size_t cell = 0; cell < s.coarse.size(); ++cell) {
+        std::uint64_t total = 0;
+        for (int b = 0; b < kHistogramBins; ++b) total += counts[cell * kHistogramBins + size_t(b)];
+        if (total == 0) continue;  // keep the uniform guess
+        for (int b = 0; b < kHistogramBins; ++b) {
+            s.histogram[cell * kHistogramBins + size_t(b)] = static_cast<std::uint8_t>(
+                (counts[cell * kHistogramBins + size_t(b)] * 255 + total / 2) / total);
+        }
+    }
+}
+
+}  // namespace
+
+int summary_group(const render::BlockLayout& layout) {
+    std::int64_t macro = 0;
+    for (std::int32_t id = 0; id < layout.num_blocks(); ++id) {
+        const render::Index3 g = render::macro_grid_of(layout.extent(id));
+        macro += g[0] * g[1] * g[2];
+    }
+    int group = 1;
+    while (macro > kMaxCoarseCells * group * group * group) group *= 2;
+    return group;
+}
+
+render::Index3 coarse_grid_of(const render::BlockExtent& extent, int group) {
+    const render::Index3 m = render::macro_grid_of(extent);
+    return {(m[0] + group - 1) / group, (m[1] + group - 1) / group, (m[2] + group - 1) / group};
+}
+
+BlockSummary summarize(const render::BlockData& block, int group) {
+    const render::Index3 m = block.macro_grid;
+    TESSERA_CHECK_EQ(static_cast<std::int64_t>(block.macro_ranges.size()), m[0] * m[1] * m[2],
+                     "macro ranges of block {}", block.extent.id);
+    const render::Index3 c = coarse_grid_of(block.extent, group);
+    BlockSummary s;
+    s.range = block.range;
+    s.coarse.assign(static_cast<size_t>(c[0] * c[1] * c[2]),
+                    render::ValueRange{1e30f, -1e30f});
+    for (std::int64_t k = 0; k < m[2]; ++k) {
+        for (std::int64_t j = 0; j < m[1]; ++j) {
+            for (std::int64_t i = 0; i < m[0]; ++i) {
+                const render::ValueRange& r =
+                    block.macro_ranges[static_cast<size_t>(i + m[0] * (j + m[1] * k))];
+                render::ValueRange& to = s.coarse[static_cast<size_t>(
+                    i / group + c[0] * (j / group + c[1] * (k / group)))];
+                to.min = std::min(to.min, r.min);
+                to.max = std::max(to.max, r.max);
+            }
+        }
+    }
+    s.histogram.assign(s.coarse.size() * kHistogramBins, std::uint8_t(255 / kHistogramBins));
+    if (block.data) {
+        switch (block.type) {
+            case render::ScalarType::UInt8:
+                fill_histograms<std::uint8_t>(block, group, c, s);
+                break;
+            case render::ScalarType::UInt16:
+                fill_histograms<std::uint16_t>(block, group, c, s);
+                break;
+            case render::ScalarType::Float32:
+                fill_histograms<float>(block, group, c, s);
+                break;
+        }
+    }
+    return s;
+}
+
+}  // namespace tessera::composite

@@ -1,0 +1,82 @@
+#pragma once
+// Who renders what in a frame: cross-rank load balancing that every rank computes on its own,
+// from what all ranks know (the layout, the blocks' summaries, the camera), with no message.
+//
+// Holdings say which blocks a rank can render. Every block has one owner (distribution.h); with
+// replication R (contiguous distribution), rank r also holds the blocks of the owner runs next
+// to its own, R runs of the Morton curve in all, so each block is on up to R ranks; offline any
+// rank may read any block. A frame's (tile, position) render items are then laid out block by
+// block along the Morton curve (a block's items by tile) and cut into one run per rank of
+// near-equal estimated cost (cost_estimate.h), each cut moved as far as needed into what both
+// ranks beside it hold. Contiguous runs of the curve keep a rank's blocks few and compact (few
+// chains cross ranks, offline few reads), and an orbit moves the cuts a little from frame to
+// frame, so the cache keeps a rank's blocks. With R = 1 the cuts cannot move: every block is
+// rendered by its owner, the static assignment.
+//
+// The assignment decides only who renders; the frame does not depend on it (chains are
+// bit-identical whoever marches them).
+
+#include "composite/cost_estimate.h"
+#include "composite/frame_plan.h"
+#include "render/block_layout.h"
+
+#include <cstdint>
+#include <vector>
+
+namespace tessera::composite {
+
+class Holdings {
+  public:
+    // Every block on its owner only (owners[id] for every block): no balancing. Implicit, so
+    // that an owner map is a Holdings wherever one is asked for.
+    Holdings(std::vector<std::int32_t> owners);  // NOLINT(google-explicit-constructor)
+    // The contiguous distribution over `num_ranks` with each rank holding `replication` owner
+    // runs (1 <= replication <= num_ranks): its own and its neighbours'.
+    static Holdings replicated(const render::BlockLayout& layout, int num_ranks, int replication);
+    // Any rank may render any block (offline: every rank can read the volume); owners are the
+    // contiguous distribution's.
+    static Holdings any_rank(const render::BlockLayout& layout, int num_ranks);
+
+    // The owner of every block (the rank that reports its summary; in-situ, the rank that
+    // loads it first).
+    const std::vector<std::int32_t>& owners() const { return owners_; }
+    // Ranks that hold each block (1 = owners only).
+    int replication() const { return replication_; }
+    // True if some block is held by more than one rank, so that work can move.
+    bool can_balance() const { return replication_ > 1; }
+    bool holds(int rank, std::int32_t block) const;
+    // The rank count the holdings were made for (replicated / any_rank; 0 for an owner map).
+    int ranks() const { return static_cast<int>(first_.size()); }
+    // The blocks `rank` holds, ascending ids.
+    std::vector<std::int32_t> held_by(int rank) const;
+
+    // Morton curve order (curve()[i] = block id) and per rank the curve interval it holds
+    // [first, last); empty unless can_balance().
+    const std::vector<std::int32_t>& curve() const { return curve_; }
+    std::int32_t first(int rank) const { return first_[size_t(rank)]; }
+    std::int32_t last(int rank) const { return last_[size_t(rank)]; }
+
+  private:
+    Holdings() = default;
+
+    int replication_ = 1;
+    std::vector<std::int32_t> owners_;
+    std::vector<std::int32_t> curve_, position_;  // position_[id]: the block's place on the curve
+    std::vector<std::int32_t> first_, last_;
+};
+
+// One frame's assignment.
+struct Assignment {
+    // rank[tile][position]: who renders that position of the tile's order.
+    std::vector<std::vector<std::int32_t>> rank;
+    // Per rank: its estimated cost (cost_estimate.h units: samples), 0 without an estimate.
+    std::vector<double> cost;
+};
+
+// The assignment of `plan`'s items over `num_ranks` ranks under `holdings` (made for as many
+// ranks). `costs` may be null; then, without `balance`, or when the holdings cannot balance,
+// every position goes to its block's owner.
+Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_ranks,
+                       const FrameCosts* costs, bool balance);
+
+}  // namespace tessera::composite
