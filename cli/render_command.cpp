@@ -165,16 +165,28 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, int rank, int 
     open_compositor();
 }
 
-// The ranks that hold each block in-situ: decomposition.replication, "auto" as many as
-// replication_memory allows for each rank's share of the volume, never more than the ranks.
+// The ranks that hold each block in-situ: decomposition.replication (every rank when it is
+// more than the ranks), or "auto": the largest R whose windows of R owner runs
+// (composite::Holdings::replicated) take at most replication_memory on every rank.
 int resolve_replication(const Config& config, const render::BlockLayout& layout, int num_ranks) {
     if (config.distribution != composite::Distribution::Contiguous) return 1;
     if (config.replication > 0) return std::min(config.replication, num_ranks);
-    double bytes = 0;
-    for (std::int32_t id = 0; id < layout.num_blocks(); ++id)
-        bytes += double(render::block_memory_bytes(layout.extent(id), layout.volume().type));
-    const double fits = double(config.replication_memory) * num_ranks / std::max(bytes, 1.0);
-    return std::clamp(static_cast<int>(std::min(fits, double(num_ranks))), 1, num_ranks);
+    const std::vector<std::int32_t> curve = composite::morton_curve(layout);
+    std::vector<double> prefix(curve.size() + 1, 0.0);  // bytes of curve positions [0, i)
+    for (size_t i = 0; i < curve.size(); ++i) {
+        prefix[i + 1] = prefix[i] + double(render::block_memory_bytes(layout.extent(curve[i]),
+                                                                      layout.volume().type));
+    }
+    const auto n = static_cast<std::int32_t>(curve.size());
+    for (int r = num_ranks; r > 1; --r) {
+        double most = 0;
+        for (int w = 0; w + r <= num_ranks; ++w) {
+            most = std::max(most, prefix[size_t(composite::run_begin(n, num_ranks, w + r))] -
+                                      prefix[size_t(composite::run_begin(n, num_ranks, w))]);
+        }
+        if (most <= double(config.replication_memory)) return r;
+    }
+    return 1;
 }
 
 void RenderRun::open_compositor() {

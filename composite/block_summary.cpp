@@ -71,8 +71,7 @@ BlockSummary summarize(const render::BlockData& block, int group) {
     const render::Index3 c = coarse_grid_of(block.extent, group);
     BlockSummary s;
     s.range = block.range;
-    s.coarse.assign(static_cast<size_t>(c[0] * c[1] * c[2]),
-                    render::ValueRange{1e30f, -1e30f});
+    s.coarse.assign(static_cast<size_t>(c[0] * c[1] * c[2]), render::ValueRange{1e30f, -1e30f});
     for (std::int64_t k = 0; k < m[2]; ++k) {
         for (std::int64_t j = 0; j < m[1]; ++j) {
             for (std::int64_t i = 0; i < m[0]; ++i) {

@@ -404,7 +404,11 @@ void BspRenderer::assemble(int frame, std::int64_t pieces) {
     });
 }
 
-FrameResult BspRenderer::render_frame(int frame, const FrameSettings& fs, const FrameSettings*) {
+FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
+                                      const FrameSettings*) {
+    // The task scheme's tiles for the same frame (finer when balancing needs them).
+    const FrameSettings fs =
+        holdings_.can_balance() ? tiles_for_balance(settings, transport_.num_ranks()) : settings;
     const auto start = std::chrono::steady_clock::now();
     const FrameScope scope(transport_);
     if (table_.update(fs.transfer_function, fs.step_world)) {

@@ -108,7 +108,8 @@ FrameCosts CostModel::estimate(const FramePlan& plan, const FrameSettings& setti
     TESSERA_CHECK(has_table_, "CostModel::estimate before set_table");
     const render::Vec3 spacing = layout_.volume().spacing;
     render::Vec3 cell_world;
-    for (int a = 0; a < 3; ++a) cell_world[a] = double(group_ * render::kMacroCellSize) * spacing[a];
+    for (int a = 0; a < 3; ++a)
+        cell_world[a] = double(group_ * render::kMacroCellSize) * spacing[a];
     const double dt = 0.5 * std::min({cell_world.x, cell_world.y, cell_world.z});
     // A ray stops once its ln(transmittance) is at or below ln(1 - stop).
     const double stop_log = stop_alpha >= 1 ? -1e300 : det_log(1.0 - double(stop_alpha));

@@ -141,7 +141,10 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     std::vector<Message> early;
     {
         std::lock_guard lock(state->mutex);
-        state->settings = settings;
+        // More ranks than the tiles can balance: finer tiles (the pixels do not change).
+        state->settings = holdings_.can_balance()
+                              ? tiles_for_balance(settings, transport_.num_ranks())
+                              : settings;
         plan_frame(*state);
         early.swap(state->early);
     }

@@ -142,7 +142,9 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
     // counts, which at worst reads a few extra). They take only room this frame's blocks leave.
     auto next_keep = std::make_shared<std::vector<bool>>(*keep);
     if (next_settings_) {
-        const FrameSettings& next = *next_settings_;
+        const FrameSettings next = holdings_.can_balance()
+                                       ? tiles_for_balance(*next_settings_, transport_.num_ranks())
+                                       : *next_settings_;
         std::vector<bool> next_blocks(static_cast<size_t>(layout_.num_blocks()), false);
         if (table_.matches(next.transfer_function, next.step_world)) {
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);

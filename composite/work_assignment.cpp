@@ -47,6 +47,22 @@ std::vector<std::int32_t> Holdings::held_by(int rank) const {
     return out;
 }
 
+FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {
+    FrameSettings s = settings;
+    if (num_ranks <= 1 || !s.balance) return s;
+    auto tiles = [&](int w, int h) {
+        return std::int64_t((s.width + w - 1) / w) * ((s.height + h - 1) / h);
+    };
+    const std::int64_t wanted = std::int64_t(kMinTilesPerRank) * num_ranks;
+    for (int k = 2; tiles(s.tile_width, s.tile_height) < wanted; ++k) {
+        const int w = (settings.tile_width + k - 1) / k, h = (settings.tile_height + k - 1) / k;
+        if (w < 8 || h < 8) break;
+        s.tile_width = w;
+        s.tile_height = h;
+    }
+    return s;
+}
+
 namespace {
 
 // The item index k in [lo, hi] whose prefix cost (items before k) is nearest `target`.

@@ -73,6 +73,15 @@ struct Assignment {
     std::vector<double> cost;
 };
 
+// Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance).
+constexpr int kMinTilesPerRank = 32;
+
+// `settings` with its tiles split evenly (each into k x k, k as small as gives at least
+// kMinTilesPerRank tiles per rank, tiles no smaller than 8 pixels) when balancing spreads a frame
+// over more ranks than its tiles allow; else unchanged. The frame's pixels do not depend on the
+// tiles.
+FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks);
+
 // The assignment of `plan`'s items over `num_ranks` ranks under `holdings` (made for as many
 // ranks). `costs` may be null; then, without `balance`, or when the holdings cannot balance,
 // every position goes to its block's owner.

@@ -15,3 +15,6 @@ endif()
 # One rank, every block size of a list in turn per frame: what blocks cost, paired frame by frame.
 add_executable(bench_decomposition composite/decomposition_bench.cpp)
 target_link_libraries(bench_decomposition PRIVATE tessera_cli_config tessera_warnings)
+# Cross-rank load balancing over many simulated ranks, time-free (estimated costs).
+add_executable(bench_balance composite/balance_bench.cpp)
+target_link_libraries(bench_balance PRIVATE tessera_cli_config tessera_warnings)

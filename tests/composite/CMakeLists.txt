@@ -8,6 +8,7 @@ add_executable(test_composite
   offline_frame_test.cpp
   plan_test.cpp
   visibility_test.cpp
+  work_assignment_test.cpp
 )
 target_link_libraries(test_composite PRIVATE tessera_composite Catch2::Catch2WithMain tessera_warnings)
 target_compile_definitions(test_composite PRIVATE

@@ -22,8 +22,11 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                        const std::vector<composite::FrameSettings>& frames) {
     static render::EmbreeDevice device;
     render::BlockLayout layout(source.desc(), cluster.block_size);
-    std::vector<std::int32_t> owners =
-        composite::assign_blocks(layout, cluster.num_ranks, cluster.distribution);
+    const composite::Holdings holdings =
+        cluster.replication > 1
+            ? composite::Holdings::replicated(layout, cluster.num_ranks, cluster.replication)
+            : composite::Holdings(
+                  composite::assign_blocks(layout, cluster.num_ranks, cluster.distribution));
     composite::InProcessHub hub(cluster.num_ranks);
     ClusterRun run;
     run.stats.resize(static_cast<size_t>(cluster.num_ranks));
@@ -36,19 +39,16 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
         ranks.emplace_back([&, r] {
             try {
                 runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
-                composite::CompositorParts parts{layout,    owners, hub.endpoint(r),
-                                                 scheduler, device, 0};
+                composite::CompositorParts parts{layout,    holdings, hub.endpoint(r),
+                                                 scheduler, device,   0};
                 std::unique_ptr<composite::Compositor> compositor;
                 if (cluster.offline) {
                     compositor = composite::make_offline_compositor(std::move(parts), source,
                                                                     cluster.max_block_memory);
                 } else {
                     std::vector<render::BlockData> blocks;
-                    for (const render::BlockExtent& e : layout.extents()) {
-                        if (owners[static_cast<size_t>(e.id)] == r) {
-                            blocks.push_back(source.load_block(e));
-                        }
-                    }
+                    for (std::int32_t id : holdings.held_by(r))
+                        blocks.push_back(source.load_block(layout.extent(id)));
                     compositor = composite::make_compositor(cluster.scheme, std::move(parts),
                                                             std::move(blocks));
                 }

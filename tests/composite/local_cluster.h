@@ -1,6 +1,6 @@
 #pragma once
 // Test utility: renders frames with N simulated ranks in one process (InProcessHub), each with its
-// own Scheduler of `threads` workers and only its own blocks, and returns rank 0's frame.
+// own Scheduler of `threads` workers and only the blocks it holds, and returns rank 0's frame.
 
 #include "composite/compositor.h"
 #include "composite/distribution.h"
@@ -30,6 +30,9 @@ struct ClusterConfig {
     int io_threads = 0;
     // The compositing scheme: the task scheme or a bulk-synchronous baseline (in-situ only).
     composite::Scheme scheme = composite::Scheme::Task;
+    // Ranks that hold each block (composite/work_assignment.h; contiguous distribution only):
+    // 1 is the owner map, num_ranks every block everywhere (what offline runs of the CLI use).
+    int replication = 1;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

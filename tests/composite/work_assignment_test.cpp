@@ -1,0 +1,257 @@
+// Cross-rank load balancing (composite/work_assignment.h, composite/cost_estimate.h): who renders
+// what, computed by every rank alone. Pure checks of the assignment and the estimate, then frames
+// rendered by simulated ranks (LocalCluster).
+
+#include "composite/block_ranges.h"
+#include "composite/block_summary.h"
+#include "composite/cost_estimate.h"
+#include "composite/distribution.h"
+#include "composite/frame_plan.h"
+#include "composite/work_assignment.h"
+#include "local_cluster.h"
+#include "render/procedural_volume.h"
+#include "render/raw_volume.h"
+
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <numeric>
+
+namespace tessera::composite {
+namespace {
+
+using render::Vec3;
+
+render::TransferFunction jet_tf() {
+    render::TransferFunction tf;
+    tf.color = {
+        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+    tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
+    return tf;
+}
+
+// A brain-like transfer function: faint cortex, opaque white matter.
+render::TransferFunction brain_tf() {
+    render::TransferFunction tf;
+    tf.color = {{0, 0, 0, 0}, {60, 0.9, 0.6, 0.5}, {110, 1, 0.9, 0.8}, {255, 1, 1, 1}};
+    tf.opacity = {{0, 0}, {40, 0}, {70, 0.02}, {100, 0.4}, {255, 0.9}};
+    return tf;
+}
+
+FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle, int width, int height,
+                          int tile, render::TransferFunction tf) {
+    FrameSettings s;
+    const Vec3 centre = desc.world_extent() * 0.5;
+    const double radius = render::length(desc.world_extent()) * 0.5;
+    const Vec3 dir{std::cos(angle), std::sin(angle), 0.4};
+    s.camera = {centre + render::normalize(dir) * (radius * 2.6), centre, {0, 0, 1}, 30};
+    s.width = width;
+    s.height = height;
+    s.tile_width = tile;
+    s.tile_height = tile;
+    s.transfer_function = std::move(tf);
+    s.step_world = 0.5 * std::min({desc.spacing.x, desc.spacing.y, desc.spacing.z});
+    s.termination_alpha = 0.99f;
+    return s;
+}
+
+// Every block's summary, as the ranks exchange them.
+struct Model {
+    render::BlockLayout layout;
+    std::vector<BlockSummary> summaries;
+    int group;
+    Model(const render::VolumeSource& source, render::Index3 block_size)
+        : layout(source.desc(), block_size), group(summary_group(layout)) {
+        for (const render::BlockExtent& e : layout.extents())
+            summaries.push_back(summarize(source.load_block(e), group));
+    }
+};
+
+double max_over_mean(const std::vector<double>& costs) {
+    const double mean = std::accumulate(costs.begin(), costs.end(), 0.0) / double(costs.size());
+    return *std::max_element(costs.begin(), costs.end()) / mean;
+}
+
+}  // namespace
+
+TEST_CASE("every position goes to a rank that holds its block, the same on every call",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    for (int ranks : {1, 2, 3, 4, 7}) {
+        for (int replication : {1, 2, ranks}) {
+            if (replication > ranks) continue;
+            const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
+            const std::vector<std::int32_t> owners =
+                assign_blocks(model.layout, ranks, Distribution::Contiguous);
+            CHECK(holdings.owners() == owners);
+            // Each rank holds `replication` owner runs: its own among them.
+            for (int r = 0; r < ranks; ++r) {
+                std::vector<int> runs;
+                for (std::int32_t id : holdings.held_by(r)) {
+                    if (std::find(runs.begin(), runs.end(), owners[size_t(id)]) == runs.end())
+                        runs.push_back(owners[size_t(id)]);
+                }
+                CHECK(static_cast<int>(runs.size()) == replication);
+                CHECK(std::find(runs.begin(), runs.end(), r) != runs.end());
+            }
+            for (std::int32_t id = 0; id < model.layout.num_blocks(); ++id)
+                CHECK(holdings.holds(owners[size_t(id)], id));
+            for (double angle : {0.3, 2.0, 4.4}) {
+                const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 16, jet_tf());
+                render::TransferLut lut(s.transfer_function, s.step_world);
+                costs.set_table(lut);
+                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+                const Assignment again = assign_work(plan, holdings, ranks, &c, true);
+                CAPTURE(ranks, replication, angle);
+                CHECK(a.rank == again.rank);
+                CHECK(costs.estimate(plan, s, stop_alpha(s)).cost == c.cost);
+                const Assignment fixed = assign_work(plan, holdings, ranks, &c, false);
+                double assigned = 0;
+                for (size_t t = 0; t < plan.orders.size(); ++t) {
+                    for (size_t p = 0; p < plan.orders[t].size(); ++p) {
+                        const std::int32_t id = plan.orders[t][p];
+                        REQUIRE(a.rank[t][p] >= 0);
+                        REQUIRE(a.rank[t][p] < ranks);
+                        CHECK(holdings.holds(a.rank[t][p], id));
+                        CHECK(fixed.rank[t][p] == owners[size_t(id)]);
+                        if (replication == 1) CHECK(a.rank[t][p] == owners[size_t(id)]);
+                        assigned += c.cost[t][p];
+                    }
+                }
+                CHECK(std::accumulate(a.cost.begin(), a.cost.end(), 0.0) ==
+                      Approx(assigned).epsilon(1e-9));
+                CHECK(c.total == Approx(assigned).epsilon(1e-9));
+            }
+        }
+    }
+}
+
+TEST_CASE("transparent cells cost no samples, faint ones all of theirs, opaque ones stop the rays",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{48, 48, 48}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    FrameSettings s = orbit_frame(volume.desc(), 0.5, 64, 48, 16, jet_tf());
+    s.skip_empty_blocks = false;  // every block in the plan, even the transparent ones
+    auto total = [&](const render::TransferFunction& tf) {
+        s.transfer_function = tf;
+        render::TransferLut lut(tf, s.step_world);
+        costs.set_table(lut);
+        const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+        return costs.estimate(plan, s, stop_alpha(s)).total;
+    };
+    render::TransferFunction clear;
+    clear.color = {{0, 1, 1, 1}, {255, 1, 1, 1}};
+    clear.opacity = {{0, 0}, {255, 0}};
+    render::TransferFunction faint = clear, opaque = clear;
+    faint.opacity = {{0, 0.001}, {255, 0.001}};
+    opaque.opacity = {{0, 1}, {255, 1}};
+    const double none = total(clear), through = total(faint), stopped = total(opaque);
+    CAPTURE(none, through, stopped);
+    // `none` is the pixels' and ray entries' share: rays through a faint volume add every sample
+    // on their way, rays into an opaque one stop in the first cells.
+    CHECK(through > 1.3 * none);
+    CHECK(stopped - none < (through - none) / 5);
+}
+
+TEST_CASE("with every block on every rank the largest estimated share is at most 1.15x the mean",
+          "[composite][work_assignment]") {
+    struct Scene {
+        const char* name;
+        std::unique_ptr<render::VolumeSource> source;
+        render::Index3 block_size;
+        render::TransferFunction tf;
+    };
+    std::vector<Scene> scenes;
+    scenes.push_back({"jet 128^3",
+                      std::make_unique<render::ProceduralVolume>(render::VolumeDesc{
+                          {128, 128, 128}, {1, 1, 1}, render::ScalarType::UInt8}),
+                      {32, 32, 32},
+                      jet_tf()});
+    if (std::filesystem::exists(TESSERA_BRAIN_RAW)) {
+        scenes.push_back({"brain",
+                          std::make_unique<render::RawVolume>(
+                              TESSERA_BRAIN_RAW, render::VolumeDesc{{301, 370, 316},
+                                                                    {0.5, 0.5, 0.5},
+                                                                    render::ScalarType::UInt8}),
+                          {128, 128, 128},
+                          brain_tf()});
+    }
+    for (const Scene& scene : scenes) {
+        const Model model(*scene.source, scene.block_size);
+        CostModel costs(model.layout, model.summaries, model.group);
+        for (int ranks : {4, 8, 16, 64}) {
+            const Holdings holdings = Holdings::any_rank(model.layout, ranks);
+            for (int f = 0; f < 6; ++f) {
+                // Tiles of 64: at 16 ranks and more the balancing splits them.
+                const FrameSettings s = tiles_for_balance(
+                    orbit_frame(scene.source->desc(), 2 * 3.14159265 * f / 6, 480, 270, 64,
+                                scene.tf),
+                    ranks);
+                render::TransferLut lut(s.transfer_function, s.step_world);
+                costs.set_table(lut);
+                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+                CAPTURE(scene.name, ranks, f);
+                CHECK(max_over_mean(a.cost) <= 1.15);
+            }
+        }
+    }
+}
+
+TEST_CASE("frames do not depend on who renders: replication, balancing and rank counts",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{64, 56, 72}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    std::vector<FrameSettings> frames;
+    for (double angle : {0.4, 2.1, 3.9}) frames.push_back(orbit_frame(volume.desc(), angle, 96, 72, 16, jet_tf()));
+    const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
+    for (int ranks : {2, 3, 4}) {
+        for (int replication : {1, 2, ranks}) {
+            if (replication > ranks) continue;
+            for (bool balance : {true, false}) {
+                std::vector<FrameSettings> f = frames;
+                for (FrameSettings& s : f) s.balance = balance;
+                test::ClusterConfig c{ranks, 2, bs};
+                c.replication = replication;
+                const test::ClusterRun run = test::run_cluster(volume, c, f);
+                CAPTURE(ranks, replication, balance);
+                for (size_t i = 0; i < frames.size(); ++i) CHECK(run.frames[i] == reference.frames[i]);
+            }
+        }
+    }
+}
+
+TEST_CASE("with every block on every rank the ranks take near-equal numbers of samples",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{96, 96, 96}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{32, 32, 32};
+    std::vector<FrameSettings> frames;
+    for (int f = 0; f < 4; ++f)
+        frames.push_back(orbit_frame(volume.desc(), 1.5 * f, 256, 192, 16, jet_tf()));
+    for (int ranks : {2, 4}) {
+        test::ClusterConfig c{ranks, 1, bs};
+        c.replication = ranks;
+        const test::ClusterRun balanced = test::run_cluster(volume, c, frames);
+        for (size_t f = 0; f < frames.size(); ++f) {
+            std::vector<double> samples, estimated;
+            for (const FrameStats& st : balanced.frame_stats[f]) {
+                samples.push_back(double(st.samples));
+                estimated.push_back(st.estimated_cost);
+            }
+            CAPTURE(ranks, f, samples, estimated);
+            // Samples are a pure function of the assignment: no timing in this check.
+            CHECK(max_over_mean(samples) <= 1.3);
+            CHECK(max_over_mean(estimated) <= 1.15);
+        }
+    }
+}
+
+}  // namespace tessera::composite
