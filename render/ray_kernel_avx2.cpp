@@ -207,6 +207,8 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 c0 = lerp(lerp(v000, v100, fx), lerp(v010, v110, fx), fy);
         const __m256 c1 = lerp(lerp(v001, v101, fx), lerp(v011, v111, fx), fy);
         const __m256 v = lerp(c0, c1, fz);
+        // A NaN sample (a NaN voxel among the eight) is transparent, in every kernel.
+        const __m256 live = _mm256_and_ps(valid, _mm256_cmp_ps(v, v, _CMP_ORD_Q));
         const __m256 f = _mm256_min_ps(
             _mm256_max_ps(
                 _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(v, lut_offset), lut_scale), half), zero),
@@ -216,8 +218,8 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 cg = _mm256_i32gather_ps(table + 1, entry, 4);
         const __m256 cb = _mm256_i32gather_ps(table + 2, entry, 4);
         const __m256 ca = _mm256_i32gather_ps(table + 3, entry, 4);
-        // Invalid lanes are fully transparent so they change nothing.
-        const __m256 t = _mm256_blendv_ps(unit, _mm256_sub_ps(unit, ca), valid);
+        // Invalid and NaN lanes are fully transparent so they change nothing.
+        const __m256 t = _mm256_blendv_ps(unit, _mm256_sub_ps(unit, ca), live);
         __m256 p = t;
         p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift1), unit, 0x01));
         p = _mm256_mul_ps(p, _mm256_blend_ps(_mm256_permutevar8x32_ps(p, shift2), unit, 0x03));
@@ -225,7 +227,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         const __m256 before_chunk = _mm256_set1_ps(transmittance);
         const __m256 after = _mm256_mul_ps(before_chunk, p);  // transmittance after each sample
         const int stop_mask = _mm256_movemask_ps(
-            _mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(floor_t), _CMP_LE_OQ), valid));
+            _mm256_and_ps(_mm256_cmp_ps(after, _mm256_set1_ps(floor_t), _CMP_LE_OQ), live));
         int used = count;
         if (stop_mask) used = __builtin_ctz(static_cast<unsigned>(stop_mask)) + 1;
         const __m256 keep =
@@ -233,7 +235,7 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
         // Weight of sample j: the transmittance before it.
         const __m256 before =
             _mm256_blend_ps(_mm256_permutevar8x32_ps(after, shift1), before_chunk, 0x01);
-        const __m256 w = _mm256_and_ps(before, _mm256_and_ps(keep, valid));
+        const __m256 w = _mm256_and_ps(before, _mm256_and_ps(keep, live));
         r += hsum(_mm256_mul_ps(w, cr));
         g += hsum(_mm256_mul_ps(w, cg));
         b += hsum(_mm256_mul_ps(w, cb));

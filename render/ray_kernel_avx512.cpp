@@ -220,13 +220,15 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         const __m512 c0 = lerp(lerp(v000, v100, fx), lerp(v010, v110, fx), fy);
         const __m512 c1 = lerp(lerp(v001, v101, fx), lerp(v011, v111, fx), fy);
         const __m512 v = lerp(c0, c1, fz);
+        // A NaN sample (a NaN voxel among the eight) is transparent, in every kernel.
+        const __mmask16 live = _mm512_mask_cmp_ps_mask(valid, v, v, _CMP_ORD_Q);
         const __m512 fi = _mm512_min_ps(
             _mm512_max_ps(
                 _mm512_add_ps(_mm512_mul_ps(_mm512_sub_ps(v, lut_offset), lut_scale), half), zero),
             lut_max);
         __m512 cr, cg, cb, ca;
         lookup(lut.packed, _mm512_cvttps_epi32(fi), cr, cg, cb, ca);
-        const __m512 t = _mm512_mask_sub_ps(unit, valid, unit, ca);
+        const __m512 t = _mm512_mask_sub_ps(unit, live, unit, ca);
         __m512 p = t;
         p = _mm512_mul_ps(p, shift_up(p, 1, unit));
         p = _mm512_mul_ps(p, shift_up(p, 2, unit));
@@ -234,12 +236,12 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
         p = _mm512_mul_ps(p, shift_up(p, 8, unit));
         const __m512 after = _mm512_mul_ps(before_chunk, p);
         const __m512 before = shift_up(after, 1, before_chunk);
-        const unsigned stop_mask = _mm512_mask_cmp_ps_mask(valid, after, floor_t, _CMP_LE_OQ);
+        const unsigned stop_mask = _mm512_mask_cmp_ps_mask(live, after, floor_t, _CMP_LE_OQ);
         // The next chunk's addresses must not wait for this chunk's compositing: only a stop
         // (rare, predicted not taken) looks at where in the chunk the ray ends.
         if (__builtin_expect(stop_mask != 0, 0)) {
             const int used = __builtin_ctz(stop_mask) + 1;
-            const __mmask16 keep = static_cast<__mmask16>(valid & ((1u << used) - 1));
+            const __mmask16 keep = static_cast<__mmask16>(live & ((1u << used) - 1));
             sum_r = _mm512_mask_add_ps(sum_r, keep, sum_r, _mm512_mul_ps(before, cr));
             sum_g = _mm512_mask_add_ps(sum_g, keep, sum_g, _mm512_mul_ps(before, cg));
             sum_b = _mm512_mask_add_ps(sum_b, keep, sum_b, _mm512_mul_ps(before, cb));
@@ -248,9 +250,9 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
             stopped = true;
             break;
         }
-        sum_r = _mm512_mask_add_ps(sum_r, valid, sum_r, _mm512_mul_ps(before, cr));
-        sum_g = _mm512_mask_add_ps(sum_g, valid, sum_g, _mm512_mul_ps(before, cg));
-        sum_b = _mm512_mask_add_ps(sum_b, valid, sum_b, _mm512_mul_ps(before, cb));
+        sum_r = _mm512_mask_add_ps(sum_r, live, sum_r, _mm512_mul_ps(before, cr));
+        sum_g = _mm512_mask_add_ps(sum_g, live, sum_g, _mm512_mul_ps(before, cg));
+        sum_b = _mm512_mask_add_ps(sum_b, live, sum_b, _mm512_mul_ps(before, cb));
         // Without a stop take the last lane even past the range's end (those lanes are t = 1):
         // the scan's grouping then never depends on where a range ends, so trailing skipped
         // space changes no bit.

@@ -47,6 +47,8 @@ void march_ray(const RaySegment& s, const LutView& lut, float stop, std::int64_t
         const float c0 = c00 + fy * (c10 - c00);
         const float c1 = c01 + fy * (c11 - c01);
         const float v = c0 + fz * (c1 - c0);
+        // A NaN sample (a NaN voxel among the eight) is transparent, in every kernel.
+        if (v != v) continue;
         const float f = std::min(std::max((v - lut.offset) * lut.scale + 0.5f, 0.f), lut.max_index);
         const float* entry = lut.table + 4 * static_cast<int>(f);
         const float transmit = 1.0f - alpha;

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 using namespace tessera::render;
 
@@ -180,5 +181,73 @@ TEST_CASE("the SIMD kernel matches the scalar kernel to float rounding",
             CHECK(std::llabs(scalar_stats.samples - simd_stats.samples) <=
                   scalar_stats.samples / 1000 + 8);
         }
+    }
+}
+
+TEST_CASE("a NaN sample is transparent in every kernel, and the kernels agree on non-finite voxels",
+          "[render][block_renderer]") {
+    VolumeDesc desc{{40, 36, 44}, {1, 1, 1}, ScalarType::Float32};
+    BlockLayout layout(desc, {64, 64, 64});
+    const BlockExtent& e = layout.extent(0);
+    TransferFunction tf;
+    tf.color = {{0, 0.1, 0.3, 0.9}, {1, 1, 0.1, 0.1}};
+    tf.opacity = {{0, 0.05}, {1, 0.6}};
+    TransferLut lut(tf, 0.5);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    const float inf = std::numeric_limits<float>::infinity();
+    // fill(i, j, k) gives each voxel; the block is rendered by the scalar kernel and both SIMD
+    // widths.
+    auto render_all = [&](auto fill) {
+        BlockData block = allocate_block(e, ScalarType::Float32);
+        const Index3 d = e.voxel_dims();
+        auto* v = reinterpret_cast<float*>(block.storage->data());
+        for (std::int64_t k = 0; k < d[2]; ++k)
+            for (std::int64_t j = 0; j < d[1]; ++j)
+                for (std::int64_t i = 0; i < d[0]; ++i)
+                    v[i + d[0] * (j + d[1] * k)] = fill(i, j, k);
+        compute_value_ranges(block);
+        CameraView view({{90, -40, 60}, {20, 18, 22}, {0, 0, 1}, 40}, 40, 32);
+        std::vector<PartialImage> out;
+        for (MarchParams p : {MarchParams{0.5, 2.0f, false}, MarchParams{0.5, 2.0f, true, 8},
+                              MarchParams{0.5, 2.0f, true, 16}}) {
+            MarchStats st;
+            out.push_back(march_block(block, nullptr, view, {0, 0, 40, 32}, lut, p, st));
+        }
+        return out;
+    };
+    SECTION("every voxel NaN: nothing") {
+        for (const PartialImage& img : render_all([&](auto, auto, auto) { return nan; })) {
+            for (float c : img.rgba) REQUIRE(c == 0.0f);
+        }
+    }
+    SECTION("a NaN slab in a finite field: the kernels agree, and its samples add nothing") {
+        auto field = [](std::int64_t i, std::int64_t j, std::int64_t k) {
+            return float(0.5 + 0.4 * std::sin(0.3 * double(i)) * std::cos(0.2 * double(j + k)));
+        };
+        const auto with_nan = render_all([&](auto i, auto j, auto k) {
+            return i >= 10 && i < 18 ? nan : field(i, j, k);
+        });
+        const auto with_inf = render_all([&](auto i, auto j, auto k) {
+            return i >= 10 && i < 18 ? (k % 2 ? inf : -inf) : field(i, j, k);
+        });
+        const auto finite = render_all(field);
+        for (const auto* set : {&with_nan, &with_inf}) {
+            for (size_t kernel = 1; kernel < set->size(); ++kernel) {
+                CAPTURE(kernel);
+                for (size_t i = 0; i < (*set)[0].rgba.size(); ++i) {
+                    REQUIRE(std::isfinite((*set)[kernel].rgba[i]));
+                    REQUIRE(std::abs((*set)[0].rgba[i] - (*set)[kernel].rgba[i]) <= 2e-5f);
+                }
+            }
+        }
+        // Every ray crosses the slab, so the NaN samples change the picture; they only remove
+        // light: no channel exceeds what the finite field gives plus rounding, and alpha drops.
+        double alpha_nan = 0, alpha_finite = 0;
+        for (size_t i = 3; i < finite[0].rgba.size(); i += 4) {
+            alpha_nan += with_nan[0].rgba[i];
+            alpha_finite += finite[0].rgba[i];
+        }
+        CHECK(alpha_nan < alpha_finite);
+        CHECK(alpha_nan > 0);
     }
 }
