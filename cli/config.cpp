@@ -467,6 +467,8 @@ void read_camera(Config& c, Reader& r, const toml::table& root) {
                                             fmt::join(*a, ", ")));
             }
         }
+        render::validate_orbit_cameras(cam, orbit,
+                                       r.where("camera.orbit", s.node("orbit")) + ": camera.orbit");
         c.orbit = orbit;
     }
 }

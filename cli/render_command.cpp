@@ -36,14 +36,18 @@ std::int64_t peak_rss_bytes() {
     return 0;
 }
 
-// Frame f's output path: "%d" or "%0Nd" (N a digit) in the name is replaced by the frame number
-// (frame_%04d.png); names without it are used as they are. Nothing else is interpreted.
+// Frame f's output path: the first printf integer field in the name, "%d", "%Nd" or "%0Nd" (N
+// of one or two digits), is replaced by the frame number as printf would write it (frame_%04d.png:
+// frame_0007.png; %4d pads with spaces); names without one are used as they are. Nothing else is
+// interpreted.
 std::string frame_path(const std::string& pattern, int frame) {
-    const std::regex number(R"(%(0[1-9])?d)");
+    const std::regex number(R"(%(0?)([1-9][0-9]?)?d)");
     std::smatch m;
     if (!std::regex_search(pattern, m, number)) return pattern;
-    const int width = m[1].matched ? m[1].str()[1] - '0' : 0;
-    return m.prefix().str() + fmt::format("{:0{}d}", frame, width) + m.suffix().str();
+    const int width = m[2].matched ? std::stoi(m[2].str()) : 0;
+    const std::string digits = m[1].length() > 0 ? fmt::format("{:0{}d}", frame, width)
+                                                 : fmt::format("{:>{}d}", frame, width);
+    return m.prefix().str() + digits + m.suffix().str();
 }
 
 // Loads the blocks this rank holds in parallel on the scheduler.
@@ -77,6 +81,9 @@ Config load_run_config(const RenderOptions& options) {
     if (options.orbit_frames > 0) {
         if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
         config.orbit->frames = options.orbit_frames;
+        render::validate_orbit_cameras(
+            config.camera, *config.orbit,
+            fmt::format("--orbit {}: camera.orbit", options.orbit_frames));
     }
     if (!options.output.empty()) check_output_path(options.output, "-o");
     if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");

@@ -75,6 +75,17 @@ Camera orbit_camera(const Camera& base, const Orbit& orbit, int frame) {
     return camera;
 }
 
+void validate_orbit_cameras(const Camera& base, const Orbit& orbit, const std::string& source) {
+    for (int f = 0; f < orbit.frames; ++f) {
+        validate(orbit_camera(base, orbit, f),
+                 fmt::format("{} (axis {}{}), frame {} of {}: camera", source, orbit.axis,
+                             orbit.elevation_deg
+                                 ? fmt::format(", elevation_deg {}", *orbit.elevation_deg)
+                                 : std::string(),
+                             f, orbit.frames));
+    }
+}
+
 CameraView::CameraView(const Camera& camera, int width, int height)
     : eye_(camera.position), width_(width), height_(height) {
     forward_ = normalize(camera.look_at - camera.position);

@@ -41,6 +41,11 @@ void validate(const Orbit& orbit, const std::string& source);
 // The camera of frame `frame` of the orbit.
 Camera orbit_camera(const Camera& base, const Orbit& orbit, int frame);
 
+// Throws InputError naming `source`, the frame and the bad vector if the camera of any frame of
+// `orbit` around `base` is not a valid camera (validate above): with elevation_deg, an orbit can
+// tilt the view onto `up`, which would give a NaN camera basis and a black frame.
+void validate_orbit_cameras(const Camera& base, const Orbit& orbit, const std::string& source);
+
 class CameraView {
   public:
     CameraView(const Camera& camera, int width, int height);

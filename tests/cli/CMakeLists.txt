@@ -78,6 +78,12 @@ tessera_cli_test(renders_exr 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.exr)
 add_test(NAME cli.orbit_writes_a_numbered_sequence
   COMMAND bash -c "rm -f orbit_0*.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 3 -o orbit_%02d.png && test -s orbit_00.png && test -s orbit_01.png && test -s orbit_02.png && ! ls orbit_*.tmp* 2>/dev/null")
 set_tests_properties(cli.orbit_writes_a_numbered_sequence PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+# Every printf integer field is a pattern: %4d pads with spaces, %3d with three; %d has no width.
+add_test(NAME cli.orbit_numbers_follow_printf_widths
+  COMMAND bash -c "rm -f w_*.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%4d.png && test -s 'w_   0.png' && test -s 'w_   1.png' && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%012d.png && test -s w_000000000001.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%d.png && test -s w_1.png")
+set_tests_properties(cli.orbit_numbers_follow_printf_widths PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+# An orbit whose elevation tilts the view onto up is refused before any frame, naming it.
+tessera_cli_test(orbit_onto_up_is_refused 2 "camera.orbit.*frame 0 of 2: camera.up = .* parallel to the view direction" render ${_cfg}/tiny.toml --orbit 4 --set "camera.position=[100,0,0]" --set "camera.look_at=[0,0,0]" --set "camera.up=[0,0,1]" --set "camera.orbit={frames=2,axis=[1,0,0],elevation_deg=0.0}")
 
 # Offline mode and the volume formats: raw, bricked, NRRD, NIfTI and HDF5 copies of the procedural
 # volume and of the brain render the same frames, exactly, in-situ and offline, at np 1 and 2.

@@ -202,3 +202,26 @@ points = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]
                       {})
               .volume.format == VolumeFormat::Raw);
 }
+
+TEST_CASE("an orbit whose camera would look along up is refused, naming the frame",
+          "[cli][config]") {
+    // The eye on the x axis of the look-at point; an orbit about x at elevation 0 moves it onto
+    // the z axis, where it looks along up = z.
+    std::string path = write_config("orbit_up", std::string(kMinimal) + R"([camera]
+position = [115.5, 15.5, 15.5]
+look_at = [15.5, 15.5, 15.5]
+up = [0, 0, 1]
+orbit = { frames = 8, axis = [1, 0, 0], elevation_deg = 0.0 }
+)");
+    const std::string error = error_of(path);
+    CHECK_THAT(error, Catch::Contains("camera.orbit") && Catch::Contains("frame 0 of 8") &&
+                          Catch::Contains("parallel to the view direction"));
+    // Without the elevation the orbit turns up with the eye: every frame is valid.
+    std::string fine = write_config("orbit_fine", std::string(kMinimal) + R"([camera]
+position = [115.5, 15.5, 15.5]
+look_at = [15.5, 15.5, 15.5]
+up = [0, 0, 1]
+orbit = { frames = 8, axis = [1, 0, 0] }
+)");
+    CHECK(error_of(fine) == "(no error)");
+}

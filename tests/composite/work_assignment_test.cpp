@@ -2,12 +2,12 @@
 // what, computed by every rank alone. Pure checks of the assignment and the estimate, then frames
 // rendered by simulated ranks (LocalCluster).
 
+#include "composite/work_assignment.h"
 #include "composite/block_ranges.h"
 #include "composite/block_summary.h"
 #include "composite/cost_estimate.h"
 #include "composite/distribution.h"
 #include "composite/frame_plan.h"
-#include "composite/work_assignment.h"
 #include "local_cluster.h"
 #include "render/procedural_volume.h"
 #include "render/raw_volume.h"
@@ -175,13 +175,13 @@ TEST_CASE("with every block on every rank the largest estimated share is at most
                       {32, 32, 32},
                       jet_tf()});
     if (std::filesystem::exists(TESSERA_BRAIN_RAW)) {
-        scenes.push_back({"brain",
-                          std::make_unique<render::RawVolume>(
-                              TESSERA_BRAIN_RAW, render::VolumeDesc{{301, 370, 316},
-                                                                    {0.5, 0.5, 0.5},
-                                                                    render::ScalarType::UInt8}),
-                          {128, 128, 128},
-                          brain_tf()});
+        scenes.push_back(
+            {"brain",
+             std::make_unique<render::RawVolume>(
+                 TESSERA_BRAIN_RAW,
+                 render::VolumeDesc{{301, 370, 316}, {0.5, 0.5, 0.5}, render::ScalarType::UInt8}),
+             {128, 128, 128},
+             brain_tf()});
     }
     for (const Scene& scene : scenes) {
         const Model model(*scene.source, scene.block_size);
@@ -190,10 +190,10 @@ TEST_CASE("with every block on every rank the largest estimated share is at most
             const Holdings holdings = Holdings::any_rank(model.layout, ranks);
             for (int f = 0; f < 6; ++f) {
                 // Tiles of 64: at 16 ranks and more the balancing splits them.
-                const FrameSettings s = tiles_for_balance(
-                    orbit_frame(scene.source->desc(), 2 * 3.14159265 * f / 6, 480, 270, 64,
-                                scene.tf),
-                    ranks);
+                const FrameSettings s =
+                    tiles_for_balance(orbit_frame(scene.source->desc(), 2 * 3.14159265 * f / 6, 480,
+                                                  270, 64, scene.tf),
+                                      ranks);
                 render::TransferLut lut(s.transfer_function, s.step_world);
                 costs.set_table(lut);
                 const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
@@ -211,7 +211,8 @@ TEST_CASE("frames do not depend on who renders: replication, balancing and rank 
     render::ProceduralVolume volume({{64, 56, 72}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
     std::vector<FrameSettings> frames;
-    for (double angle : {0.4, 2.1, 3.9}) frames.push_back(orbit_frame(volume.desc(), angle, 96, 72, 16, jet_tf()));
+    for (double angle : {0.4, 2.1, 3.9})
+        frames.push_back(orbit_frame(volume.desc(), angle, 96, 72, 16, jet_tf()));
     const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
     for (int ranks : {2, 3, 4}) {
         for (int replication : {1, 2, ranks}) {
@@ -223,7 +224,8 @@ TEST_CASE("frames do not depend on who renders: replication, balancing and rank 
                 c.replication = replication;
                 const test::ClusterRun run = test::run_cluster(volume, c, f);
                 CAPTURE(ranks, replication, balance);
-                for (size_t i = 0; i < frames.size(); ++i) CHECK(run.frames[i] == reference.frames[i]);
+                for (size_t i = 0; i < frames.size(); ++i)
+                    CHECK(run.frames[i] == reference.frames[i]);
             }
         }
     }

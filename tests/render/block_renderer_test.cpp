@@ -224,9 +224,8 @@ TEST_CASE("a NaN sample is transparent in every kernel, and the kernels agree on
         auto field = [](std::int64_t i, std::int64_t j, std::int64_t k) {
             return float(0.5 + 0.4 * std::sin(0.3 * double(i)) * std::cos(0.2 * double(j + k)));
         };
-        const auto with_nan = render_all([&](auto i, auto j, auto k) {
-            return i >= 10 && i < 18 ? nan : field(i, j, k);
-        });
+        const auto with_nan = render_all(
+            [&](auto i, auto j, auto k) { return i >= 10 && i < 18 ? nan : field(i, j, k); });
         const auto with_inf = render_all([&](auto i, auto j, auto k) {
             return i >= 10 && i < 18 ? (k % 2 ? inf : -inf) : field(i, j, k);
         });

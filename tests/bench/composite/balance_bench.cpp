@@ -91,12 +91,12 @@ int main(int argc, char** argv) {
     orbit.frames = frames;
 
     bench::print_header("bench_balance");
-    std::printf("# %s: %d blocks of %lldx%lldx%lld, %dx%d, tiles %dx%d, %d-frame orbit; baseline: "
-                "static contiguous owners\n",
-                argv[1], layout.num_blocks(), static_cast<long long>(config.block_size[0]),
-                static_cast<long long>(config.block_size[1]),
-                static_cast<long long>(config.block_size[2]), config.width, config.height,
-                config.tile_width, config.tile_height, frames);
+    std::printf(
+        "# %s: %d blocks of %lldx%lldx%lld, %dx%d, tiles %dx%d, %d-frame orbit; baseline: "
+        "static contiguous owners\n",
+        argv[1], layout.num_blocks(), static_cast<long long>(config.block_size[0]),
+        static_cast<long long>(config.block_size[1]), static_cast<long long>(config.block_size[2]),
+        config.width, config.height, config.tile_width, config.tile_height, frames);
     std::printf("ranks,balanced_median,balanced_worst,static_median,static_worst\n");
     render::TransferLut lut(settings.transfer_function, settings.step_world);
     costs.set_table(lut);
