@@ -29,15 +29,17 @@ void abort_hook() {
 // reports it and the others give it a moment to do so before aborting.
 int fail(tessera::composite::MpiSession& session, int code, const std::string& message,
          bool everywhere) {
-    const bool quiet = everywhere && session.world_rank() != 0;
-    if (!quiet) {
-        tessera::logger("cli")->error("{}", message);
-        tessera::logger("cli")->flush();
-        std::fprintf(stderr, "tessera: rank %d: %s\n", session.world_rank(), message.c_str());
-        std::fflush(stderr);
-    }
+    // An error every rank is likely to hit (the config's) is printed by rank 0 alone: the others
+    // wait 2 s first, in which rank 0's abort ends them. If rank 0 did not hit it (a file missing
+    // on one node only), the rank is still alive then and prints its reason itself: no rank ends
+    // a job without one on stderr.
+    if (everywhere && session.world_rank() != 0 && session.world_size() > 1)
+        std::this_thread::sleep_for(std::chrono::seconds(2));
+    tessera::logger("cli")->error("{}", message);
+    tessera::logger("cli")->flush();
+    std::fprintf(stderr, "tessera: rank %d: %s\n", session.world_rank(), message.c_str());
+    std::fflush(stderr);
     if (session.world_size() == 1) return code;
-    if (quiet) std::this_thread::sleep_for(std::chrono::seconds(2));
     tessera::composite::MpiSession::abort(code);
 }
 

@@ -74,9 +74,9 @@ void check_output_path_json(const std::string& path, const std::string& flag) {
     }
 }
 
-// The config of the run: the file with its --set overrides, --orbit applied, output paths
-// checked.
-Config load_run_config(const RenderOptions& options) {
+// The config of the run: the file with its --set overrides, --orbit applied, and on rank 0 (the
+// only rank that writes them) the output paths checked.
+Config load_run_config(const RenderOptions& options, int rank) {
     Config config = load_config(options.config, options.sets);
     if (options.orbit_frames > 0) {
         if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
@@ -85,10 +85,40 @@ Config load_run_config(const RenderOptions& options) {
             config.camera, *config.orbit,
             fmt::format("--orbit {}: camera.orbit", options.orbit_frames));
     }
+    if (rank != 0) return config;
     if (!options.output.empty()) check_output_path(options.output, "-o");
     if (!options.stats.empty()) check_output_path_json(options.stats, "--stats");
     if (!options.trace.empty()) check_output_path_json(options.trace, "--trace");
     return config;
+}
+
+// Refuses up front what no run on this machine can do, and warns about what will take very long:
+// rank 0's frame buffers (the frame and its copy handed to the caller, 16 bytes a pixel each)
+// must fit the machine's memory; a frame of more than 1e11 samples (pixels times the volume's
+// diagonal over the step: an upper bound) gets a warning. Throws InputError naming the keys.
+void check_resources(const Config& config) {
+    const double pixels = double(config.width) * double(config.height);
+    const double diagonal = render::length(config.volume.desc.world_extent());
+    const double samples = pixels * diagonal / config.step_world();
+    if (samples > 1e11) {
+        logger("cli")->warn(
+            "render.step = {} gives up to {:.2g} samples a frame ({} x {} pixels, a diagonal of {} "
+            "world units over a step of {}), far beyond the usual 1e7-1e9: frames will take very "
+            "long",
+            config.step_voxels, samples, config.width, config.height, diagonal,
+            config.step_world());
+        const double frame_bytes = 2 * pixels * 16;
+        const double memory = double(::sysconf(_SC_PHYS_PAGES)) * double(::sysconf(_SC_PAGE_SIZE));
+        if (memory > 0 && frame_bytes > memory) {
+            throw InputError(fmt::format(
+                "image.width x image.height = {} x {}: rank 0's frame buffers take {:.1f} GiB (the "
+                "frame and its copy, 16 bytes a pixel each), more than this machine's {:.1f} GiB "
+                "of "
+                "memory; lower image.width or image.height",
+                config.width, config.height, frame_bytes / double(1 << 30),
+                memory / double(1 << 30)));
+        }
+    }
 }
 
 // Failure injection for the tests of job teardown (docs/running.md): TESSERA_FAULT_RANK=R and
@@ -359,7 +389,9 @@ void RenderRun::finish() {
 }  // namespace
 
 void run_render(const RenderOptions& options, composite::MpiSession& session) {
-    RenderRun run(load_run_config(options), options, session.world_rank(), session.world_size());
+    Config config = load_run_config(options, session.world_rank());
+    check_resources(config);
+    RenderRun run(std::move(config), options, session.world_rank(), session.world_size());
     run.render_frames();
     run.finish();
 }

@@ -57,7 +57,7 @@ set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image
   mpi.round_robin_distribution_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
 # A failing or killed rank ends the whole job within 10 s with a non-zero exit and the message.
-foreach(_case truncated rank_throws kill9)
+foreach(_case truncated rank_throws kill9 config_on_one_rank)
   add_test(NAME mpi.failure_${_case}_ends_job
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/failure.sh ${_bin} ${_cfg} ${_work}/failure ${_case})
   set_tests_properties(mpi.failure_${_case}_ends_job PROPERTIES TIMEOUT 90 RUN_SERIAL TRUE)
@@ -82,6 +82,10 @@ set_tests_properties(cli.orbit_writes_a_numbered_sequence PROPERTIES TIMEOUT 60 
 add_test(NAME cli.orbit_numbers_follow_printf_widths
   COMMAND bash -c "rm -f w_*.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%4d.png && test -s 'w_   0.png' && test -s 'w_   1.png' && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%012d.png && test -s w_000000000001.png && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --orbit 2 -o w_%d.png && test -s w_1.png")
 set_tests_properties(cli.orbit_numbers_follow_printf_widths PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+# Resource bounds: frame buffers beyond the machine's memory are refused up front (after the
+# warning that such a step would take up to 1e14 samples a frame).
+tessera_cli_test(image_beyond_memory_is_refused 2 "image.width x image.height = 65536 x 65536: rank 0's frame buffers take 128.0 GiB" render ${_cfg}/tiny.toml --set image.width=65536 --set image.height=65536 --set render.step=1e-6)
+tessera_cli_test(tiny_step_warns 2 "render.step = 1e-06 gives up to .* samples a frame" render ${_cfg}/tiny.toml --set image.width=65536 --set image.height=65536 --set render.step=1e-6)
 # An orbit whose elevation tilts the view onto up is refused before any frame, naming it.
 tessera_cli_test(orbit_onto_up_is_refused 2 "camera.orbit.*frame 0 of 2: camera.up = .* parallel to the view direction" render ${_cfg}/tiny.toml --orbit 4 --set "camera.position=[100,0,0]" --set "camera.look_at=[0,0,0]" --set "camera.up=[0,0,1]" --set "camera.orbit={frames=2,axis=[1,0,0],elevation_deg=0.0}")
 

@@ -4,6 +4,8 @@
 #   truncated: the raw volume file is one byte short           -> exit 2, names the file
 #   rank_throws: rank 1 fails just before frame 2 of an orbit  -> exit 1, names rank 1
 #   kill9: one rank is killed with SIGKILL mid-orbit           -> mpirun ends, exit != 0
+#   config_on_one_rank: only rank 2's config is missing (a node without the file): an error
+#     rank 0 prints for all when every rank has it  -> exit 2, rank 2 prints it itself
 set -u
 bin=$1 cfg=$2 work=$3 case=$4
 source "$(dirname "$0")/../../scripts/env.sh"
@@ -36,6 +38,13 @@ case $case in
     wait "$runner"
     code=$?
     want_code=nonzero pattern="."
+    ;;
+  config_on_one_rank)
+    # MPMD: ranks 0 and 1 get the config, rank 2 a path that does not exist.
+    timeout 30 mpirun -np 2 "$bin" render "$cfg/tiny.toml" --orbit 1000 --set runtime.threads=1 : \
+      -np 1 "$bin" render "$work/no_such_config.toml" > "$log" 2>&1
+    code=$?
+    want_code=2 pattern="rank 2: .*no_such_config.toml: config file not found"
     ;;
   *) echo "failure.sh: unknown case $case"; exit 1 ;;
 esac
