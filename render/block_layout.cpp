@@ -15,11 +15,17 @@ BlockLayout::BlockLayout(const VolumeDesc& desc, Index3 block_size, const std::s
         }
     }
     Index3 cells{desc.dims[0] - 1, desc.dims[1] - 1, desc.dims[2] - 1};
-    for (int a = 0; a < 3; ++a) grid_[a] = (cells[a] + block_size[a] - 1) / block_size[a];
-    std::int64_t count = grid_[0] * grid_[1] * grid_[2];
-    if (count > (std::int64_t(1) << 30)) {
-        throw InputError(fmt::format("{} = [{}, {}, {}] gives {} blocks; expected at most 2^30",
-                                     source, block_size[0], block_size[1], block_size[2], count));
+    // Written so that no block size overflows (cells + size - 1 would, for sizes near 2^63).
+    for (int a = 0; a < 3; ++a)
+        grid_[a] = cells[a] / block_size[a] + (cells[a] % block_size[a] != 0 ? 1 : 0);
+    // The count in double: the product of three grid sizes of up to 2^40 overflows 64 bits.
+    const double count = double(grid_[0]) * double(grid_[1]) * double(grid_[2]);
+    if (count > double(kMaxBlocks)) {
+        throw InputError(fmt::format(
+            "{} = [{}, {}, {}] gives {:.0f} blocks; expected at most 2^24 = {} (every rank keeps "
+            "every block's extent and summary: more blocks cost gigabytes on each rank before "
+            "any voxel)",
+            source, block_size[0], block_size[1], block_size[2], count, kMaxBlocks));
     }
     extents_.reserve(static_cast<size_t>(count));
     for (std::int64_t k = 0; k < grid_[2]; ++k) {

@@ -32,6 +32,9 @@ struct BlockExtent {
     }
 };
 
+// The most blocks a layout may have (BlockLayout throws InputError beyond it).
+constexpr std::int64_t kMaxBlocks = std::int64_t(1) << 24;
+
 class BlockLayout {
   public:
     // Throws InputError naming `source` if a block size is < 1. Block sizes larger than the volume

@@ -78,9 +78,21 @@ RawWriter::RawWriter(std::string path, const VolumeDesc& desc)
     if (fd_ < 0)
         throw InputError(
             fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
-    if (::ftruncate(fd_, static_cast<off_t>(desc.size_bytes())) != 0) {
-        throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_,
-                                     desc.size_bytes(), std::strerror(errno)));
+    // The destructor does not run for a constructor that throws: close and remove here.
+    auto fail = [&](const std::string& what) {
+        ::close(fd_);
+        fd_ = -1;
+        ::unlink(temp_.c_str());
+        throw InputError(what);
+    };
+    const std::int64_t bytes = desc.size_bytes();
+    if (bytes < 0) {
+        fail(fmt::format("{}: dims {} x {} x {} of {} do not fit in 64-bit bytes", path_,
+                         desc.dims[0], desc.dims[1], desc.dims[2], to_string(desc.type)));
+    }
+    if (::ftruncate(fd_, static_cast<off_t>(bytes)) != 0) {
+        fail(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_, bytes,
+                         std::strerror(errno)));
     }
 }
 

@@ -27,9 +27,21 @@ struct VolumeDesc {
     Vec3 spacing{1, 1, 1};
     ScalarType type = ScalarType::UInt8;
 
-    std::int64_t num_voxels() const { return dims[0] * dims[1] * dims[2]; }
+    // Voxels and bytes, or -1 if the count does not fit in 64 bits (dims from a file or a
+    // config can be anything: callers that size memory or files check for it).
+    std::int64_t num_voxels() const {
+        std::int64_t n = 1;
+        for (int a = 0; a < 3; ++a) {
+            if (dims[a] < 0 || __builtin_mul_overflow(n, dims[a], &n)) return -1;
+        }
+        return n;
+    }
     std::int64_t size_bytes() const {
-        return num_voxels() * static_cast<std::int64_t>(scalar_size(type));
+        std::int64_t bytes = num_voxels();
+        if (bytes < 0 ||
+            __builtin_mul_overflow(bytes, static_cast<std::int64_t>(scalar_size(type)), &bytes))
+            return -1;
+        return bytes;
     }
     // World position of the last voxel: the upper corner of the volume's box.
     Vec3 world_extent() const {

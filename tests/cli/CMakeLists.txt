@@ -143,6 +143,13 @@ tessera_cli_test(convert_raw_needs_dims 2 "expect.sh: the name does not say dims
   convert ${_expect} data.tsb --format raw)
 tessera_cli_test(convert_dims_count 2 "--dims has 2 values. expected X,Y,Z"
   convert ${_cfg}/short_9x9x9_uint8.raw data.tsb --dims 9,9 --type uint8)
+# Block sizes at the ends of the range: a size near 2^63 is one block (no overflow, not "0
+# blocks"), renders in-situ and offline like the procedural original; [1,1,1] on a large
+# volume is refused by its block count, not by std::bad_alloc.
+add_test(NAME cli.huge_block_size_is_one_block
+  COMMAND bash -c "$<TARGET_FILE:tessera> convert ${_cfg}/tiny.toml huge_bs.tsb --block-size 9223372036854775807 2>&1 | grep -q ' as 1 blocks of ' && $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --set 'decomposition.block_size=[1000,1000,1000]' -o huge_ref.png && printf '[volume]\\npath = \"huge_bs.tsb\"\\n' > huge_bs.toml && sed -n '/^\\[transfer_function\\]/,\$p' ${_cfg}/tiny.toml | grep -v block_size >> huge_bs.toml && $<TARGET_FILE:tessera> render huge_bs.toml -o huge_insitu.png && $<TARGET_FILE:tessera> render huge_bs.toml --set 'volume.mode=\"offline\"' -o huge_offline.png && cmp huge_ref.png huge_insitu.png && cmp huge_ref.png huge_offline.png")
+set_tests_properties(cli.huge_block_size_is_one_block PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+tessera_cli_test(tiny_block_size_refused_by_count 2 "decomposition.block_size = \\[1, 1, 1\\] gives 8577357823 blocks; expected at most 2\\^24" render ${_cfg}/tiny.toml --set "decomposition.block_size=[1,1,1]" --set "volume.procedural={dims=[2048,2048,2048]}")
 tessera_cli_test(convert_missing_input 2 "nope.nrrd: input volume not found" convert nope.nrrd out.tsb)
 tessera_cli_test(convert_hdf5_needs_dataset 2 "expect.sh: HDF5 input needs --dataset"
   convert ${_expect} out.tsb --format hdf5)
