@@ -301,8 +301,9 @@ void read_volume_options(Section& s, VolumeConfig& v) {
 
 // A volume whose file header says dims, type and spacing: opened now.
 void open_header_volume(Section& s, VolumeConfig& v) {
-    // The header says dims, type and spacing; a second source of truth is refused.
-    for (const char* key : {"dims", "type", "spacing", "header_bytes", "endian"}) {
+    // The header says dims and type; a second source of truth is refused. volume.spacing is
+    // taken where the file has none, accepted where it agrees, refused where it differs.
+    for (const char* key : {"dims", "type", "header_bytes", "endian"}) {
         if (s.has(key)) {
             s.fail(key, fmt::format("is read from the {} file's header; remove it",
                                     to_string(v.format)));
@@ -316,6 +317,24 @@ void open_header_volume(Section& s, VolumeConfig& v) {
     }
     v.file = open_volume_file(v.format, v.path, v.dataset);
     v.desc = v.file->desc();
+    if (auto sp = s.numbers("spacing", 3)) {
+        const render::Vec3 given{(*sp)[0], (*sp)[1], (*sp)[2]};
+        for (int a = 0; a < 3; ++a) {
+            if (!(given[a] > 0 && std::isfinite(given[a])))
+                s.fail("spacing",
+                       fmt::format("= [{}]; expected finite values > 0", fmt::join(*sp, ", ")));
+        }
+        const render::Vec3 file = v.desc.spacing;
+        if (!v.file->has_spacing()) {
+            v.file = with_spacing(v.file, given);
+            v.desc = v.file->desc();
+        } else if (!(file.x == given.x && file.y == given.y && file.z == given.z)) {
+            s.fail("spacing",
+                   fmt::format("= [{}, {}, {}] differs from the spacing {} x {} x {} in {}'s "
+                               "header; remove the key or make them agree",
+                               given.x, given.y, given.z, file.x, file.y, file.z, v.path));
+        }
+    }
 }
 
 // A raw or procedural volume: dims, type, spacing and (raw) header_bytes and endian.
@@ -730,6 +749,27 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     }
     std::map<std::string, std::string> origin;
     for (const std::string& text : overrides) origin[apply_override(root, text)] = text;
+    // A --set of one of a section's exclusive sources replaces the file's other ones, so that a
+    // config can be pointed at another volume or transfer function (--set cannot remove a key).
+    auto replace_sources = [&](const char* section, std::vector<std::vector<const char*>> groups) {
+        toml::table* t = root[section].as_table();
+        if (!t) return;
+        auto set_here = [&](const std::vector<const char*>& g) {
+            for (const char* k : g) {
+                if (origin.count(std::string(section) + "." + k)) return true;
+            }
+            return false;
+        };
+        for (const auto& chosen : groups) {
+            if (!set_here(chosen)) continue;
+            for (const auto& other : groups) {
+                if (&other == &chosen || set_here(other)) continue;
+                for (const char* k : other) t->erase(k);
+            }
+        }
+    };
+    replace_sources("volume", {{"path"}, {"procedural"}});
+    replace_sources("transfer_function", {{"file"}, {"points"}, {"color", "opacity"}});
 
     Config c;
     c.source = path;

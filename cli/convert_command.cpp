@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <memory>
 
@@ -31,15 +32,17 @@ render::Index3 three(const std::vector<std::int64_t>& v, const char* flag) {
 struct Input {
     std::shared_ptr<render::VolumeSource> source;
     render::Index3 block_size{64, 64, 64};
+    bool spacing_default = false;  // raw input without --spacing: 1, 1, 1
 };
 
 Input open_input(const ConvertOptions& o) {
     Input in;
     if (ends_with(o.input, ".toml")) {
-        if (!o.dims.empty() || !o.type.empty() || !o.format.empty() || !o.dataset.empty()) {
+        if (!o.dims.empty() || !o.type.empty() || !o.format.empty() || !o.dataset.empty() ||
+            !o.spacing.empty()) {
             throw InputError(fmt::format(
-                "{}: a TOML input says its volume in [volume]; --dims, --type, --format "
-                "and --dataset apply to volume files only",
+                "{}: a TOML input says its volume in [volume]; --dims, --type, --spacing, "
+                "--format and --dataset apply to volume files only",
                 o.input));
         }
         Config c = load_config(o.input, o.sets);
@@ -73,10 +76,11 @@ Input open_input(const ConvertOptions& o) {
                             o.input));
         }
     }
-    if (*format != VolumeFormat::Raw && (!o.dims.empty() || !o.type.empty())) {
-        throw InputError(
-            fmt::format("{}: --dims and --type apply to raw input only; a {} file has a header",
-                        o.input, to_string(*format)));
+    if (*format != VolumeFormat::Raw &&
+        (!o.dims.empty() || !o.type.empty() || !o.spacing.empty())) {
+        throw InputError(fmt::format(
+            "{}: --dims, --type and --spacing apply to raw input only; a {} file has a header",
+            o.input, to_string(*format)));
     }
     if (*format == VolumeFormat::Hdf5 && o.dataset.empty()) {
         throw InputError(fmt::format(
@@ -111,6 +115,20 @@ Input open_input(const ConvertOptions& o) {
                         "--dims X,Y,Z and --type",
                         o.input));
     }
+    if (!o.spacing.empty()) {
+        if (o.spacing.size() != 3) {
+            throw InputError(
+                fmt::format("--spacing has {} values; expected X,Y,Z", o.spacing.size()));
+        }
+        for (int a = 0; a < 3; ++a) {
+            if (!(o.spacing[size_t(a)] > 0 && std::isfinite(o.spacing[size_t(a)]))) {
+                throw InputError(fmt::format("--spacing {},{},{}: expected finite values > 0",
+                                             o.spacing[0], o.spacing[1], o.spacing[2]));
+            }
+        }
+        desc.spacing = {o.spacing[0], o.spacing[1], o.spacing[2]};
+    }
+    in.spacing_default = o.spacing.empty();
     in.source = std::make_shared<render::RawVolume>(o.input, desc);
     return in;
 }
@@ -178,10 +196,14 @@ void run_convert(const ConvertOptions& o, int num_ranks) {
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     const render::VolumeDesc& d = in.source->desc();
-    log->info("wrote {}: {}x{}x{} {} as {} blocks of {}x{}x{} ({} MiB with ghosts) in {:.2f} s",
-              o.output, d.dims[0], d.dims[1], d.dims[2], render::to_string(d.type),
-              layout.num_blocks(), in.block_size[0], in.block_size[1], in.block_size[2],
-              bytes.load() >> 20, seconds);
+    log->info(
+        "wrote {}: {}x{}x{} {}, spacing {} x {} x {}{}, as {} blocks of {}x{}x{} ({} MiB with "
+        "ghosts) in {:.2f} s",
+        o.output, d.dims[0], d.dims[1], d.dims[2], render::to_string(d.type), d.spacing.x,
+        d.spacing.y, d.spacing.z,
+        in.spacing_default ? " (a raw file has none: the default; pass --spacing X,Y,Z)" : "",
+        layout.num_blocks(), in.block_size[0], in.block_size[1], in.block_size[2],
+        bytes.load() >> 20, seconds);
 }
 
 }  // namespace tessera::cli

@@ -17,6 +17,7 @@ struct ConvertOptions {
     std::string output;
     std::vector<std::int64_t> block_size;  // empty: the config's, or 64^3
     std::vector<std::int64_t> dims;  // raw input without an Open SciVis name
+    std::vector<double> spacing;  // raw input: world distance between voxel centres (X,Y,Z)
     std::string type;  // raw input: uint8, uint16 or float32
     std::string format;  // empty: from the input's name
     std::string dataset;  // HDF5 input

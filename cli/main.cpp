@@ -97,6 +97,10 @@ CLI::App* add_convert_command(CLI::App& app, tessera::cli::ConvertOptions& conve
         ->delimiter(',');
     convert_cmd->add_option("--dims", convert.dims, "Raw input: X,Y,Z voxels")->delimiter(',');
     convert_cmd->add_option("--type", convert.type, "Raw input: uint8, uint16 or float32");
+    convert_cmd
+        ->add_option("--spacing", convert.spacing,
+                     "Raw input: X,Y,Z world distance between voxel centres (default 1,1,1)")
+        ->delimiter(',');
     convert_cmd->add_option("--format", convert.format, "Input format if the name does not say it");
     convert_cmd->add_option("--dataset", convert.dataset, "HDF5 input: the 3D dataset's path");
     convert_cmd->add_option("--set", convert.sets,

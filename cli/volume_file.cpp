@@ -65,4 +65,38 @@ std::shared_ptr<render::VolumeSource> open_volume_file(VolumeFormat format, cons
     return nullptr;
 }
 
+namespace {
+
+class SpacedSource : public render::VolumeSource {
+  public:
+    SpacedSource(std::shared_ptr<render::VolumeSource> inner, render::Vec3 spacing)
+        : inner_(std::move(inner)), desc_(inner_->desc()) {
+        desc_.spacing = spacing;
+    }
+    const render::VolumeDesc& desc() const override { return desc_; }
+    render::BlockData load_block(const render::BlockExtent& extent) const override {
+        return inner_->load_block(extent);
+    }
+    std::optional<render::ValueRange> stored_range(
+        const render::BlockExtent& extent) const override {
+        return inner_->stored_range(extent);
+    }
+    std::optional<std::vector<render::ValueRange>> stored_macro_ranges(
+        const render::BlockExtent& extent) const override {
+        return inner_->stored_macro_ranges(extent);
+    }
+    std::string name() const override { return inner_->name(); }
+
+  private:
+    std::shared_ptr<render::VolumeSource> inner_;
+    render::VolumeDesc desc_;
+};
+
+}  // namespace
+
+std::shared_ptr<render::VolumeSource> with_spacing(std::shared_ptr<render::VolumeSource> source,
+                                                   render::Vec3 spacing) {
+    return std::make_shared<SpacedSource>(std::move(source), spacing);
+}
+
 }  // namespace tessera::cli

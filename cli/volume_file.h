@@ -22,6 +22,11 @@ std::optional<VolumeFormat> format_from_path(const std::string& path);
 // Opens a file with a header (every format but raw): the reader validates the file and knows
 // dims, type and spacing. `dataset` is the HDF5 dataset path (ignored by the other formats).
 // Throws InputError naming the file for a bad file.
+// `source` with its spacing replaced by `spacing` (a file that has none, given in the config):
+// the voxels are read by `source` as they are.
+std::shared_ptr<render::VolumeSource> with_spacing(std::shared_ptr<render::VolumeSource> source,
+                                                   render::Vec3 spacing);
+
 std::shared_ptr<render::VolumeSource> open_volume_file(VolumeFormat format, const std::string& path,
                                                        const std::string& dataset);
 

@@ -194,6 +194,7 @@ Hdf5Volume::Hdf5Volume(std::string path, std::string dataset)
                   static_cast<std::int64_t>(shape[0])};
     desc_.type = load_type(type.get(), where);
     desc_.spacing = read_spacing(dset.get(), where);
+    has_spacing_ = H5Aexists(dset.get(), "spacing") > 0;
     validate(desc_, where);
     file_ = file.release();
     dataset_id_ = dset.release();

@@ -31,6 +31,7 @@ class Hdf5Volume : public VolumeSource {
     Hdf5Volume& operator=(const Hdf5Volume&) = delete;
 
     const VolumeDesc& desc() const override { return desc_; }
+    bool has_spacing() const override { return has_spacing_; }
     // Thread-safe (serialized with every other HDF5 call, see above). Throws InputError naming
     // the file, the dataset and the block when HDF5 cannot read it.
     BlockData load_block(const BlockExtent& extent) const override;
@@ -41,6 +42,7 @@ class Hdf5Volume : public VolumeSource {
     std::string path_;
     std::string dataset_;
     VolumeDesc desc_;
+    bool has_spacing_ = false;  // the dataset has a "spacing" attribute
     // hid_t values (int64_t in HDF5 1.10 and later), kept as plain integers so that this header
     // does not include hdf5.h.
     std::int64_t file_ = -1;

@@ -32,6 +32,9 @@ class VolumeSource {
         const BlockExtent& extent) const {
         return std::nullopt;
     }
+    // False if the file says no spacing and desc() has the default 1, 1, 1 (an HDF5 dataset
+    // without a "spacing" attribute): a config may then give it.
+    virtual bool has_spacing() const { return true; }
     // A short human-readable name for logs ("procedural jet 256x256x256", a file path).
     virtual std::string name() const = 0;
 };

@@ -179,3 +179,11 @@ tessera_cli_test(bsp_offline_refused 2 "composite.scheme = \"bsp-direct-send\" r
 add_test(NAME mpi.trace_has_worker_and_progress_lanes
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/trace.sh ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_trace)
 set_tests_properties(mpi.trace_has_worker_and_progress_lanes PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+
+# What got in a new user's way (issue 18): convert --spacing, a config spacing for a file without
+# one, --set of volume.path replacing volume.procedural.
+foreach(_case convert_spacing hdf5_spacing set_replaces_source)
+  add_test(NAME cli.friction_${_case}
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/friction.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_cfg} ${_work}/friction ${_case})
+  set_tests_properties(cli.friction_${_case} PROPERTIES TIMEOUT 120)
+endforeach()

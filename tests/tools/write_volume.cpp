@@ -1,7 +1,7 @@
 // tessera_write_volume: copies a raw volume into another volume format, value for value, so that
 // the end-to-end tests can check that every reader renders the same image.
 //
-//   tessera_write_volume IN_RAW DIMX DIMY DIMZ TYPE OUT [--spacing=SX,SY,SZ]
+//   tessera_write_volume IN_RAW DIMX DIMY DIMZ TYPE OUT [--spacing=SX,SY,SZ | --no-spacing]
 //
 // IN_RAW holds DIMX x DIMY x DIMZ voxels, x fastest, little endian, of TYPE uint8, uint16 or
 // float32. OUT's name picks the format:
@@ -35,6 +35,7 @@ namespace {
 struct Volume {
     std::array<std::int64_t, 3> dims{};
     std::array<double, 3> spacing{1, 1, 1};
+    bool write_spacing = true;  // --no-spacing: an HDF5 dataset without the attribute
     std::string type;  // uint8, uint16, float32
     std::vector<char> voxels;
 };
@@ -140,13 +141,15 @@ void write_hdf5(const std::string& path, const Volume& v) {
     hid_t dset = H5Dcreate2(file, "/volume", mem, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     if (dset < 0) fail(path + ": cannot create dataset /volume");
     check(H5Dwrite(dset, mem, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.voxels.data()), "H5Dwrite");
-    const hsize_t three = 3;
-    hid_t attr_space = H5Screate_simple(1, &three, nullptr);
-    hid_t attr =
-        H5Acreate2(dset, "spacing", H5T_NATIVE_DOUBLE, attr_space, H5P_DEFAULT, H5P_DEFAULT);
-    check(H5Awrite(attr, H5T_NATIVE_DOUBLE, v.spacing.data()), "H5Awrite");
-    H5Aclose(attr);
-    H5Sclose(attr_space);
+    if (v.write_spacing) {
+        const hsize_t three = 3;
+        hid_t attr_space = H5Screate_simple(1, &three, nullptr);
+        hid_t attr =
+            H5Acreate2(dset, "spacing", H5T_NATIVE_DOUBLE, attr_space, H5P_DEFAULT, H5P_DEFAULT);
+        check(H5Awrite(attr, H5T_NATIVE_DOUBLE, v.spacing.data()), "H5Awrite");
+        H5Aclose(attr);
+        H5Sclose(attr_space);
+    }
     H5Dclose(dset);
     H5Sclose(space);
     // Two datasets that a reader must refuse, for the bad-file tests: "/plane" (2D, the first
@@ -222,15 +225,21 @@ std::array<double, 3> parse_spacing(const std::string& arg) {
 
 int main(int argc, char** argv) {
     if (argc != 7 && argc != 8) {
-        std::fprintf(stderr, "usage: %s IN_RAW DIMX DIMY DIMZ TYPE OUT [--spacing=SX,SY,SZ]\n",
-                     argv[0]);
+        std::fprintf(
+            stderr,
+            "usage: %s IN_RAW DIMX DIMY DIMZ TYPE OUT [--spacing=SX,SY,SZ | --no-spacing]\n",
+            argv[0]);
         return 2;
     }
     try {
         Volume v;
         v.dims = {parse_dim(argv[2]), parse_dim(argv[3]), parse_dim(argv[4])};
         v.type = argv[5];
-        if (argc == 8) v.spacing = parse_spacing(argv[7]);
+        if (argc == 8 && std::string(argv[7]) == "--no-spacing") {
+            v.write_spacing = false;
+        } else if (argc == 8) {
+            v.spacing = parse_spacing(argv[7]);
+        }
         v.voxels = read_file(argv[1]);
         const auto expected =
             static_cast<std::size_t>(v.dims[0] * v.dims[1] * v.dims[2]) * type_size(v.type);
