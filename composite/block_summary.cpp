@@ -3,6 +3,7 @@
 #include "runtime/check.h"
 
 #include <algorithm>
+#include <cmath>
 
 namespace tessera::composite {
 namespace {
@@ -16,7 +17,7 @@ void fill_histograms(const render::BlockData& block, int group, const render::In
     const render::Index3 d = e.voxel_dims();
     const T* voxels = reinterpret_cast<const T*>(block.data);
     const std::int64_t edge = std::int64_t(group) * render::kMacroCellSize;
-    std::vector<std::uint32_t> counts(s.histogram.size(), 0);
+    std::vector<std::uint64_t> counts(s.histogram.size(), 0);
     for (std::int64_t k = e.cell_lo[2]; k < e.cell_hi[2]; ++k) {
         const std::int64_t ck = (k - e.cell_lo[2]) / edge;
         for (std::int64_t j = e.cell_lo[1]; j < e.cell_hi[1]; ++j) {
@@ -28,9 +29,13 @@ void fill_histograms(const render::BlockData& block, int group, const render::In
                 const render::ValueRange& r = s.coarse[static_cast<size_t>(cell)];
                 const float v = static_cast<float>(row[i]);
                 if (!(v >= r.min && v <= r.max)) continue;  // NaN
-                const float width = r.max - r.min;
-                int bin = width > 0 ? static_cast<int>((v - r.min) / width * kHistogramBins) : 0;
-                bin = std::min(bin, kHistogramBins - 1);
+                // In double, and bin 0 unless the width is finite and positive: an infinite
+                // voxel or a range past the float range gives inf / inf.
+                const double width = double(r.max) - double(r.min);
+                const double at = (double(v) - double(r.min)) / width * kHistogramBins;
+                int bin = width > 0 && std::isfinite(width) && std::isfinite(at)
+                              ? static_cast<int>(std::min(at, double(kHistogramBins - 1)))
+                              : 0;
                 ++counts[static_cast<size_t>(cell * kHistogramBins + bin)];
             }
         }

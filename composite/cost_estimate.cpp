@@ -89,7 +89,12 @@ void CostModel::set_table(const render::TransferLut& lut) {
             cell.log_transmittance = 0;
             if (cell.transparent) continue;
             // The cell's samples drawn from its histogram: the expected ln(1 - alpha) per sample.
+            // A range past the float range (infinite voxels) has no bins: its mean over all.
             const float width = (r.max - r.min) / kHistogramBins;
+            if (!std::isfinite(width)) {
+                cell.log_transmittance = mean_log(r.min, r.max);
+                continue;
+            }
             double sum = 0, weights = 0;
             for (int b = 0; b < kHistogramBins; ++b) {
                 const double f = s.histogram[c * kHistogramBins + size_t(b)];
@@ -151,14 +156,20 @@ FrameCosts CostModel::estimate(const FramePlan& plan, const FrameSettings& setti
                     const render::Index3& g = grids_[size_t(id)];
                     const std::vector<Cell>& cells = cells_[size_t(id)];
                     double samples = 0;
-                    for (double s = t0; s < t1 && log_t > stop_log; s += dt) {
+                    // An integer step count: s += dt could stop advancing for a dt below
+                    // the ulp of s (a distant camera, tiny spacing).
+                    const double span = std::min(t1 - t0, 1e9 * dt);
+                    const auto steps = static_cast<std::int64_t>(std::ceil(span / dt));
+                    for (std::int64_t n_step = 0; n_step < steps && log_t > stop_log; ++n_step) {
+                        const double s = t0 + double(n_step) * dt;
                         const double len = std::min(dt, t1 - s);
                         const render::Vec3 at = eye + dir * (s + 0.5 * len);
                         render::Index3 c;
                         for (int a = 0; a < 3; ++a) {
-                            const auto v =
-                                static_cast<std::int64_t>((at[a] - box.lo[a]) / cell_world[a]);
-                            c[a] = std::clamp<std::int64_t>(v, 0, g[size_t(a)] - 1);
+                            const double v = (at[a] - box.lo[a]) / cell_world[a];
+                            c[a] = v >= 0 ? static_cast<std::int64_t>(
+                                                std::min(v, double(g[size_t(a)] - 1)))
+                                          : 0;
                         }
                         const Cell& cell =
                             cells[static_cast<size_t>(c[0] + g[0] * (c[1] + g[1] * c[2]))];

@@ -151,8 +151,10 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     // From here on tasks hold raw pointers to `state` and `this`: whatever happens, close the
     // frame (so message handlers add no more tasks) and drain its group before leaving.
     try {
-        prefetch_frame(*state->plan, state->assignment, state->settings);
+        // Chains first: the prefetch computes the next frame's assignment, which must not delay
+        // this frame's first renders.
         start_chains(*state, early);
+        prefetch_frame(*state->plan, state->assignment, state->settings);
         wait_for_frame(*state);
     } catch (...) {
         state->group.fail(std::current_exception());

@@ -150,9 +150,12 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
             mark_assigned(next_plan, assign(next_plan, next, stop_alpha(next)), next_blocks);
         } else {
+            // Another transfer function: its plan is not known yet; this rank's own visible
+            // blocks (with every block on every rank, all of them would be read).
             const render::CameraView view(next.camera, next.width, next.height);
             for (std::int32_t id : cache_->ids()) {
                 next_blocks[static_cast<size_t>(id)] =
+                    holdings_.owners()[static_cast<size_t>(id)] == rank &&
                     !view.footprint(layout_.extent(id).world).empty();
             }
         }

@@ -100,19 +100,17 @@ Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_
         double cost;
     };
     std::vector<Item> items;
-    // begin[i]: items before curve position i (block by block), or before tile i (tile by tile).
+    // Block by block: begin[i] is the number of items before curve position i.
     std::vector<std::int64_t> begin;
     const bool image_parallel = holdings.replication() == ranks;
     if (image_parallel) {
         // Every rank holds every block: whole tiles, row by row, so that chains stay on one rank
         // (a cut inside a tile hands its rays on once).
-        begin.push_back(0);
         for (size_t t = 0; t < plan.orders.size(); ++t) {
             for (size_t p = 0; p < plan.orders[t].size(); ++p) {
                 items.push_back({static_cast<std::int32_t>(t), static_cast<std::int32_t>(p),
                                  costs->cost[t][p]});
             }
-            begin.push_back(static_cast<std::int64_t>(items.size()));
         }
     } else {
         // Block by block along the curve, a block's items by tile: the cuts stay within what

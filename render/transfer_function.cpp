@@ -141,7 +141,8 @@ TransferLut::TransferLut(const TransferFunction& tf, double step_world) {
 }
 
 bool TransferLut::is_transparent(float lo, float hi) const {
-    if (table_.empty()) return true;
+    // An empty range (every voxel NaN: min and max never set) holds no sample that shows.
+    if (table_.empty() || !(lo <= hi)) return true;
     int i0 = std::max(index(lo) - 1, 0);
     int i1 = std::min(index(hi) + 1, kLutSize - 1);
     return opaque_prefix_[static_cast<size_t>(i1) + 1] == opaque_prefix_[static_cast<size_t>(i0)];

@@ -64,7 +64,8 @@ class TransferLut {
     // Entry index of a scalar value.
     int index(float value) const {
         float f = (value - offset_) * scale_ + 0.5f;
-        f = f < 0.f ? 0.f : (f > float(kLutSize - 1) ? float(kLutSize - 1) : f);
+        // NaN fails both comparisons: it takes entry 0 rather than an undefined cast.
+        f = !(f >= 0.f) ? 0.f : (f > float(kLutSize - 1) ? float(kLutSize - 1) : f);
         return static_cast<int>(f);
     }
     const std::array<float, 4>& entry(int i) const { return table_[static_cast<size_t>(i)]; }

@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <numeric>
 
 namespace tessera::composite {
@@ -254,6 +255,57 @@ TEST_CASE("with every block on every rank the ranks take near-equal numbers of s
             CHECK(max_over_mean(estimated) <= 1.15);
         }
     }
+}
+
+}  // namespace tessera::composite
+
+namespace tessera::composite {
+
+TEST_CASE(
+    "non-finite voxels give finite estimates: NaN cells cost nothing, infinite ranges no crash",
+    "[composite][work_assignment]") {
+    const render::VolumeDesc desc{{33, 33, 33}, {1, 1, 1}, render::ScalarType::Float32};
+    const render::BlockLayout layout(desc, {16, 16, 16});
+    const int group = summary_group(layout);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    const float inf = std::numeric_limits<float>::infinity();
+    std::vector<BlockSummary> summaries;
+    for (const render::BlockExtent& e : layout.extents()) {
+        render::BlockData b = render::allocate_block(e, desc.type);
+        auto* v = reinterpret_cast<float*>(b.storage->data());
+        const render::Index3 d = e.voxel_dims();
+        for (std::int64_t i = 0; i < d[0] * d[1] * d[2]; ++i) {
+            // Block 0 all NaN; block 1 with +inf and -inf voxels among finite ones; the rest a
+            // ramp with a range past the float range in block 2.
+            if (e.id == 0) {
+                v[i] = nan;
+            } else if (e.id == 1) {
+                v[i] = i % 7 == 0 ? inf : (i % 11 == 0 ? -inf : 0.5f);
+            } else if (e.id == 2) {
+                v[i] = i % 2 ? 3e38f : -3e38f;
+            } else {
+                v[i] = float(i % 100) / 100.0f;
+            }
+        }
+        render::compute_value_ranges(b);
+        summaries.push_back(summarize(b, group));
+    }
+    CostModel costs(layout, summaries, group);
+    render::TransferFunction tf;
+    tf.color = {{0, 1, 1, 1}, {1, 1, 1, 1}};
+    tf.opacity = {{0, 0.2}, {1, 0.8}};
+    FrameSettings s = orbit_frame(desc, 0.7, 64, 48, 16, tf);
+    s.skip_empty_blocks = false;
+    render::TransferLut lut(tf, s.step_world);
+    costs.set_table(lut);
+    const FramePlan plan(layout, ranges_of(summaries), lut, s);
+    const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+    CHECK(std::isfinite(c.total));
+    CHECK(c.total > 0);
+    for (const auto& tile : c.cost)
+        for (double v : tile) CHECK(std::isfinite(v));
+    const Assignment a = assign_work(plan, Holdings::any_rank(layout, 3), 3, &c, true);
+    for (double v : a.cost) CHECK(std::isfinite(v));
 }
 
 }  // namespace tessera::composite
