@@ -740,6 +740,11 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     if (!std::filesystem::exists(path)) {
         throw InputError(fmt::format("{}: config file not found", path));
     }
+    if (!std::filesystem::is_regular_file(path)) {  // a FIFO would block the parse forever
+        throw InputError(fmt::format(
+            "{}: is not a regular file (a FIFO, device or socket); expected a TOML config file",
+            path));
+    }
     toml::table root;
     try {
         root = toml::parse_file(path);

@@ -35,6 +35,13 @@ render::TransferFunction read_transfer_function_file(const std::string& path) {
         throw InputError(
             fmt::format("{}: is a directory; expected a transfer function JSON file", path));
     }
+    // A FIFO (or device) would block the read forever.
+    if (std::filesystem::exists(path) && !std::filesystem::is_regular_file(path)) {
+        throw InputError(fmt::format(
+            "{}: is not a regular file (a FIFO, device or socket); expected a transfer function "
+            "JSON file",
+            path));
+    }
     std::ifstream in(path);
     if (!in) throw InputError(fmt::format("{}: cannot open transfer function file", path));
     nlohmann::json doc;

@@ -73,11 +73,20 @@ int open_file(const std::string& path) {
         throw InputError(
             fmt::format("{}: is a directory; expected a bricked volume file (.tsb)", path));
     }
-    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    // O_NONBLOCK, then the type checked on the descriptor: a FIFO must not block the open.
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
     if (fd < 0) {
         throw InputError(
             fmt::format("{}: cannot open bricked volume: {}", path, std::strerror(errno)));
     }
+    if (::fstat(fd, &info) != 0 || !S_ISREG(info.st_mode)) {
+        ::close(fd);
+        throw InputError(fmt::format(
+            "{}: is not a regular file (a FIFO, device or socket); expected a bricked volume "
+            "file (.tsb)",
+            path));
+    }
+    ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);
     return fd;
 }
 

@@ -197,12 +197,20 @@ UniqueFd open_for_reading(const std::string& path) {
     if (S_ISDIR(info.st_mode)) {
         throw InputError(fmt::format("{}: is a directory; expected a volume file", path));
     }
-    int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    // O_NONBLOCK: opening a FIFO for reading would otherwise block until a writer comes, and
+    // the job would hang; the type is checked on the descriptor itself, then the flag cleared.
+    int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
     if (fd < 0) {
         throw InputError(
             fmt::format("{}: cannot open volume file: {}", path, std::strerror(errno)));
     }
-    return UniqueFd(fd);
+    UniqueFd owned(fd);
+    if (::fstat(fd, &info) != 0 || !S_ISREG(info.st_mode)) {
+        throw InputError(fmt::format(
+            "{}: is not a regular file (a FIFO, device or socket); expected a volume file", path));
+    }
+    ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);
+    return owned;
 }
 
 std::int64_t file_size(int fd) {

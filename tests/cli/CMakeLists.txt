@@ -15,6 +15,13 @@ function(tessera_cli_test name code pattern)
 endfunction()
 
 tessera_cli_test(missing_config 2 "nope.toml: config file not found" render nope.toml)
+# A FIFO as the config or the transfer function file is refused instead of blocking the read.
+add_test(NAME cli.fifo_config_is_refused
+  COMMAND bash ${_expect} 2 "fifo.toml: is not a regular file" bash -c "rm -f fifo.toml && mkfifo fifo.toml && exec timeout 20 $<TARGET_FILE:tessera> render fifo.toml")
+set_tests_properties(cli.fifo_config_is_refused PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
+add_test(NAME cli.fifo_transfer_function_is_refused
+  COMMAND bash ${_expect} 2 "fifo_tf.json: is not a regular file" bash -c "rm -f fifo_tf.json && mkfifo fifo_tf.json && exec timeout 20 $<TARGET_FILE:tessera> render ${_cfg}/tiny.toml --set 'transfer_function.file=\"${_work}/fifo_tf.json\"'")
+set_tests_properties(cli.fifo_transfer_function_is_refused PROPERTIES TIMEOUT 60 WORKING_DIRECTORY ${_work})
 tessera_cli_test(missing_volume_file 2 "missing_9x9x9_uint8.raw: cannot open" render ${_cfg}/missing_file.toml)
 tessera_cli_test(volume_size_mismatch 2 "file size is 100 bytes; expected 729" render ${_cfg}/size_mismatch.toml)
 tessera_cli_test(unknown_key 2 "unknown_key.toml:7:1: unknown key camera.fovv_deg" render ${_cfg}/unknown_key.toml)
@@ -122,7 +129,13 @@ set(_bad_files
   "hdf5_directory|d.h5: is a directory"
   "bricked_truncated|v.tsb: truncated or corrupt: block 17 at byte"
   "bricked_foreign|v.tsb: not a Tessera bricked volume"
-  "bricked_directory|d.tsb: is a directory")
+  "bricked_directory|d.tsb: is a directory"
+  "raw_fifo|f_12x10x8_uint16.raw: is not a regular file \\(a FIFO, device or socket\\)"
+  "nrrd_fifo|f.nrrd: is not a regular file"
+  "nrrd_detached_fifo|v.raw: is not a regular file"
+  "nifti_fifo|f.nii: is not a regular file"
+  "hdf5_fifo|f.h5: is not a regular file"
+  "bricked_fifo|f.tsb: is not a regular file")
 foreach(_entry ${_bad_files})
   string(FIND "${_entry}" "|" _bar)
   string(SUBSTRING "${_entry}" 0 ${_bar} _case)

@@ -50,6 +50,12 @@ case "$case" in
   bricked_truncated) "$bin" convert "$raw" "$dir/v.tsb" --block-size 4 >/dev/null; cut_end v.tsb 100; file=v.tsb ;;
   bricked_foreign) copy v.nrrd; mv "$dir/v.nrrd" "$dir/v.tsb"; file=v.tsb ;;
   bricked_directory) mkdir "$dir/d.tsb"; file=d.tsb ;;
+  raw_fifo) mkfifo "$dir/f_12x10x8_uint16.raw"; file=f_12x10x8_uint16.raw ;;
+  nrrd_fifo) mkfifo "$dir/f.nrrd"; file=f.nrrd ;;
+  nrrd_detached_fifo) copy v.nhdr; rm -f "$dir/v.raw"; mkfifo "$dir/v.raw"; file=v.nhdr ;;
+  nifti_fifo) mkfifo "$dir/f.nii"; file=f.nii ;;
+  hdf5_fifo) mkfifo "$dir/f.h5"; file=f.h5; dataset=/volume ;;
+  bricked_fifo) mkfifo "$dir/f.tsb"; file=f.tsb ;;
   *) echo "bad_files.sh: unknown case $case"; exit 1 ;;
 esac
 for mode in in-situ offline; do
