@@ -1,5 +1,7 @@
 #include "cli/image_output.h"
 
+#include "runtime/interrupt.h"
+
 #include "composite/blend.h"
 #include "runtime/input_error.h"
 
@@ -74,6 +76,7 @@ void write_frame(const std::string& path, const std::vector<float>& rgba, int wi
     const std::string temp = (final_path.parent_path() / (final_path.stem().string() + ".tmp" +
                                                           std::to_string(::getpid()) + ext))
                                  .string();
+    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
     char error[1024] = {0};
     int status;
     if (ext == ".png") {

@@ -8,6 +8,7 @@
 #include "composite/mpi_transport.h"
 #include "runtime/check.h"
 #include "runtime/input_error.h"
+#include "runtime/interrupt.h"
 #include "runtime/log.h"
 
 #include <malloc.h>
@@ -151,6 +152,9 @@ int main(int argc, char** argv) {
         return 1;
     }
     tessera::composite::MpiSession& session = *session_holder;
+    // After MPI_Init, so that these handlers are the process's: SIGINT/SIGTERM remove the
+    // temporary outputs and end the rank with 130/143; the launcher then ends the others.
+    tessera::runtime::install_interrupt_handlers();
     try {
         tessera::cli::setup_logging(session.world_rank(), log_level);
     } catch (const tessera::InputError& e) {

@@ -1,5 +1,7 @@
 #include "cli/run_stats.h"
 
+#include "runtime/interrupt.h"
+
 #include <unistd.h>
 #include <nlohmann/json.hpp>
 
@@ -61,10 +63,14 @@ json frame_json(int index, const std::vector<composite::FrameStats>& ranks) {
 
 void write_atomically(const std::string& path, const std::string& text) {
     const std::string temp = path + ".tmp" + std::to_string(::getpid());
+    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
     {
         std::ofstream out(temp);
         out << text;
-        if (!out) throw std::runtime_error("writing " + temp + " failed");
+        if (!out) {
+            std::remove(temp.c_str());
+            throw std::runtime_error("writing " + temp + " failed");
+        }
     }
     std::filesystem::rename(temp, path);
 }

@@ -1,5 +1,7 @@
 #include "cli/trace_output.h"
 
+#include "runtime/interrupt.h"
+
 #include <unistd.h>
 #include <nlohmann/json.hpp>
 
@@ -67,10 +69,14 @@ void write_chrome_trace(const std::string& path,
     }
     json doc = {{"traceEvents", events}, {"displayTimeUnit", "ms"}};
     const std::string temp = path + ".tmp" + std::to_string(::getpid());
+    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
     {
         std::ofstream out(temp);
         out << doc.dump() << "\n";
-        if (!out) throw std::runtime_error("writing " + temp + " failed");
+        if (!out) {
+            std::remove(temp.c_str());
+            throw std::runtime_error("writing " + temp + " failed");
+        }
     }
     std::filesystem::rename(temp, path);
 }

@@ -25,6 +25,7 @@
 
 #include "render/block_layout.h"
 #include "render/volume_source.h"
+#include "runtime/interrupt.h"
 
 #include <cstdint>
 #include <mutex>
@@ -93,6 +94,7 @@ class BrickedWriter {
   private:
     std::string path_;
     std::string temp_path_;
+    runtime::TempFileGuard temp_guard_{temp_path_};  // removed if the process is interrupted
     VolumeDesc desc_;
     BlockLayout layout_;
     std::vector<std::int64_t> offsets_;

@@ -5,6 +5,7 @@
 
 #include "render/detail/voxel_file.h"
 #include "render/volume_source.h"
+#include "runtime/interrupt.h"
 
 #include <optional>
 #include <string>
@@ -52,6 +53,7 @@ class RawWriter {
 
   private:
     std::string path_, temp_;
+    runtime::TempFileGuard temp_guard_{temp_};  // removed if the process is interrupted
     VolumeDesc desc_;
     int fd_ = -1;
     bool committed_ = false;

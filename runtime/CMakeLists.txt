@@ -3,6 +3,7 @@
 # (docs/runtime.md), and the link lines of render/ and composite/ encode the layering.
 add_library(tessera_runtime STATIC
   check.cpp
+  interrupt.cpp
   log.cpp
   scheduler.cpp
   task.cpp

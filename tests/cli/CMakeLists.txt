@@ -64,7 +64,7 @@ set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image
   mpi.round_robin_distribution_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
 # A failing or killed rank ends the whole job within 10 s with a non-zero exit and the message.
-foreach(_case truncated rank_throws kill9 config_on_one_rank)
+foreach(_case truncated rank_throws kill9 config_on_one_rank sigterm_one_rank sigint_convert)
   add_test(NAME mpi.failure_${_case}_ends_job
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/failure.sh ${_bin} ${_cfg} ${_work}/failure ${_case})
   set_tests_properties(mpi.failure_${_case}_ends_job PROPERTIES TIMEOUT 90 RUN_SERIAL TRUE)

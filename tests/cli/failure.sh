@@ -4,6 +4,10 @@
 #   truncated: the raw volume file is one byte short           -> exit 2, names the file
 #   rank_throws: rank 1 fails just before frame 2 of an orbit  -> exit 1, names rank 1
 #   kill9: one rank is killed with SIGKILL mid-orbit           -> mpirun ends, exit != 0
+#   sigterm_one_rank: SIGTERM to rank 0 while it writes an orbit's frames -> the job ends,
+#     exit != 0, and no temporary file is left (every frame on disk is under its final name)
+#   sigint_convert: SIGINT to `tessera convert` mid-write -> exit 130, neither the output nor its
+#     temporary file left
 #   config_on_one_rank: only rank 2's config is missing (a node without the file): an error
 #     rank 0 prints for all when every rank has it  -> exit 2, rank 2 prints it itself
 set -u
@@ -38,6 +42,37 @@ case $case in
     wait "$runner"
     code=$?
     want_code=nonzero pattern="."
+    ;;
+  sigterm_one_rank)
+    rm -rf frames && mkdir frames
+    timeout 60 mpirun -np 3 "$bin" render "$cfg/tiny.toml" --orbit 1000000 --set runtime.threads=1 \
+      -o "$work/frames/f_%07d.png" > "$log" 2>&1 &
+    runner=$!
+    sleep 3
+    # Anchored: a rank's command line starts with the binary (mpirun's has it further in).
+    victim=$(pgrep -f "^$bin render $cfg/tiny.toml --orbit 1000000" | head -n 1)
+    [ -n "$victim" ] || { echo "failure.sh: no rank to signal"; cat "$log"; exit 1; }
+    start=$(date +%s.%N)
+    kill -TERM "$victim"
+    wait "$runner"
+    code=$?
+    left=$(find "$work/frames" -name '*tmp*' | wc -l)
+    [ "$left" -eq 0 ] || { echo "failure.sh: $left temporary files left"; find "$work/frames" -name '*tmp*' | head; exit 1; }
+    [ "$(find "$work/frames" -name 'f_*.png' | wc -l)" -gt 0 ] || { echo "failure.sh: no frame written"; exit 1; }
+    want_code=nonzero pattern="terminated \(SIGTERM\)"
+    ;;
+  sigint_convert)
+    printf '[volume]\nprocedural = { dims = [640, 640, 640] }\n[transfer_function]\npoints = [[0, 0, 0, 0, 0], [255, 1, 1, 1, 1]]\n' > big.toml
+    rm -f big.tsb big.tsb.tmp.*
+    "$bin" convert big.toml big.tsb > "$log" 2>&1 &
+    runner=$!
+    sleep 2
+    start=$(date +%s.%N)
+    kill -INT "$runner"
+    wait "$runner"
+    code=$?
+    ls big.tsb* 2>/dev/null && { echo "failure.sh: convert left files"; exit 1; }
+    want_code=130 pattern="interrupted \(SIGINT\)"
     ;;
   config_on_one_rank)
     # MPMD: ranks 0 and 1 get the config, rank 2 a path that does not exist.
