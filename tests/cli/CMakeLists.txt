@@ -200,3 +200,8 @@ foreach(_case convert_spacing hdf5_spacing set_replaces_source)
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/friction.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_cfg} ${_work}/friction ${_case})
   set_tests_properties(cli.friction_${_case} PROPERTIES TIMEOUT 120)
 endforeach()
+
+# A detached NRRD header's data file as the NRRD specification has it: ../, absolute, byte skip -1.
+add_test(NAME cli.nrrd_data_file_paths_follow_the_spec
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/nrrd_paths.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_work})
+set_tests_properties(cli.nrrd_data_file_paths_follow_the_spec PROPERTIES TIMEOUT 60)
