@@ -36,7 +36,10 @@ InSituRenderer::InSituRenderer(long long comm_f, const render::VolumeDesc& volum
                                      options_.threads));
     }
     const int threads = options_.threads > 0 ? options_.threads : runtime::available_cores();
-    scheduler_ = std::make_unique<runtime::Scheduler>(runtime::Scheduler::Config{threads, true, 0});
+    // No trace: nothing takes the events here, and a long simulation would grow them without
+    // bound (one per task and frame).
+    scheduler_ =
+        std::make_unique<runtime::Scheduler>(runtime::Scheduler::Config{threads, false, 0});
     // The window holds the largest frame seen so far; a larger image later falls back to
     // two-sided tiles for that frame (the transport checks), so size it for 1920x1080.
     const std::size_t window = options_.one_sided_tiles ? std::size_t(1920) * 1080 * 4 : 0;

@@ -271,6 +271,19 @@ TEST_CASE("the trace records one event per task with its kind, tile and block",
     CHECK(sched.take_trace().empty());  // moved out
 }
 
+TEST_CASE("with the trace off a scheduler records nothing, however many tasks run",
+          "[runtime][scheduler]") {
+    const int num_workers = GENERATE(1, 2, 4);
+    CAPTURE(num_workers);
+    Scheduler sched({num_workers, false});
+    for (int round = 0; round < 20; ++round) {
+        TaskGroup group;
+        for (int i = 0; i < 200; ++i) sched.spawn(group, TaskInfo{}, [] {});
+        group.wait();
+    }
+    CHECK(sched.take_trace().empty());
+}
+
 TEST_CASE("take_trace may run while tasks run and loses no finished task", "[runtime][scheduler]") {
     const int num_workers = GENERATE(1, 2, 3, 4, 8);
     CAPTURE(num_workers);
