@@ -857,7 +857,9 @@ std::string to_json(const Config& c) {
           {"io_threads", c.io_threads},
           {"max_block_memory", c.max_block_memory}}},
     };
-    return out.dump();
+    // Paths are bytes, not necessarily UTF-8: invalid sequences become U+FFFD in the JSON
+    // (the stats and the debug log) instead of a type_error that failed every render.
+    return out.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
 std::shared_ptr<render::VolumeSource> open_volume(const Config& c) {

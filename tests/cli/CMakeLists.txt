@@ -205,3 +205,8 @@ endforeach()
 add_test(NAME cli.nrrd_data_file_paths_follow_the_spec
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/nrrd_paths.sh ${_bin} $<TARGET_FILE:tessera_write_volume> ${_work})
 set_tests_properties(cli.nrrd_data_file_paths_follow_the_spec PROPERTIES TIMEOUT 60)
+
+# A config and a volume whose paths are not UTF-8 render (the stats name them with U+FFFD).
+add_test(NAME cli.non_utf8_paths_render
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/non_utf8.sh ${_bin} ${_cfg} ${_work})
+set_tests_properties(cli.non_utf8_paths_render PROPERTIES TIMEOUT 60)
