@@ -98,15 +98,8 @@ std::map<std::int32_t, BlockSummary> BlockCache::summaries(const std::vector<std
             given.push_back(&e);
             continue;
         }
-        auto range = source_->stored_range(e.extent);
-        auto macro = range ? source_->stored_macro_ranges(e.extent) : std::nullopt;
-        if (range && macro) {
-            render::BlockData shape;  // the ranges only, as a loaded block would carry them
-            shape.extent = e.extent;
-            shape.range = *range;
-            shape.macro_grid = render::macro_grid_of(e.extent);
-            shape.macro_ranges = std::move(*macro);
-            out[id] = summarize(shape, group);
+        if (auto s = stored_summary(*source_, e.extent, group)) {
+            out[id] = std::move(*s);
         } else {
             unknown.push_back(&e);
         }

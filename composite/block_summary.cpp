@@ -106,4 +106,17 @@ BlockSummary summarize(const render::BlockData& block, int group) {
     return s;
 }
 
+std::optional<BlockSummary> stored_summary(const render::VolumeSource& source,
+                                           const render::BlockExtent& extent, int group) {
+    auto range = source.stored_range(extent);
+    auto macro = range ? source.stored_macro_ranges(extent) : std::nullopt;
+    if (!range || !macro) return std::nullopt;
+    render::BlockData shape;  // the ranges only, as a loaded block would carry them
+    shape.extent = extent;
+    shape.range = *range;
+    shape.macro_grid = render::macro_grid_of(extent);
+    shape.macro_ranges = std::move(*macro);
+    return summarize(shape, group);
+}
+
 }  // namespace tessera::composite

@@ -6,8 +6,10 @@
 
 #include "render/block.h"
 #include "render/block_layout.h"
+#include "render/volume_source.h"
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 namespace tessera::composite {
@@ -34,5 +36,10 @@ render::Index3 coarse_grid_of(const render::BlockExtent& extent, int group);
 // histograms from its voxels if it has them (data != nullptr), else uniform. Each voxel counts
 // in the one cell whose lower corner it is, so a block's ghosts and far faces are not counted.
 BlockSummary summarize(const render::BlockData& block, int group);
+
+// The summary of `extent` from what `source` stores (its range and macro-cell ranges, read
+// without the voxels; histograms uniform), or nullopt if it stores either not.
+std::optional<BlockSummary> stored_summary(const render::VolumeSource& source,
+                                           const render::BlockExtent& extent, int group);
 
 }  // namespace tessera::composite

@@ -417,13 +417,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     }
     const FramePlan plan(layout_, ranges_, table_.lut(), fs);
     // The task scheme's assignment for the same frame: the baselines balance alike.
-    const int ranks = transport_.num_ranks();
-    if (ranks == 1) {
-        assignment_ = assign_work(plan, holdings_, ranks, nullptr, false);
-    } else {
-        const FrameCosts costs = costs_->estimate(plan, fs, stop_alpha(fs));
-        assignment_ = assign_work(plan, holdings_, ranks, &costs, fs.balance);
-    }
+    assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs);
     const bool output = transport_.rank() == output_rank_;
     if (output) output_.open(transport_, frame, fs.width, fs.height);
     Counters counts;

@@ -103,7 +103,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
     const FrameSettings& fs = s.settings;
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
     s.stop = stop_alpha(fs);
-    s.assignment = assign(*s.plan, fs, s.stop);
+    s.assignment = assign_frame(*s.plan, holdings_, transport_.num_ranks(), *costs_, fs);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
     const int rank = transport_.rank();
     s.chains.resize(s.plan->tiles.size());

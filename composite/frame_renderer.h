@@ -145,8 +145,6 @@ class FrameRenderer : public Compositor {
     void stop_prefetch();
     // Collective: every block's summary from the rank that owns it; sets ranges_ and costs_.
     void exchange_summaries();
-    // Who renders each position of `plan` (the frame's costs estimated with more than one rank).
-    Assignment assign(const FramePlan& plan, const FrameSettings& settings, float stop) const;
     void prepare_blocks(const FrameSettings& settings);
     int owner(const FrameState& state, int tile, int position) const;
 

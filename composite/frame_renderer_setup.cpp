@@ -82,14 +82,6 @@ void FrameRenderer::exchange_summaries() {
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
 }
 
-Assignment FrameRenderer::assign(const FramePlan& plan, const FrameSettings& settings,
-                                 float stop) const {
-    const int ranks = transport_.num_ranks();
-    if (ranks == 1) return assign_work(plan, holdings_, ranks, nullptr, false);
-    const FrameCosts costs = costs_->estimate(plan, settings, stop);
-    return assign_work(plan, holdings_, ranks, &costs, settings.balance);
-}
-
 FrameRenderer::~FrameRenderer() {
     stop_prefetch();
     transport_.clear_handler();
@@ -148,7 +140,9 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         std::vector<bool> next_blocks(static_cast<size_t>(layout_.num_blocks()), false);
         if (table_.matches(next.transfer_function, next.step_world)) {
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
-            mark_assigned(next_plan, assign(next_plan, next, stop_alpha(next)), next_blocks);
+            mark_assigned(next_plan,
+                          assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next),
+                          next_blocks);
         } else {
             // Another transfer function: its plan is not known yet; this rank's own visible
             // blocks (with every block on every rank, all of them would be read).

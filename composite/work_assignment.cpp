@@ -47,6 +47,13 @@ std::vector<std::int32_t> Holdings::held_by(int rank) const {
     return out;
 }
 
+Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
+                        const CostModel& costs, const FrameSettings& settings) {
+    if (num_ranks == 1) return assign_work(plan, holdings, num_ranks, nullptr, false);
+    const FrameCosts c = costs.estimate(plan, settings, stop_alpha(settings));
+    return assign_work(plan, holdings, num_ranks, &c, settings.balance);
+}
+
 FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {
     FrameSettings s = settings;
     if (num_ranks <= 1 || !s.balance) return s;

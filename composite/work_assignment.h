@@ -73,6 +73,12 @@ struct Assignment {
     std::vector<double> cost;
 };
 
+// The frame's assignment as both compositing schemes make it: with one rank nothing is estimated
+// (every position is rank 0's); otherwise `costs` (its table set for `settings`) estimates the
+// frame and assign_work cuts it, with settings.balance.
+Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
+                        const CostModel& costs, const FrameSettings& settings);
+
 // Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance).
 constexpr int kMinTilesPerRank = 32;
 

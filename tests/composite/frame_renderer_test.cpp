@@ -15,14 +15,7 @@ using test::ClusterRun;
 
 namespace {
 
-render::TransferFunction jet_tf() {
-    render::TransferFunction tf;
-    tf.color = {
-        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
-    tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
-    tf.unit_distance = 1.0;
-    return tf;
-}
+using test::jet_tf;
 
 render::TransferFunction brain_tf() {
     // configs/tf_brain.json, opacity per voxel (0.5 mm).

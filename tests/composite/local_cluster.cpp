@@ -75,6 +75,14 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
     return run;
 }
 
+render::TransferFunction jet_tf() {
+    render::TransferFunction tf;
+    tf.color = {
+        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
+    tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
+    return tf;
+}
+
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba) {
     std::vector<std::uint8_t> rgb(rgba.size() / 4 * 3);
     composite::over_background_rgb8(rgba.data(), static_cast<std::int64_t>(rgba.size() / 4),

@@ -44,6 +44,9 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
 ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& cluster,
                        const std::vector<composite::FrameSettings>& frames);
 
+// The procedural jet's transfer function the tests share (uint8 values, unit distance 1).
+render::TransferFunction jet_tf();
+
 // 8-bit RGB of a premultiplied frame over a black background (what the PNG output holds).
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba);
 

@@ -25,13 +25,7 @@ namespace {
 
 using render::Vec3;
 
-render::TransferFunction jet_tf() {
-    render::TransferFunction tf;
-    tf.color = {
-        {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
-    tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
-    return tf;
-}
+using test::jet_tf;
 
 // A brain-like transfer function: faint cortex, opaque white matter.
 render::TransferFunction brain_tf() {

@@ -46,15 +46,8 @@ std::vector<composite::BlockSummary> summaries(const render::VolumeSource& sourc
                                                const render::BlockLayout& layout, int group) {
     std::vector<composite::BlockSummary> out;
     for (const render::BlockExtent& e : layout.extents()) {
-        auto range = source.stored_range(e);
-        auto macro = range ? source.stored_macro_ranges(e) : std::nullopt;
-        if (range && macro) {
-            render::BlockData shape;
-            shape.extent = e;
-            shape.range = *range;
-            shape.macro_grid = render::macro_grid_of(e);
-            shape.macro_ranges = std::move(*macro);
-            out.push_back(composite::summarize(shape, group));
+        if (auto s = composite::stored_summary(source, e, group)) {
+            out.push_back(std::move(*s));
         } else {
             out.push_back(composite::summarize(source.load_block(e), group));
         }
