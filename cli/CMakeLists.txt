@@ -1,6 +1,7 @@
 # The command-line front end. OpenImageIO is confined to image_output.cpp; CLI11 and toml++ stay in
 # cli/. The config reader is a library of its own so that test_cli does not link OpenImageIO.
-add_library(tessera_cli_config STATIC config.cpp logging.cpp transfer_function_file.cpp volume_file.cpp)
+add_library(tessera_cli_config STATIC config.cpp logging.cpp time_series.cpp transfer_function_file.cpp
+  volume_file.cpp)
 target_link_libraries(tessera_cli_config
   PUBLIC tessera_composite
   PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json tessera_warnings)

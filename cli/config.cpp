@@ -1,5 +1,6 @@
 #include "cli/config.h"
 
+#include "cli/time_series.h"
 #include "cli/transfer_function_file.h"
 #include "render/bricked_volume.h"
 #include "render/procedural_volume.h"
@@ -236,6 +237,11 @@ VolumeShape read_volume_source(Section& s, Reader& r, VolumeConfig& v, const std
     std::optional<render::Index3> dims;
     std::optional<render::ScalarType> type;
     if (s.has("procedural")) {
+        if (v.step) {
+            s.fail("procedural",
+                   "has no time steps; --timesteps needs volume.path with a "
+                   "time-step field (e.g. data/t_%04d.raw)");
+        }
         v.procedural = true;
         Section p(r, s.subtable("procedural"), "volume.procedural");
         if (auto d = p.numbers("dims", 3)) dims = positive_ints(p, "dims", *d);
@@ -248,6 +254,20 @@ VolumeShape read_volume_source(Section& s, Reader& r, VolumeConfig& v, const std
         if (!type) type = render::ScalarType::UInt8;
     } else {
         v.path = resolve(*s.string("path"), dir, overrides.count("volume.path") > 0);
+        // A time series: the step field takes the step being read (cli/time_series.h).
+        if (has_step_field(v.path)) {
+            if (!v.step) {
+                s.fail("path", fmt::format("= \"{}\" has a time-step field; render its steps with "
+                                           "--timesteps A:B[:S]",
+                                           v.path));
+            }
+            v.path_pattern = v.path;
+            v.path = with_step(v.path, *v.step);
+        } else if (v.step) {
+            s.fail("path", fmt::format("= \"{}\" has no time-step field; --timesteps needs one "
+                                       "(a printf field: %d, %4d or %04d, e.g. data/t_%04d.raw)",
+                                       v.path));
+        }
         if (auto f = s.string("format")) {
             auto parsed = parse_volume_format(*f);
             if (!parsed) {
@@ -583,6 +603,36 @@ void read_render(Config& c, Reader& r, const toml::table& root) {
     }
 }
 
+void read_shading(Config& c, Reader& r, const toml::table& root) {
+    Section s(r, section_table(r, root, "shading"), "shading");
+    render::ShadingModel& m = c.shading;
+    if (auto v = s.boolean("enabled")) m.enabled = *v;
+    const std::pair<const char*, double*> coefficients[] = {
+        {"ambient", &m.ambient}, {"diffuse", &m.diffuse}, {"specular", &m.specular}};
+    for (const auto& [key, field] : coefficients) {
+        if (auto v = s.number(key)) {
+            if (!(*v >= 0 && *v <= 1))
+                s.fail(key, fmt::format("= {}; expected a value in [0, 1]", *v));
+            *field = *v;
+        }
+    }
+    if (auto v = s.number("specular_power")) {
+        if (!(*v >= 0 && *v <= 1000))
+            s.fail("specular_power", fmt::format("= {}; expected a value in [0, 1000]", *v));
+        m.specular_power = *v;
+    }
+    if (auto d = s.numbers("light_direction", 3)) {
+        const render::Vec3 v = vec3(s, "light_direction", *d);
+        if (!(render::length(v) > 0) || !std::isfinite(render::length(v))) {
+            s.fail("light_direction",
+                   fmt::format("= {}; expected a finite, non-zero direction (the way the light "
+                               "travels, in world space; leave it out for a headlight)",
+                               v));
+        }
+        m.light_direction = v;
+    }
+}
+
 void read_composite(Config& c, Reader& r, const toml::table& root) {
     Section s(r, section_table(r, root, "composite"), "composite");
     if (auto v = s.string("tile_transfer")) {
@@ -733,7 +783,8 @@ double Config::step_world() const {
            std::min({volume.desc.spacing.x, volume.desc.spacing.y, volume.desc.spacing.z});
 }
 
-Config load_config(const std::string& path, const std::vector<std::string>& overrides) {
+Config load_config(const std::string& path, const std::vector<std::string>& overrides,
+                   std::optional<std::int64_t> step) {
     if (std::filesystem::is_directory(path)) {
         throw InputError(fmt::format("{}: is a directory; expected a TOML config file", path));
     }
@@ -780,12 +831,14 @@ Config load_config(const std::string& path, const std::vector<std::string>& over
     c.source = path;
     Reader r(path, origin);
     const std::string dir = std::filesystem::path(path).parent_path().string();
+    c.volume.step = step;
     read_volume(c, r, root, dir.empty() ? "." : dir, origin);
     read_transfer_function(c, r, root, dir.empty() ? "." : dir, origin);
     read_camera(c, r, root);
     read_image(c, r, root);
     read_decomposition(c, r, root);
     read_render(c, r, root);
+    read_shading(c, r, root);
     read_composite(c, r, root);
     read_optimize(c, r, root);
     read_runtime(c, r, root);
@@ -801,7 +854,7 @@ std::string to_json(const Config& c) {
         volume["procedural"] = {{"dims", c.volume.desc.dims},
                                 {"type", render::to_string(c.volume.desc.type)}};
     } else {
-        volume["path"] = c.volume.path;
+        volume["path"] = c.volume.path_pattern.empty() ? c.volume.path : c.volume.path_pattern;
         volume["format"] = to_string(c.volume.format);
         if (!c.volume.dataset.empty()) volume["dataset"] = c.volume.dataset;
         volume["dims"] = c.volume.desc.dims;
@@ -827,6 +880,12 @@ std::string to_json(const Config& c) {
         camera["orbit"] = {{"frames", c.orbit->frames}, {"axis", v3(c.orbit->axis)}};
         if (c.orbit->elevation_deg) camera["orbit"]["elevation_deg"] = *c.orbit->elevation_deg;
     }
+    json shading = {{"enabled", c.shading.enabled},
+                    {"ambient", c.shading.ambient},
+                    {"diffuse", c.shading.diffuse},
+                    {"specular", c.shading.specular},
+                    {"specular_power", c.shading.specular_power}};
+    if (c.shading.light_direction) shading["light_direction"] = v3(*c.shading.light_direction);
     json out = {
         {"volume", volume},
         {"transfer_function", tf},
@@ -843,6 +902,7 @@ std::string to_json(const Config& c) {
          {{"step", c.step_voxels},
           {"termination_alpha", c.termination_alpha},
           {"opacity_threshold", c.opacity_threshold}}},
+        {"shading", shading},
         {"composite",
          {{"tile_transfer", c.one_sided_tiles ? "one-sided" : "two-sided"},
           {"scheme", std::string(composite::to_string(c.scheme))}}},
@@ -887,6 +947,7 @@ composite::FrameSettings frame_settings(const Config& config) {
     s.priority = config.priority;
     s.opacity_threshold = static_cast<float>(config.opacity_threshold);
     s.balance = config.balance;
+    s.shading = config.shading;
     return s;
 }
 

@@ -12,6 +12,7 @@
 //   [decomposition]     block_size = [x, y, z], tile_size = [w, h], distribution, replication,
 //                       replication_memory, balance
 //   [render]            step (voxels), termination_alpha, opacity_threshold
+//   [shading]           enabled, ambient, diffuse, specular, specular_power, light_direction
 //   [composite]         tile_transfer, scheme
 //   [optimize]          empty_blocks, empty_space, simd, opacity_culling, priority
 //   [runtime]           threads (0 = all cores of the rank), io_threads, max_block_memory
@@ -21,6 +22,7 @@
 #include "composite/distribution.h"
 #include "render/camera.h"
 #include "render/math.h"
+#include "render/shading.h"
 #include "render/transfer_function.h"
 #include "render/volume.h"
 
@@ -34,6 +36,10 @@ namespace tessera::cli {
 
 struct VolumeConfig {
     std::string path;  // a file; empty when procedural
+    // A time series (--timesteps): volume.path as given, with its step field, and the step
+    // `path` was made for. Empty and unset otherwise.
+    std::string path_pattern;
+    std::optional<std::int64_t> step;
     bool procedural = false;
     render::VolumeDesc desc;  // dims/type/spacing after reading the file name or keys
     std::int64_t header_bytes = 0;
@@ -73,6 +79,8 @@ struct Config {
     double step_voxels = 0.5;
     double termination_alpha = 0.99;
 
+    render::ShadingModel shading;  // [shading]
+
     bool one_sided_tiles = true;  // composite.tile_transfer = "one-sided" | "two-sided"
     // composite.scheme = "task" | "bsp-direct-send" | "bsp-binary-swap"
     composite::Scheme scheme = composite::Scheme::Task;
@@ -95,8 +103,11 @@ struct Config {
 // Reads `path` and applies `overrides` ("section.key=value", each value in TOML syntax, e.g.
 // "decomposition.block_size=[64,64,64]" or "camera.fov_deg=45"). Relative file paths in the file
 // are resolved against the file's directory, those given with --set against the working
-// directory. Throws InputError for every problem, naming where it is.
-Config load_config(const std::string& path, const std::vector<std::string>& overrides);
+// directory. With `step` (a time series, --timesteps), volume.path must hold a printf step field,
+// which becomes the step; without it, a path with one is refused. Throws InputError for every
+// problem, naming where it is.
+Config load_config(const std::string& path, const std::vector<std::string>& overrides,
+                   std::optional<std::int64_t> step = std::nullopt);
 
 // The effective configuration as JSON text (every key, defaults included), for --stats.
 std::string to_json(const Config& config);

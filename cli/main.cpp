@@ -71,6 +71,10 @@ CLI::App* add_render_command(CLI::App& app, tessera::cli::RenderOptions& render)
             "--orbit", render.orbit_frames,
             "Render a turntable of N frames around camera.look_at (as [camera.orbit] frames)")
         ->check(CLI::Range(1, 1000000));
+    render_cmd->add_option(
+        "--timesteps", render.timesteps,
+        "Render a time series: steps A, A+S, ... up to B (S defaults to 1), one frame each; "
+        "volume.path names the step with a printf field (e.g. data/t_%04d.raw), and so may -o");
 
     return render_cmd;
 }

@@ -3,8 +3,10 @@
 #include "cli/config.h"
 #include "cli/image_output.h"
 #include "cli/run_stats.h"
+#include "cli/time_series.h"
 #include "cli/trace_output.h"
 #include "composite/compositor.h"
+#include "composite/visibility.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
 
@@ -36,18 +38,11 @@ std::int64_t peak_rss_bytes() {
     return 0;
 }
 
-// Frame f's output path: the first printf integer field in the name, "%d", "%Nd" or "%0Nd" (N
-// of one or two digits), is replaced by the frame number as printf would write it (frame_%04d.png:
-// frame_0007.png; %4d pads with spaces); names without one are used as they are. Nothing else is
-// interpreted.
-std::string frame_path(const std::string& pattern, int frame) {
-    const std::regex number(R"(%(0?)([1-9][0-9]?)?d)");
-    std::smatch m;
-    if (!std::regex_search(pattern, m, number)) return pattern;
-    const int width = m[2].matched ? std::stoi(m[2].str()) : 0;
-    const std::string digits = m[1].length() > 0 ? fmt::format("{:0{}d}", frame, width)
-                                                 : fmt::format("{:>{}d}", frame, width);
-    return m.prefix().str() + digits + m.suffix().str();
+// Frame f's output path: the first printf integer field in the name is replaced by the frame
+// number (a time series: the step number) as printf would write it (cli/time_series.h); names
+// without one are used as they are.
+std::string frame_path(const std::string& pattern, std::int64_t number) {
+    return with_step(pattern, number);
 }
 
 // Loads the blocks this rank holds in parallel on the scheduler.
@@ -74,10 +69,42 @@ void check_output_path_json(const std::string& path, const std::string& flag) {
     }
 }
 
-// The config of the run: the file with its --set overrides, --orbit applied, and on rank 0 (the
-// only rank that writes them) the output paths checked.
-Config load_run_config(const RenderOptions& options, int rank) {
-    Config config = load_config(options.config, options.sets);
+// Every step of a time series before any frame: each step's file opens, and has the first step's
+// dims, type and spacing. Throws InputError naming the step and its file.
+void check_steps(const RenderOptions& options, const Config& first, const std::vector<int>& steps) {
+    const render::VolumeDesc& want = first.volume.desc;
+    for (size_t i = 0; i < steps.size(); ++i) {
+        const std::string where =
+            fmt::format("--timesteps {}: step {}", options.timesteps, steps[i]);
+        try {
+            const Config c = i == 0 ? first : load_config(options.config, options.sets, steps[i]);
+            open_volume(c);  // a missing, short or unreadable file fails here
+            const render::VolumeDesc& got = c.volume.desc;
+            if (got.dims != want.dims || got.type != want.type ||
+                !(got.spacing.x == want.spacing.x && got.spacing.y == want.spacing.y &&
+                  got.spacing.z == want.spacing.z)) {
+                throw InputError(fmt::format(
+                    "{}: {} x {} x {} {} voxels, spacing {}; step {} ({}) has {} x {} x {} {}, "
+                    "spacing {}: every step must have the same dims, type and spacing",
+                    c.volume.path, got.dims[0], got.dims[1], got.dims[2],
+                    render::to_string(got.type), got.spacing, steps[0], first.volume.path,
+                    want.dims[0], want.dims[1], want.dims[2], render::to_string(want.type),
+                    want.spacing));
+            }
+        } catch (const InputError& e) {
+            throw InputError(fmt::format("{}: {}", where, e.what()));
+        }
+    }
+}
+
+// The config of the run: the file with its --set overrides, --orbit applied (for a time series:
+// its first step, every step checked), and on rank 0 (the only rank that writes them) the output
+// paths checked.
+Config load_run_config(const RenderOptions& options, const std::vector<int>& steps, int rank) {
+    Config config = steps.empty() ? load_config(options.config, options.sets)
+                                  : load_config(options.config, options.sets,
+                                                std::optional<std::int64_t>(steps[0]));
+    if (!steps.empty()) check_steps(options, config, steps);
     if (options.orbit_frames > 0) {
         if (!config.orbit) config.orbit = render::Orbit{1, std::nullopt, config.camera.up};
         config.orbit->frames = options.orbit_frames;
@@ -148,13 +175,28 @@ void draw_progress(int done, int total, double elapsed) {
 // are built; the transport is collective, so every rank builds them in the same order.
 class RenderRun {
   public:
-    RenderRun(Config config, const RenderOptions& options, int rank, int num_ranks);
+    // `steps`: a time series' steps (config: its first step's), or empty.
+    RenderRun(Config config, const RenderOptions& options, std::vector<int> steps, int rank,
+              int num_ranks);
+    ~RenderRun();
     void render_frames();
     // Collective: drains the transport, gathers statistics and trace, writes them on rank 0.
     void finish();
 
   private:
-    void open_compositor();
+    // Builds the compositor over source_ (collective); its first frame is `first_frame`.
+    void open_compositor(int first_frame);
+    // A time series: the compositor of frame f's step (collective), over the source read ahead
+    // for it if there is one.
+    void open_step(int f);
+    // A time series, offline: opens frame f + 1's step and reads its blocks ahead on the I/O
+    // workers while frame f renders.
+    void read_ahead(int f, const composite::FrameSettings& next);
+    // The config of step steps_[f].
+    Config step_config(int f) const;
+    // Blocks the current step's source has handed out from its read-ahead (0 unless a time
+    // series offline).
+    std::int64_t taken_ahead() const;
     void render_frame(int f, const composite::FrameSettings& settings,
                       const composite::FrameSettings* next);
     void log_frame(int f, const composite::FrameStats& stats);
@@ -164,10 +206,15 @@ class RenderRun {
 
     const Config config_;
     const RenderOptions& options_;
+    const std::vector<int> steps_;  // a time series' steps, or empty
     const int rank_, num_ranks_;
     const int threads_;
     const int frames_;
-    const std::shared_ptr<render::VolumeSource> source_;
+    // The volume of the frame being rendered (a time series: of its step); offline series read
+    // the next step's blocks ahead into next_source_.
+    std::shared_ptr<render::VolumeSource> source_;
+    std::shared_ptr<PrefetchingSource> next_source_;
+    std::set<std::int32_t> last_step_blocks_;  // blocks the previous step's frame read here
     const render::BlockLayout layout_;
     runtime::Scheduler scheduler_;
     composite::MpiTransport transport_;
@@ -181,14 +228,24 @@ class RenderRun {
     double run_seconds_ = 0;
 };
 
-RenderRun::RenderRun(Config config, const RenderOptions& options, int rank, int num_ranks)
+// A time series offline: the source wrapped so that the next step's blocks can be read ahead.
+std::shared_ptr<render::VolumeSource> run_source(const Config& config, bool series) {
+    std::shared_ptr<render::VolumeSource> source = open_volume(config);
+    if (series && config.volume.offline) return std::make_shared<PrefetchingSource>(source);
+    return source;
+}
+
+RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<int> steps, int rank,
+                     int num_ranks)
     : config_(std::move(config)),
       options_(options),
+      steps_(std::move(steps)),
       rank_(rank),
       num_ranks_(num_ranks),
       threads_(config_.threads > 0 ? config_.threads : runtime::available_cores()),
-      frames_(config_.orbit ? config_.orbit->frames : 1),
-      source_(open_volume(config_)),
+      frames_(!steps_.empty() ? static_cast<int>(steps_.size())
+                              : (config_.orbit ? config_.orbit->frames : 1)),
+      source_(run_source(config_, !steps_.empty())),
       layout_(config_.volume.desc, config_.block_size, "decomposition.block_size"),
       scheduler_({threads_, true, config_.volume.offline ? config_.io_threads : 0}),
       // Collective set-up before the loads, so that ranks that finish loading early wait in the
@@ -199,7 +256,64 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, int rank, int 
                      : 0,
                  0) {
     if (!options_.trace.empty()) transport_.enable_trace();
-    open_compositor();
+    open_compositor(0);
+}
+
+RenderRun::~RenderRun() {
+    // Reads ahead hold the sources and run on the scheduler: done before either goes.
+    if (next_source_) next_source_->wait();
+    if (auto* p = dynamic_cast<PrefetchingSource*>(source_.get())) p->wait();
+}
+
+std::int64_t RenderRun::taken_ahead() const {
+    const auto* p = dynamic_cast<const PrefetchingSource*>(source_.get());
+    return p ? p->blocks_taken() : 0;
+}
+
+Config RenderRun::step_config(int f) const {
+    return load_config(options_.config, options_.sets, std::optional<std::int64_t>(steps_[f]));
+}
+
+void RenderRun::open_step(int f) {
+    auto* previous = dynamic_cast<PrefetchingSource*>(source_.get());
+    if (previous) last_step_blocks_ = previous->loaded_ids();
+    compositor_.reset();  // the previous step's blocks go before the next step's come
+    if (previous) previous->wait();
+    if (next_source_) {
+        source_ = std::move(next_source_);
+    } else {
+        source_ = run_source(step_config(f), true);
+    }
+    const auto start = Clock::now();
+    open_compositor(f);
+    totals_.load_seconds += seconds_since(start);
+}
+
+void RenderRun::read_ahead(int f, const composite::FrameSettings& next) {
+    next_source_ = std::make_shared<PrefetchingSource>(open_volume(step_config(f + 1)));
+    // What the next step's frame will read here: what the last step's frame read (the
+    // assignment moves little from step to step); for the second step, this rank's own blocks
+    // that the next camera sees and the transfer function does not make empty.
+    std::vector<std::int32_t> ids(last_step_blocks_.begin(), last_step_blocks_.end());
+    if (f == 0) {
+        const std::vector<std::int32_t> owners =
+            composite::assign_blocks(layout_, num_ranks_, config_.distribution);
+        const render::CameraView view(next.camera, next.width, next.height);
+        const render::TransferLut lut(next.transfer_function, next.step_world);
+        for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+            const render::BlockExtent& e = layout_.extent(id);
+            if (owners[size_t(id)] != rank_ || view.footprint(e.world).empty()) continue;
+            const auto range = next_source_->stored_range(e);
+            if (range && lut.is_transparent(range->min, range->max)) continue;
+            ids.push_back(id);
+        }
+    }
+    const render::Index3 camera = composite::camera_block(layout_, next.camera.position);
+    std::stable_sort(ids.begin(), ids.end(), [&](std::int32_t a, std::int32_t b) {
+        return composite::manhattan_distance(layout_, camera, a) <
+               composite::manhattan_distance(layout_, camera, b);
+    });
+    next_source_->read_ahead(ids, layout_, config_.max_block_memory, scheduler_);
 }
 
 // The ranks that hold each block in-situ: decomposition.replication (every rank when it is
@@ -226,7 +340,7 @@ int resolve_replication(const Config& config, const render::BlockLayout& layout,
     return 1;
 }
 
-void RenderRun::open_compositor() {
+void RenderRun::open_compositor(int first_frame) {
     auto log = logger("cli");
     const bool offline = config_.volume.offline;
     // Offline, any rank may read any block (contiguous distribution: the balancing's curve).
@@ -238,33 +352,42 @@ void RenderRun::open_compositor() {
                         : composite::Holdings(
                               composite::assign_blocks(layout_, num_ranks_, config_.distribution));
     const std::vector<std::int32_t>& owners = holdings.owners();
-    log->info(
-        "{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}", source_->name(),
-        layout_.num_blocks(), config_.block_size[0], config_.block_size[1], config_.block_size[2],
-        num_ranks_, composite::to_string(config_.distribution), threads_,
-        offline ? fmt::format(
-                      ", offline ({} I/O threads, {})", config_.io_threads,
-                      config_.max_block_memory > 0
-                          ? fmt::format("at most {} MiB of blocks", config_.max_block_memory >> 20)
-                          : std::string("no memory bound"))
-                : std::string());
-    if (num_ranks_ > 1) {
-        log->info("each block on {} of {} rank(s){}{}", holdings.can_balance() ? replication : 1,
-                  num_ranks_, offline ? " (offline: any rank may read any block)" : "",
-                  !config_.balance         ? "; balancing off"
-                  : holdings.can_balance() ? "; render work balanced over the holders per frame"
-                                           : "; every block rendered by its owner");
+    // A time series' later steps log their volume at debug level only: the set-up is the same.
+    if (first_frame > 0) {
+        log->debug("step {}: {}", steps_[size_t(first_frame)], source_->name());
+    } else {
+        log->info("{}: {} blocks of {}x{}x{} over {} rank(s) ({}), {} thread(s) per rank{}",
+                  source_->name(), layout_.num_blocks(), config_.block_size[0],
+                  config_.block_size[1], config_.block_size[2], num_ranks_,
+                  composite::to_string(config_.distribution), threads_,
+                  offline ? fmt::format(", offline ({} I/O threads, {})", config_.io_threads,
+                                        config_.max_block_memory > 0
+                                            ? fmt::format("at most {} MiB of blocks",
+                                                          config_.max_block_memory >> 20)
+                                            : std::string("no memory bound"))
+                          : std::string());
+        if (num_ranks_ > 1) {
+            log->info("each block on {} of {} rank(s){}{}",
+                      holdings.can_balance() ? replication : 1, num_ranks_,
+                      offline ? " (offline: any rank may read any block)" : "",
+                      !config_.balance         ? "; balancing off"
+                      : holdings.can_balance() ? "; render work balanced over the holders per frame"
+                                               : "; every block rendered by its owner");
+        }
+        if (offline && !source_->stored_range(layout_.extent(0))) {
+            log->info(
+                "{} stores no per-block value ranges for this block size: every block is read once "
+                "before the first frame (`tessera convert` writes a file that avoids this)",
+                source_->name());
+        }
+        log->debug("effective config: {}", to_json(config_));
     }
-    if (offline && !source_->stored_range(layout_.extent(0))) {
-        log->info(
-            "{} stores no per-block value ranges for this block size: every block is read once "
-            "before the first frame (`tessera convert` writes a file that avoids this)",
-            source_->name());
-    }
-    log->debug("effective config: {}", to_json(config_));
     const auto start = Clock::now();
-    for (std::int32_t owner : owners) totals_.blocks += owner == rank_;
-    composite::CompositorParts parts{layout_, holdings, transport_, scheduler_, device_, 0};
+    if (first_frame == 0) {
+        for (std::int32_t owner : owners) totals_.blocks += owner == rank_;
+    }
+    composite::CompositorParts parts{layout_, holdings, transport_, scheduler_,
+                                     device_, 0,        first_frame};
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
         compositor_ = composite::make_offline_compositor(std::move(parts), *source_,
@@ -274,26 +397,36 @@ void RenderRun::open_compositor() {
             config_.scheme, std::move(parts),
             load_local_blocks(*source_, layout_, holdings, rank_, scheduler_));
     }
-    totals_.load_seconds = seconds_since(start);
+    if (first_frame == 0) totals_.load_seconds = seconds_since(start);
 }
 
 void RenderRun::render_frames() {
     composite::FrameSettings settings = frame_settings(config_);
     const int fault_frame = fault_frame_for(rank_);
     const auto start = Clock::now();
+    // With --orbit, a time series' steps take the orbit's cameras in turn.
     auto camera = [&](int f) {
-        return config_.orbit ? render::orbit_camera(config_.camera, *config_.orbit, f)
-                             : config_.camera;
+        return config_.orbit
+                   ? render::orbit_camera(config_.camera, *config_.orbit, f % config_.orbit->frames)
+                   : config_.camera;
     };
+    const bool series = !steps_.empty();
     for (int f = 0; f < frames_; ++f) {
         if (f == fault_frame) {
             throw std::runtime_error(
                 fmt::format("injected fault before frame {} (TESSERA_FAULT_RANK)", f));
         }
+        if (series && f > 0) open_step(f);
         settings.camera = camera(f);
         composite::FrameSettings next = settings;
         if (f + 1 < frames_) next.camera = camera(f + 1);
-        render_frame(f, settings, f + 1 < frames_ ? &next : nullptr);
+        if (series && config_.volume.offline && f + 1 < frames_) read_ahead(f, next);
+        // A series' next frame is another step's (its blocks are read ahead above), so the
+        // compositor prefetches none for it.
+        render_frame(f, settings, f + 1 < frames_ && !series ? &next : nullptr);
+        // The step's source is new with the step: what it handed out from memory, set-up
+        // reads (a source without stored ranges) included.
+        stats_.back().blocks_read_ahead = taken_ahead();
         // On a terminal, an orbit shows a progress bar instead of a line per frame.
         if (rank_ == 0 && frames_ > 1 && ::isatty(STDERR_FILENO) == 1) {
             draw_progress(f + 1, frames_, seconds_since(start));
@@ -312,7 +445,9 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
     if (rank_ != 0) return;
     log_frame(f, result.stats);
     if (!options_.output.empty() && (f == 0 || frame_path(options_.output, 1) != options_.output)) {
-        write_frame(frame_path(options_.output, f), result.rgba, config_.width, config_.height,
+        // A time series' frames take their step number.
+        const std::int64_t number = steps_.empty() ? f : steps_[size_t(f)];
+        write_frame(frame_path(options_.output, number), result.rgba, config_.width, config_.height,
                     config_.background);
     }
     compositor_->recycle(std::move(result.rgba));
@@ -324,8 +459,9 @@ void RenderRun::log_frame(int f, const composite::FrameStats& s) {
     const bool bar = frames_ > 1 && ::isatty(STDERR_FILENO) == 1;
     logger("cli")->log(
         bar ? spdlog::level::debug : spdlog::level::info,
-        "frame {}/{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}", f + 1,
-        frames_, s.seconds, s.samples, s.render_tasks, s.render_tasks_cancelled,
+        "frame {}/{}{}: {:.3f} s; rank 0: {} samples, {} render tasks ({} cancelled){}", f + 1,
+        frames_, steps_.empty() ? std::string() : fmt::format(" (step {})", steps_[size_t(f)]),
+        s.seconds, s.samples, s.render_tasks, s.render_tasks_cancelled,
         config_.volume.offline
             ? fmt::format(
                   "; blocks: {} hits, {} misses, {} prefetched, {} evicted, {} MiB resident",
@@ -382,16 +518,20 @@ void RenderRun::finish() {
                    run_seconds_,
                    layout_.num_blocks(),
                    compositor_->num_empty_blocks(settings),
-                   to_json(config_)};
+                   to_json(config_),
+                   steps_};
     write_stats(options_.stats, gathered, frames_, run);
 }
 
 }  // namespace
 
 void run_render(const RenderOptions& options, composite::MpiSession& session) {
-    Config config = load_run_config(options, session.world_rank());
+    const std::vector<int> steps = options.timesteps.empty()
+                                       ? std::vector<int>{}
+                                       : parse_timesteps(options.timesteps, "--timesteps");
+    Config config = load_run_config(options, steps, session.world_rank());
     check_resources(config);
-    RenderRun run(std::move(config), options, session.world_rank(), session.world_size());
+    RenderRun run(std::move(config), options, steps, session.world_rank(), session.world_size());
     run.render_frames();
     run.finish();
 }

@@ -106,6 +106,7 @@ void write_stats(const std::string& path, const std::vector<std::vector<std::byt
         std::vector<composite::FrameStats> ranks;
         for (const auto& rank_frames : per_rank) ranks.push_back(rank_frames[size_t(f)]);
         frames.push_back(frame_json(f, ranks));
+        if (!run.timesteps.empty()) frames.back()["timestep"] = run.timesteps[size_t(f)];
     }
     json ranks = json::array();
     for (size_t r = 0; r < totals.size(); ++r) {

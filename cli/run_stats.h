@@ -42,6 +42,7 @@ struct RunSummary {
     double seconds = 0;  // the frames' wall time on rank 0
     std::int64_t blocks = 0, empty_blocks = 0;
     std::string config_json;  // cli::to_json of the effective config
+    std::vector<int> timesteps;  // a time series: frame f's step (frames[f].timestep)
 };
 
 // Writes the statistics of every rank (`gathered[rank]`, from pack_stats) as JSON to `path`,

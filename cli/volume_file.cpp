@@ -67,28 +67,16 @@ std::shared_ptr<render::VolumeSource> open_volume_file(VolumeFormat format, cons
 
 namespace {
 
-class SpacedSource : public render::VolumeSource {
+class SpacedSource : public render::ForwardingSource {
   public:
     SpacedSource(std::shared_ptr<render::VolumeSource> inner, render::Vec3 spacing)
-        : inner_(std::move(inner)), desc_(inner_->desc()) {
+        : ForwardingSource(inner), desc_(inner->desc()) {
         desc_.spacing = spacing;
     }
     const render::VolumeDesc& desc() const override { return desc_; }
-    render::BlockData load_block(const render::BlockExtent& extent) const override {
-        return inner_->load_block(extent);
-    }
-    std::optional<render::ValueRange> stored_range(
-        const render::BlockExtent& extent) const override {
-        return inner_->stored_range(extent);
-    }
-    std::optional<std::vector<render::ValueRange>> stored_macro_ranges(
-        const render::BlockExtent& extent) const override {
-        return inner_->stored_macro_ranges(extent);
-    }
-    std::string name() const override { return inner_->name(); }
+    bool has_spacing() const override { return true; }
 
   private:
-    std::shared_ptr<render::VolumeSource> inner_;
     render::VolumeDesc desc_;
 };
 

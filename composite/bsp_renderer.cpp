@@ -324,6 +324,11 @@ BspRenderer::Images BspRenderer::render_all(int frame, const FramePlan& plan,
     Images rendered;
     std::mutex rendered_mutex;
     runtime::TaskGroup group;
+    render::MarchParams params;
+    params.step_world = fs.step_world;
+    params.termination_alpha = fs.termination_alpha;
+    params.simd = fs.simd;
+    params.shading = render::make_shading(fs.shading, plan.view.forward());
     for (size_t t = 0; t < plan.tiles.size(); ++t) {
         for (size_t p = 0; p < plan.orders[t].size(); ++p) {
             const std::int32_t block = plan.orders[t][p];
@@ -337,7 +342,6 @@ BspRenderer::Images BspRenderer::render_all(int frame, const FramePlan& plan,
                 runtime::TaskKind::Render, frame, static_cast<int>(t), block, 0, false};
             scheduler_.spawn(group, info, [&, t, p, block, a = accel.get()] {
                 render::MarchStats st;
-                const render::MarchParams params{fs.step_world, fs.termination_alpha, fs.simd};
                 PartialImage image = render::march_block(
                     local_.at(block), fs.skip_empty_space ? a : nullptr, plan.view,
                     plan.rect(static_cast<int>(t), block), table_.lut(), params, st);

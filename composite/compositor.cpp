@@ -29,7 +29,7 @@ std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts p,
     if (scheme == Scheme::Task) {
         return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.holdings),
                                                std::move(local_blocks), p.transport, p.scheduler,
-                                               p.device, p.output_rank);
+                                               p.device, p.output_rank, p.first_frame);
     }
     return std::make_unique<BspRenderer>(std::move(p.layout), std::move(p.holdings),
                                          std::move(local_blocks), p.transport, p.scheduler,
@@ -41,7 +41,7 @@ std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
                                                     std::int64_t max_block_memory) {
     return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.holdings), source,
                                            max_block_memory, p.transport, p.scheduler, p.device,
-                                           p.output_rank);
+                                           p.output_rank, p.first_frame);
 }
 
 WaitWiring::WaitWiring(Transport& transport, runtime::Scheduler& scheduler)

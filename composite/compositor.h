@@ -95,6 +95,9 @@ struct CompositorParts {
     runtime::Scheduler& scheduler;
     const render::EmbreeDevice& device;
     int output_rank = 0;
+    // The first frame number the compositor renders: a compositor made on a transport after
+    // another (a time series' next step) starts where that one stopped.
+    int first_frame = 0;
 };
 
 // The compositor of `scheme` over this rank's in-memory blocks (ghosts included). Collective

@@ -6,6 +6,7 @@
 
 #include "composite/block_cache.h"
 #include "render/camera.h"
+#include "render/shading.h"
 #include "render/transfer_function.h"
 
 #include <cstdint>
@@ -23,6 +24,8 @@ struct FrameSettings {
     render::TransferFunction transfer_function;
     double step_world = 1.0;
     float termination_alpha = 1.0f;
+    // Gradient shading (render/shading.h); off by default.
+    render::ShadingModel shading;
     // TF-aware empty-block skipping.
     bool skip_empty_blocks = true;
     // Embree hull and macro-cell skipping inside blocks.
@@ -74,6 +77,9 @@ struct FrameStats {
     // This rank's share of the frame's estimated cost (work_assignment.h), in samples; 0 with
     // one rank.
     double estimated_cost = 0;
+    // A time series offline (set by the caller): blocks of this frame's step that were read
+    // ahead while the previous step rendered, and taken from memory by this frame's loads.
+    std::int64_t blocks_read_ahead = 0;
 
     // Calls visit(key, get, reduction) for every statistic, in the order --stats lists them:
     // get(stats) returns a reference to the field (a double or std::int64_t) of any FrameStats,
@@ -109,6 +115,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_prefetched", TESSERA_STAT(cache.prefetches), Reduction::Sum);
     visit("evictions", TESSERA_STAT(cache.evictions), Reduction::Sum);
     visit("bytes_read", TESSERA_STAT(cache.bytes_read), Reduction::Sum);
+    visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
     visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);
     visit("resident_bytes", TESSERA_STAT(cache.resident_bytes), Reduction::Rank);

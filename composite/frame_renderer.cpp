@@ -49,6 +49,7 @@ struct FrameRenderer::FrameState {
     bool closed = false;  // render_frame is draining the group: handlers add no more tasks
     FrameSettings settings;
     float stop = 2.0f;  // a ray stops once its alpha reaches this (termination and culling)
+    std::shared_ptr<const render::Shading> shading;  // this frame's, or null
     std::optional<FramePlan> plan;
     Assignment assignment;  // who renders each position of the plan
     std::vector<Chain> chains;  // by tile
@@ -103,6 +104,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
     const FrameSettings& fs = s.settings;
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
     s.stop = stop_alpha(fs);
+    s.shading = render::make_shading(fs.shading, s.plan->view.forward());
     s.assignment = assign_frame(*s.plan, holdings_, transport_.num_ranks(), *costs_, fs);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
     const int rank = transport_.rank();
@@ -401,7 +403,11 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
                  s.plan->rect(tile, block)});
         }
         render::MarchStats stats;
-        const render::MarchParams params{fs.step_world, s.stop, fs.simd};
+        render::MarchParams params;
+        params.step_world = fs.step_world;
+        params.termination_alpha = s.stop;
+        params.simd = fs.simd;
+        params.shading = s.shading;
         const std::unique_ptr<bool[]> hit(new bool[static_cast<size_t>(count)]);
         render::continue_rays(blocks.data(), count, s.plan->view, table_.lut(), params, rays, stats,
                               hit.get());

@@ -15,6 +15,7 @@ add_library(tessera_render STATIC
   ray_kernel_avx512.cpp
   ray_kernel_scalar.cpp
   sample_range.cpp
+  shading.cpp
   transfer_function.cpp
   volume.cpp
 )

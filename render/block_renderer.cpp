@@ -27,9 +27,34 @@ struct BlockMarch {
     Vec3 inv_spacing;
     float o[3] = {0, 0, 0};
     detail::RayKernel kernel = nullptr;
+    bool shaded = false;
+    detail::ShadeView shade{};  // when shaded
 };
 
-BlockMarch setup(const RunBlock& b, const CameraView& view, const MarchParams& params) {
+// `shading` in the voxel-index space of a block with `spacing` (detail::ShadeView).
+detail::ShadeView shade_view(const Shading& shading, const Vec3& spacing, const TransferLut& lut) {
+    detail::ShadeView v{};
+    double min_spacing = spacing[0];
+    for (int a = 0; a < 3; ++a) {
+        v.light[a] = static_cast<float>(shading.to_light()[a] / spacing[a]);
+        v.halfway[a] = static_cast<float>(shading.halfway()[a] / spacing[a]);
+        v.view[a] = static_cast<float>(shading.view()[a] / spacing[a]);
+        v.inv_spacing2[a] = static_cast<float>(1.0 / (spacing[a] * spacing[a]));
+        min_spacing = std::min(min_spacing, spacing[a]);
+    }
+    v.ambient = shading.ambient();
+    v.diffuse = shading.diffuse();
+    v.specular = shading.specular();
+    // The kernels' g is twice the derivative per voxel: |grad f| * min_spacing * lut.scale()
+    // (table entries per voxel) >= kMinGradient means |g / spacing|^2 >= this.
+    const double bound = 2.0 * double(kMinGradient) / (min_spacing * double(lut.scale()));
+    v.min_gradient2 = static_cast<float>(bound * bound);
+    v.specular_table = shading.specular_table();
+    return v;
+}
+
+BlockMarch setup(const RunBlock& b, const CameraView& view, const MarchParams& params,
+                 const TransferLut& lut) {
     BlockMarch m;
     m.block = b.block;
     m.accel = b.accel;
@@ -58,16 +83,19 @@ BlockMarch setup(const RunBlock& b, const CameraView& view, const MarchParams& p
         m.seg.hi[a] = static_cast<int>(e.cell_hi[a] - 1 - e.voxel_lo[a]);
         spacing[a] = (e.world.hi[a] - e.world.lo[a]) / double(e.cell_hi[a] - e.cell_lo[a]);
         m.inv_spacing[a] = 1.0 / spacing[a];
+        m.seg.last[a] = static_cast<int>(vd[a] - 1);
     }
+    m.shaded = params.shading != nullptr;
+    if (m.shaded) m.shade = shade_view(*params.shading, spacing, lut);
     // The SIMD kernels index voxels with 32-bit offsets and read past the last voxel.
     const std::int64_t bytes =
         vd[0] * vd[1] * vd[2] * static_cast<std::int64_t>(scalar_size(block.type));
     // Widest first: AVX-512, then AVX2, then the portable scalar kernel.
     if (params.simd && block.padded && bytes < (std::int64_t(1) << 30)) {
-        if (params.max_simd_width >= 16) m.kernel = detail::avx512_kernel(block.type);
-        if (!m.kernel) m.kernel = detail::avx2_kernel(block.type);
+        if (params.max_simd_width >= 16) m.kernel = detail::avx512_kernel(block.type, m.shaded);
+        if (!m.kernel) m.kernel = detail::avx2_kernel(block.type, m.shaded);
     }
-    if (!m.kernel) m.kernel = detail::scalar_kernel(block.type);
+    if (!m.kernel) m.kernel = detail::scalar_kernel(block.type, m.shaded);
     // Voxel-index coordinates of sample k = 0 (the eye) relative to the block's first stored
     // voxel: positions are o + k*d whatever a range begins at, so skipping samples never moves
     // the others (bit-identical images with and without skipping).
@@ -91,8 +119,10 @@ struct Packet {
 
 // Marches the packet's live rays that meet block `m` through it, front to back. Returns the
 // number of rays that owned samples of it.
-int march_packet(const BlockMarch& m, Packet& p, const CameraView& view, const detail::LutView& lut,
-                 const MarchParams& params, std::int64_t& samples) {
+int march_packet(const BlockMarch& m, Packet& p, const CameraView& view,
+                 const detail::LutView& table, const MarchParams& params, std::int64_t& samples) {
+    detail::LutView lut = table;
+    if (m.shaded) lut.shade = &m.shade;
     const Vec3 eye = view.eye();
     const double dt = params.step_world;
     const Box3& box = m.block->extent.world;
@@ -196,7 +226,7 @@ void continue_rays(const RunBlock* blocks, int num_blocks, const CameraView& vie
         if (blocks[b].rect.empty()) continue;
         TESSERA_CHECK(contains(rays.rect, blocks[b].rect), "rays {} do not cover {}", rays.rect,
                       blocks[b].rect);
-        marches.push_back(setup(blocks[b], view, params));
+        marches.push_back(setup(blocks[b], view, params, lut));
         reach_index.push_back(b);
         all = unite(all, blocks[b].rect);
     }

@@ -6,24 +6,34 @@
 // t_k = k * step_world, restricted to the samples owned by the block (sample_range.h), optionally
 // narrowed by the block's Embree hull (embree_block_accel.h). Each sample is trilinearly
 // interpolated from the block's voxels, classified through the TransferLut (premultiplied,
-// opacity-corrected for the step), and accumulated front to back. The ray stops early inside the
+// opacity-corrected for the step), shaded from the field's gradient if params.shading is set,
+// and accumulated front to back. The ray stops early inside the
 // block once its accumulated alpha reaches termination_alpha.
 
 #include "render/block.h"
 #include "render/camera.h"
 #include "render/embree_block_accel.h"
 #include "render/partial_image.h"
+#include "render/shading.h"
 #include "render/transfer_function.h"
 
 #include <cstdint>
+#include <memory>
 
 namespace tessera::render {
 
 struct MarchParams {
+    MarchParams() = default;
+    MarchParams(double step, float stop, bool use_simd = true, int simd_width = 16)
+        : step_world(step), termination_alpha(stop), simd(use_simd), max_simd_width(simd_width) {}
+
     double step_world = 1.0;  // distance between samples along a ray, world units (> 0)
     float termination_alpha = 1.0f;  // stop a ray once alpha >= this; values > 1 never stop
     bool simd = true;  // use a SIMD kernel where the CPU has one (same to rounding)
     int max_simd_width = 16;  // 16: AVX-512 if available, else AVX2; 8: AVX2 at most
+    // Gradient shading of the samples (render/shading.h), or null: emission and absorption
+    // only, exactly as without shading support.
+    std::shared_ptr<const Shading> shading;
 };
 
 struct MarchStats {

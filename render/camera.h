@@ -51,6 +51,8 @@ class CameraView {
     CameraView(const Camera& camera, int width, int height);
 
     Vec3 eye() const { return eye_; }
+    // Unit view direction (eye towards look_at).
+    Vec3 forward() const { return forward_; }
     int width() const { return width_; }
     int height() const { return height_; }
     // Unit direction of the ray through the centre of pixel (px, py). A pure function of the

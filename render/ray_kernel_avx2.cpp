@@ -9,6 +9,7 @@
 // Selected at run time (__builtin_cpu_supports), so the binary runs on CPUs without AVX2.
 
 #include "render/detail/ray_kernel.h"
+#include "render/shading.h"
 
 #include <immintrin.h>
 
@@ -54,6 +55,132 @@ __attribute__((target("avx2"))) inline float hsum(__m256 v) {
     return _mm_cvtss_f32(x);
 }
 
+__attribute__((target("avx2"))) inline __m256 trilerp(__m256 d000, __m256 d100, __m256 d010,
+                                                      __m256 d110, __m256 d001, __m256 d101,
+                                                      __m256 d011, __m256 d111, __m256 fx,
+                                                      __m256 fy, __m256 fz) {
+    const __m256 c0 = lerp(lerp(d000, d100, fx), lerp(d010, d110, fx), fy);
+    const __m256 c1 = lerp(lerp(d001, d101, fx), lerp(d011, d111, fx), fy);
+    return lerp(c0, c1, fz);
+}
+
+// The voxels at `index` and index + 1, for any voxel type.
+template <typename T>
+__attribute__((target("avx2"))) inline void gather_two(const std::byte* data, __m256i index,
+                                                       __m256& first, __m256& second) {
+    if constexpr (sizeof(T) <= 2) {
+        gather_pair<T>(data, index, first, second);
+    } else {
+        first = gather_voxels<T>(data, index);
+        second = gather_voxels<T>(data, _mm256_add_epi32(index, _mm256_set1_epi32(1)));
+    }
+}
+
+// Offsets to the gradient stencil's neighbours: max(i - 1, 0) - i and min(i + 2, last) - i.
+__attribute__((target("avx2"))) inline __m256i below(__m256i i) {
+    return _mm256_sub_epi32(
+        _mm256_max_epi32(_mm256_sub_epi32(i, _mm256_set1_epi32(1)), _mm256_setzero_si256()), i);
+}
+__attribute__((target("avx2"))) inline __m256i above(__m256i i, int last) {
+    return _mm256_sub_epi32(
+        _mm256_min_epi32(_mm256_add_epi32(i, _mm256_set1_epi32(2)), _mm256_set1_epi32(last)), i);
+}
+
+// The gradient of 8 samples as the scalar kernel's gradient() computes it (the same differences
+// and interpolation order): v holds the stencil's voxels v000, v100, v010, v110, v001, v101,
+// v011, v111; the neighbours are gathered here, clamped to the stored voxels.
+template <typename T>
+__attribute__((target("avx2"))) inline void gradient(const RaySegment& s, __m256i base, __m256i ix,
+                                                     __m256i iy, __m256i iz, const __m256 v[8],
+                                                     __m256 fx, __m256 fy, __m256 fz, __m256 g[3]) {
+    const __m256i sy = _mm256_set1_epi32(static_cast<int>(s.stride_y));
+    const __m256i sz = _mm256_set1_epi32(static_cast<int>(s.stride_z));
+    const __m256i xm = below(ix), xp = above(ix, s.last[0]);
+    const __m256i ym = _mm256_mullo_epi32(below(iy), sy);
+    const __m256i yp = _mm256_mullo_epi32(above(iy, s.last[1]), sy);
+    const __m256i zm = _mm256_mullo_epi32(below(iz), sz);
+    const __m256i zp = _mm256_mullo_epi32(above(iz, s.last[2]), sz);
+    const __m256i b010 = _mm256_add_epi32(base, sy), b001 = _mm256_add_epi32(base, sz);
+    const __m256i b011 = _mm256_add_epi32(b010, sz);
+    // x: the -1 and +2 neighbours of each of the four rows.
+    const __m256i rows[4] = {base, b010, b001, b011};
+    __m256 dx[8];
+    for (int r = 0; r < 4; ++r) {
+        const __m256 first = v[2 * r], second = v[2 * r + 1];
+        dx[2 * r] = _mm256_sub_ps(second, gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xm)));
+        dx[2 * r + 1] =
+            _mm256_sub_ps(gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xp)), first);
+    }
+    g[0] = trilerp(dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], fx, fy, fz);
+    // y: the rows before and after the stencil, at z and z + 1.
+    __m256 m0, m1, p0, p1;
+    __m256 dy[8];
+    for (int zz = 0; zz < 2; ++zz) {
+        const __m256i row = zz == 0 ? base : b001;
+        gather_two<T>(s.data, _mm256_add_epi32(row, ym), m0, m1);
+        gather_two<T>(s.data, _mm256_add_epi32(row, yp), p0, p1);
+        const __m256* c = v + 4 * zz;  // v0 0 z, v1 0 z, v0 1 z, v1 1 z
+        dy[4 * zz + 0] = _mm256_sub_ps(c[2], m0);
+        dy[4 * zz + 1] = _mm256_sub_ps(c[3], m1);
+        dy[4 * zz + 2] = _mm256_sub_ps(p0, c[0]);
+        dy[4 * zz + 3] = _mm256_sub_ps(p1, c[1]);
+    }
+    g[1] = trilerp(dy[0], dy[1], dy[2], dy[3], dy[4], dy[5], dy[6], dy[7], fx, fy, fz);
+    // z: the slices before and after the stencil, at y and y + 1.
+    __m256 dz[8];
+    for (int yy = 0; yy < 2; ++yy) {
+        const __m256i row = yy == 0 ? base : b010;
+        gather_two<T>(s.data, _mm256_add_epi32(row, zm), m0, m1);
+        gather_two<T>(s.data, _mm256_add_epi32(row, zp), p0, p1);
+        dz[2 * yy + 0] = _mm256_sub_ps(v[4 + 2 * yy], m0);
+        dz[2 * yy + 1] = _mm256_sub_ps(v[5 + 2 * yy], m1);
+        dz[4 + 2 * yy + 0] = _mm256_sub_ps(p0, v[2 * yy]);
+        dz[4 + 2 * yy + 1] = _mm256_sub_ps(p1, v[2 * yy + 1]);
+    }
+    g[2] = trilerp(dz[0], dz[1], dz[2], dz[3], dz[4], dz[5], dz[6], dz[7], fx, fy, fz);
+}
+
+__attribute__((target("avx2"))) inline __m256 dot3(const __m256 g[3], const float w[3]) {
+    return _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(g[0], _mm256_set1_ps(w[0])),
+                                       _mm256_mul_ps(g[1], _mm256_set1_ps(w[1]))),
+                         _mm256_mul_ps(g[2], _mm256_set1_ps(w[2])));
+}
+
+// Shades 8 samples' premultiplied colours (opacity a) as the scalar kernel's shade() does.
+__attribute__((target("avx2"))) inline void shade(const ShadeView& sv, const __m256 g[3], __m256 a,
+                                                  __m256& r, __m256& gr, __m256& b) {
+    const __m256 zero = _mm256_setzero_ps(), unit = _mm256_set1_ps(1.0f);
+    const __m256 gw2 = _mm256_add_ps(
+        _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(g[0], g[0]), _mm256_set1_ps(sv.inv_spacing2[0])),
+                      _mm256_mul_ps(_mm256_mul_ps(g[1], g[1]), _mm256_set1_ps(sv.inv_spacing2[1]))),
+        _mm256_mul_ps(_mm256_mul_ps(g[2], g[2]), _mm256_set1_ps(sv.inv_spacing2[2])));
+    const __m256 lit = _mm256_cmp_ps(gw2, _mm256_set1_ps(sv.min_gradient2), _CMP_GE_OQ);
+    if (_mm256_movemask_ps(lit) == 0) return;
+    const __m256 inv = _mm256_div_ps(unit, _mm256_sqrt_ps(gw2));
+    const __m256 dl = dot3(g, sv.light), dh = dot3(g, sv.halfway), dv = dot3(g, sv.view);
+    const __m256 flip = _mm256_cmp_ps(dv, zero, _CMP_LT_OQ);
+    const __m256 sign = _mm256_set1_ps(-0.0f);
+    const __m256 ndl = _mm256_mul_ps(_mm256_blendv_ps(_mm256_xor_ps(dl, sign), dl, flip), inv);
+    const __m256 ndh = _mm256_mul_ps(_mm256_blendv_ps(_mm256_xor_ps(dh, sign), dh, flip), inv);
+    const __m256 diffuse = _mm256_max_ps(ndl, zero);
+    const __m256 specular_lanes =
+        _mm256_and_ps(_mm256_cmp_ps(ndl, zero, _CMP_GT_OQ),
+                      _mm256_cmp_ps(ndh, _mm256_set1_ps(0.001f), _CMP_GT_OQ));
+    const __m256 f = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_min_ps(ndh, unit), _mm256_set1_ps(float(kSpecularTableSize))),
+        _mm256_set1_ps(0.5f));
+    const __m256i entry =
+        _mm256_and_si256(_mm256_cvttps_epi32(f), _mm256_castps_si256(specular_lanes));
+    const __m256 spec =
+        _mm256_and_ps(_mm256_i32gather_ps(sv.specular_table, entry, 4), specular_lanes);
+    const __m256 fd = _mm256_add_ps(_mm256_set1_ps(sv.ambient),
+                                    _mm256_mul_ps(_mm256_set1_ps(sv.diffuse), diffuse));
+    const __m256 fs = _mm256_mul_ps(a, _mm256_mul_ps(_mm256_set1_ps(sv.specular), spec));
+    r = _mm256_blendv_ps(r, _mm256_min_ps(a, _mm256_add_ps(_mm256_mul_ps(r, fd), fs)), lit);
+    gr = _mm256_blendv_ps(gr, _mm256_min_ps(a, _mm256_add_ps(_mm256_mul_ps(gr, fd), fs)), lit);
+    b = _mm256_blendv_ps(b, _mm256_min_ps(a, _mm256_add_ps(_mm256_mul_ps(b, fd), fs)), lit);
+}
+
 // Prefetches the stencil rows of samples [from, from + kTurnSamples) at 16 evenly spaced samples,
 // as the AVX-512 kernel does (ray_kernel_avx512.cpp says why that spacing suffices).
 template <typename T>
@@ -94,7 +221,7 @@ __attribute__((target("avx2"))) void prefetch_turn(const RaySegment& s, std::int
 // its per-call constants and accumulators must stay in registers across the whole loop, which
 // steps the compiler does not inline would spill and reload per chunk. The helpers it does call
 // are small and inline. Its speed is measured by tests/bench/render (docs/performance.md).
-template <typename T>
+template <typename T, bool kShaded>
 __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutView& lut, float stop,
                                                std::int64_t limit, RayState& st) {
     const __m256 lane = _mm256_setr_ps(0, 1, 2, 3, 4, 5, 6, 7);
@@ -214,10 +341,19 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
                 _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(v, lut_offset), lut_scale), half), zero),
             lut_max);
         const __m256i entry = _mm256_slli_epi32(_mm256_cvttps_epi32(f), 2);
-        const __m256 cr = _mm256_i32gather_ps(table, entry, 4);
-        const __m256 cg = _mm256_i32gather_ps(table + 1, entry, 4);
-        const __m256 cb = _mm256_i32gather_ps(table + 2, entry, 4);
+        __m256 cr = _mm256_i32gather_ps(table, entry, 4);
+        __m256 cg = _mm256_i32gather_ps(table + 1, entry, 4);
+        __m256 cb = _mm256_i32gather_ps(table + 2, entry, 4);
         const __m256 ca = _mm256_i32gather_ps(table + 3, entry, 4);
+        if constexpr (kShaded) {
+            // Only lanes that take light need a gradient (the others' colour is zero).
+            if (_mm256_movemask_ps(_mm256_and_ps(live, _mm256_cmp_ps(ca, zero, _CMP_GT_OQ)))) {
+                const __m256 corners[8] = {v000, v100, v010, v110, v001, v101, v011, v111};
+                __m256 grad[3];
+                gradient<T>(s, base, ix, iy, iz, corners, fx, fy, fz, grad);
+                shade(*lut.shade, grad, ca, cr, cg, cb);
+            }
+        }
         // Invalid and NaN lanes are fully transparent so they change nothing.
         const __m256 t = _mm256_blendv_ps(unit, _mm256_sub_ps(unit, ca), live);
         __m256 p = t;
@@ -262,15 +398,15 @@ __attribute__((target("avx2"))) void march_ray(const RaySegment& s, const LutVie
 
 }  // namespace
 
-RayKernel avx2_kernel(ScalarType type) {
+RayKernel avx2_kernel(ScalarType type, bool shaded) {
     if (!__builtin_cpu_supports("avx2")) return nullptr;
     switch (type) {
         case ScalarType::UInt8:
-            return march_ray<std::uint8_t>;
+            return shaded ? march_ray<std::uint8_t, true> : march_ray<std::uint8_t, false>;
         case ScalarType::UInt16:
-            return march_ray<std::uint16_t>;
+            return shaded ? march_ray<std::uint16_t, true> : march_ray<std::uint16_t, false>;
         case ScalarType::Float32:
-            return march_ray<float>;
+            return shaded ? march_ray<float, true> : march_ray<float, false>;
     }
     return nullptr;
 }

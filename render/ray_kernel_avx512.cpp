@@ -7,6 +7,7 @@
 // addresses never wait for this chunk's compositing, and the next turn's voxels are prefetched.
 
 #include "render/detail/ray_kernel.h"
+#include "render/shading.h"
 
 #include <immintrin.h>
 
@@ -55,6 +56,135 @@ TESSERA_AVX512 inline __m512 shift_up(__m512 v, int n, __m512 fill) {
     const __mmask16 keep = static_cast<__mmask16>(0xffffu << n);
     return _mm512_mask_permutexvar_ps(fill, keep, _mm512_max_epi32(index, _mm512_setzero_si512()),
                                       v);
+}
+
+TESSERA_AVX512 inline __m512 trilerp(__m512 d000, __m512 d100, __m512 d010, __m512 d110,
+                                     __m512 d001, __m512 d101, __m512 d011, __m512 d111, __m512 fx,
+                                     __m512 fy, __m512 fz) {
+    const __m512 c0 = lerp(lerp(d000, d100, fx), lerp(d010, d110, fx), fy);
+    const __m512 c1 = lerp(lerp(d001, d101, fx), lerp(d011, d111, fx), fy);
+    return lerp(c0, c1, fz);
+}
+
+// The voxel at `index`, for any voxel type.
+template <typename T>
+TESSERA_AVX512 inline __m512 gather_one(const std::byte* data, __m512i index) {
+    if constexpr (sizeof(T) == 4) {
+        return _mm512_i32gather_ps(index, reinterpret_cast<const float*>(data), 4);
+    } else {
+        __m512 first, second;
+        gather_pair<T>(data, index, first, second);
+        return first;
+    }
+}
+
+// The voxels at `index` and index + 1, for any voxel type.
+template <typename T>
+TESSERA_AVX512 inline void gather_two(const std::byte* data, __m512i index, __m512& first,
+                                      __m512& second) {
+    if constexpr (sizeof(T) <= 2) {
+        gather_pair<T>(data, index, first, second);
+    } else {
+        first = gather_one<T>(data, index);
+        second = gather_one<T>(data, _mm512_add_epi32(index, _mm512_set1_epi32(1)));
+    }
+}
+
+// Offsets to the gradient stencil's neighbours: max(i - 1, 0) - i and min(i + 2, last) - i.
+TESSERA_AVX512 inline __m512i below(__m512i i, __m512i one, __m512i zero) {
+    return _mm512_sub_epi32(_mm512_max_epi32(_mm512_sub_epi32(i, one), zero), i);
+}
+TESSERA_AVX512 inline __m512i above(__m512i i, __m512i two, int last) {
+    return _mm512_sub_epi32(_mm512_min_epi32(_mm512_add_epi32(i, two), _mm512_set1_epi32(last)), i);
+}
+
+// The gradient of 16 samples, as the scalar kernel's gradient() computes it (see the AVX2
+// kernel's gradient() for the layout of v).
+template <typename T>
+TESSERA_AVX512 inline void gradient(const RaySegment& s, __m512i base, __m512i ix, __m512i iy,
+                                    __m512i iz, const __m512 v[8], __m512 fx, __m512 fy, __m512 fz,
+                                    __m512 g[3]) {
+    const __m512i one = _mm512_set1_epi32(1), two = _mm512_set1_epi32(2);
+    const __m512i zero = _mm512_setzero_si512();
+    const __m512i sy = _mm512_set1_epi32(static_cast<int>(s.stride_y));
+    const __m512i sz = _mm512_set1_epi32(static_cast<int>(s.stride_z));
+    const __m512i xm = below(ix, one, zero), xp = above(ix, two, s.last[0]);
+    const __m512i ym = _mm512_mullo_epi32(below(iy, one, zero), sy);
+    const __m512i yp = _mm512_mullo_epi32(above(iy, two, s.last[1]), sy);
+    const __m512i zm = _mm512_mullo_epi32(below(iz, one, zero), sz);
+    const __m512i zp = _mm512_mullo_epi32(above(iz, two, s.last[2]), sz);
+    const __m512i b010 = _mm512_add_epi32(base, sy), b001 = _mm512_add_epi32(base, sz);
+    const __m512i b011 = _mm512_add_epi32(b010, sz);
+    const __m512i rows[4] = {base, b010, b001, b011};
+    __m512 dx[8];
+    for (int r = 0; r < 4; ++r) {
+        dx[2 * r] =
+            _mm512_sub_ps(v[2 * r + 1], gather_one<T>(s.data, _mm512_add_epi32(rows[r], xm)));
+        dx[2 * r + 1] =
+            _mm512_sub_ps(gather_one<T>(s.data, _mm512_add_epi32(rows[r], xp)), v[2 * r]);
+    }
+    g[0] = trilerp(dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], fx, fy, fz);
+    __m512 m0, m1, p0, p1;
+    __m512 dy[8];
+    for (int zz = 0; zz < 2; ++zz) {
+        const __m512i row = zz == 0 ? base : b001;
+        gather_two<T>(s.data, _mm512_add_epi32(row, ym), m0, m1);
+        gather_two<T>(s.data, _mm512_add_epi32(row, yp), p0, p1);
+        const __m512* c = v + 4 * zz;
+        dy[4 * zz + 0] = _mm512_sub_ps(c[2], m0);
+        dy[4 * zz + 1] = _mm512_sub_ps(c[3], m1);
+        dy[4 * zz + 2] = _mm512_sub_ps(p0, c[0]);
+        dy[4 * zz + 3] = _mm512_sub_ps(p1, c[1]);
+    }
+    g[1] = trilerp(dy[0], dy[1], dy[2], dy[3], dy[4], dy[5], dy[6], dy[7], fx, fy, fz);
+    __m512 dz[8];
+    for (int yy = 0; yy < 2; ++yy) {
+        const __m512i row = yy == 0 ? base : b010;
+        gather_two<T>(s.data, _mm512_add_epi32(row, zm), m0, m1);
+        gather_two<T>(s.data, _mm512_add_epi32(row, zp), p0, p1);
+        dz[2 * yy + 0] = _mm512_sub_ps(v[4 + 2 * yy], m0);
+        dz[2 * yy + 1] = _mm512_sub_ps(v[5 + 2 * yy], m1);
+        dz[4 + 2 * yy + 0] = _mm512_sub_ps(p0, v[2 * yy]);
+        dz[4 + 2 * yy + 1] = _mm512_sub_ps(p1, v[2 * yy + 1]);
+    }
+    g[2] = trilerp(dz[0], dz[1], dz[2], dz[3], dz[4], dz[5], dz[6], dz[7], fx, fy, fz);
+}
+
+TESSERA_AVX512 inline __m512 dot3(const __m512 g[3], const float w[3]) {
+    return _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(g[0], _mm512_set1_ps(w[0])),
+                                       _mm512_mul_ps(g[1], _mm512_set1_ps(w[1]))),
+                         _mm512_mul_ps(g[2], _mm512_set1_ps(w[2])));
+}
+
+// Shades 16 samples' premultiplied colours (opacity a) as the scalar kernel's shade() does.
+TESSERA_AVX512 inline void shade(const ShadeView& sv, const __m512 g[3], __m512 a, __m512& r,
+                                 __m512& gr, __m512& b) {
+    const __m512 zero = _mm512_setzero_ps(), unit = _mm512_set1_ps(1.0f);
+    const __m512 gw2 = _mm512_add_ps(
+        _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(g[0], g[0]), _mm512_set1_ps(sv.inv_spacing2[0])),
+                      _mm512_mul_ps(_mm512_mul_ps(g[1], g[1]), _mm512_set1_ps(sv.inv_spacing2[1]))),
+        _mm512_mul_ps(_mm512_mul_ps(g[2], g[2]), _mm512_set1_ps(sv.inv_spacing2[2])));
+    const __mmask16 lit = _mm512_cmp_ps_mask(gw2, _mm512_set1_ps(sv.min_gradient2), _CMP_GE_OQ);
+    if (lit == 0) return;
+    const __m512 inv = _mm512_div_ps(unit, _mm512_sqrt_ps(gw2));
+    const __m512 dl = dot3(g, sv.light), dh = dot3(g, sv.halfway), dv = dot3(g, sv.view);
+    const __mmask16 flip = _mm512_cmp_ps_mask(dv, zero, _CMP_LT_OQ);
+    const __m512 ndl = _mm512_mul_ps(_mm512_mask_blend_ps(flip, _mm512_sub_ps(zero, dl), dl), inv);
+    const __m512 ndh = _mm512_mul_ps(_mm512_mask_blend_ps(flip, _mm512_sub_ps(zero, dh), dh), inv);
+    const __m512 diffuse = _mm512_max_ps(ndl, zero);
+    const __mmask16 specular_lanes = _mm512_cmp_ps_mask(ndl, zero, _CMP_GT_OQ) &
+                                     _mm512_cmp_ps_mask(ndh, _mm512_set1_ps(0.001f), _CMP_GT_OQ);
+    const __m512 f = _mm512_add_ps(
+        _mm512_mul_ps(_mm512_min_ps(ndh, unit), _mm512_set1_ps(float(kSpecularTableSize))),
+        _mm512_set1_ps(0.5f));
+    const __m512 spec = _mm512_mask_i32gather_ps(zero, specular_lanes, _mm512_cvttps_epi32(f),
+                                                 sv.specular_table, 4);
+    const __m512 fd = _mm512_add_ps(_mm512_set1_ps(sv.ambient),
+                                    _mm512_mul_ps(_mm512_set1_ps(sv.diffuse), diffuse));
+    const __m512 fs = _mm512_mul_ps(a, _mm512_mul_ps(_mm512_set1_ps(sv.specular), spec));
+    r = _mm512_mask_min_ps(r, lit, a, _mm512_add_ps(_mm512_mul_ps(r, fd), fs));
+    gr = _mm512_mask_min_ps(gr, lit, a, _mm512_add_ps(_mm512_mul_ps(gr, fd), fs));
+    b = _mm512_mask_min_ps(b, lit, a, _mm512_add_ps(_mm512_mul_ps(b, fd), fs));
 }
 
 // Prefetches the stencil rows of samples [from, from + kTurnSamples), at 16 evenly spaced samples
@@ -119,7 +249,7 @@ TESSERA_AVX512 inline void lookup(const std::uint64_t* packed, __m512i entry, __
 // its per-call constants and accumulators must stay in registers across the whole loop, which
 // steps the compiler does not inline would spill and reload per chunk. The helpers it does call
 // are small and inline. Its speed is measured by tests/bench/render (docs/performance.md).
-template <typename T>
+template <typename T, bool kShaded>
 TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float stop,
                               std::int64_t limit, RayState& st) {
     const __m512 lane = _mm512_setr_ps(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
@@ -228,6 +358,15 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
             lut_max);
         __m512 cr, cg, cb, ca;
         lookup(lut.packed, _mm512_cvttps_epi32(fi), cr, cg, cb, ca);
+        if constexpr (kShaded) {
+            // Only lanes that take light need a gradient (the others' colour is zero).
+            if (_mm512_mask_cmp_ps_mask(live, ca, zero, _CMP_GT_OQ)) {
+                const __m512 corners[8] = {v000, v100, v010, v110, v001, v101, v011, v111};
+                __m512 grad[3];
+                gradient<T>(s, base, ix, iy, iz, corners, fx, fy, fz, grad);
+                shade(*lut.shade, grad, ca, cr, cg, cb);
+            }
+        }
         const __m512 t = _mm512_mask_sub_ps(unit, live, unit, ca);
         __m512 p = t;
         p = _mm512_mul_ps(p, shift_up(p, 1, unit));
@@ -279,18 +418,18 @@ TESSERA_AVX512 void march_ray(const RaySegment& s, const LutView& lut, float sto
 
 }  // namespace
 
-RayKernel avx512_kernel(ScalarType type) {
+RayKernel avx512_kernel(ScalarType type, bool shaded) {
     if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512bw") ||
         !__builtin_cpu_supports("avx512vl")) {
         return nullptr;
     }
     switch (type) {
         case ScalarType::UInt8:
-            return march_ray<std::uint8_t>;
+            return shaded ? march_ray<std::uint8_t, true> : march_ray<std::uint8_t, false>;
         case ScalarType::UInt16:
-            return march_ray<std::uint16_t>;
+            return shaded ? march_ray<std::uint16_t, true> : march_ray<std::uint16_t, false>;
         case ScalarType::Float32:
-            return march_ray<float>;
+            return shaded ? march_ray<float, true> : march_ray<float, false>;
     }
     return nullptr;
 }

@@ -39,4 +39,31 @@ class VolumeSource {
     virtual std::string name() const = 0;
 };
 
+// A source that passes every call to another: derive from it to change one aspect of a source
+// (its spacing, where its blocks come from) and keep the rest.
+class ForwardingSource : public VolumeSource {
+  public:
+    explicit ForwardingSource(std::shared_ptr<VolumeSource> inner) : inner_(std::move(inner)) {}
+
+    const VolumeDesc& desc() const override { return inner_->desc(); }
+    BlockData load_block(const BlockExtent& extent) const override {
+        return inner_->load_block(extent);
+    }
+    std::optional<ValueRange> stored_range(const BlockExtent& extent) const override {
+        return inner_->stored_range(extent);
+    }
+    std::optional<std::vector<ValueRange>> stored_macro_ranges(
+        const BlockExtent& extent) const override {
+        return inner_->stored_macro_ranges(extent);
+    }
+    bool has_spacing() const override { return inner_->has_spacing(); }
+    std::string name() const override { return inner_->name(); }
+
+  protected:
+    const VolumeSource& inner() const { return *inner_; }
+
+  private:
+    std::shared_ptr<VolumeSource> inner_;
+};
+
 }  // namespace tessera::render

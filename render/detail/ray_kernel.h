@@ -25,12 +25,30 @@ struct RaySegment {
     // kernels may skip it (and do not count it as a sample).
     const std::uint8_t* opaque = nullptr;
     int macro_x = 0, macro_y = 0;  // macro grid cells along x and y
+    // Index of the last stored voxel per axis: the gradient stencil's neighbours are clamped to
+    // [0, last], which is the volume's edge (blocks carry kGhostVoxels elsewhere).
+    int last[3] = {0, 0, 0};
+};
+
+// What the shaded kernels need (render/shading.h gives the model), in voxel-index space: a
+// world vector w enters as w / spacing per axis, so that with g the central differences of a
+// sample, g . light is |grad f| times the world-space n.l up to the factor the normalization
+// removes.
+struct ShadeView {
+    float light[3];  // towards the light
+    float halfway[3];  // the Blinn half vector
+    float view[3];  // camera into the scene (the two-sided flip)
+    float inv_spacing2[3];  // 1 / spacing^2 per axis: |g|^2 in world units
+    float ambient, diffuse, specular;
+    float min_gradient2;  // |g|^2 in world units below which a sample is not shaded
+    const float* specular_table;  // kSpecularTableSize + 1 entries
 };
 
 struct LutView {
     const float* table;  // kLutSize entries of premultiplied RGBA
     const std::uint64_t* packed;  // the same entries as four halves (TransferLut::packed)
     float scale, offset, max_index;
+    const ShadeView* shade = nullptr;  // non-null for the shaded kernels
 };
 
 // Samples a kernel call advances a ray by (the block renderer's turn length). The SIMD kernels
@@ -60,12 +78,12 @@ struct alignas(64) RayState {
 using RayKernel = void (*)(const RaySegment&, const LutView&, float stop, std::int64_t limit,
                            RayState&);
 
-// The scalar kernel for `type`.
-RayKernel scalar_kernel(ScalarType type);
+// The scalar kernel for `type`; `shaded` kernels read LutView::shade (docs/render.md).
+RayKernel scalar_kernel(ScalarType type, bool shaded = false);
 // The AVX2 kernel for `type`, or nullptr when this CPU (or build) has no AVX2. Needs at least
 // kSimdPaddingBytes readable bytes after the block's last voxel (allocate_block provides them).
-RayKernel avx2_kernel(ScalarType type);
+RayKernel avx2_kernel(ScalarType type, bool shaded = false);
 // The AVX-512 (F/BW/VL) kernel, 16 samples per chunk, or nullptr without AVX-512. Same padding.
-RayKernel avx512_kernel(ScalarType type);
+RayKernel avx512_kernel(ScalarType type, bool shaded = false);
 
 }  // namespace tessera::render::detail

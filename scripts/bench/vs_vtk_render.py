@@ -1,8 +1,11 @@
 #!/usr/bin/python3
 """VTK 9.1 side of scripts/bench/vs_vtk: renders the brain turntable of docs/performance.md
 ("The comparison scene") with vtkFixedPointVolumeRayCastMapper (CPU, 2 threads, 0.25 mm samples, no shading) and prints
-one line per frame "frame,seconds"; writes frame 0 to the PNG given.
-Usage: vs_vtk_render.py RAW TF_JSON FRAMES WIDTH HEIGHT OUT.png"""
+one line per frame "frame,seconds"; writes frame 0 to the PNG given. With "shade" after the PNG,
+the volume is shaded (vtkVolumeProperty::ShadeOn with its default coefficients, ambient 0.1,
+diffuse 0.7, specular 0.2, power 10, set explicitly; the renderer's automatic headlight,
+two-sided lighting), as Tessera's [shading] defaults are.
+Usage: vs_vtk_render.py RAW TF_JSON FRAMES WIDTH HEIGHT OUT.png [shade]"""
 import json
 import math
 import sys
@@ -12,6 +15,7 @@ import vtk
 from vtk.util import numpy_support  # noqa: F401  (numpy bridge availability)
 
 raw, tf_path, frames, width, height, out_png = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), sys.argv[6]
+shade = len(sys.argv) > 7 and sys.argv[7] == "shade"
 dims = (301, 370, 316)
 spacing = 0.5
 
@@ -49,7 +53,14 @@ prop.SetColor(color)
 prop.SetScalarOpacity(opacity)
 prop.SetScalarOpacityUnitDistance(spacing)
 prop.SetInterpolationTypeToLinear()
-prop.ShadeOff()
+if shade:
+    prop.ShadeOn()
+    prop.SetAmbient(0.1)
+    prop.SetDiffuse(0.7)
+    prop.SetSpecular(0.2)
+    prop.SetSpecularPower(10.0)
+else:
+    prop.ShadeOff()
 
 mapper = vtk.vtkFixedPointVolumeRayCastMapper()
 mapper.SetInputConnection(reader.GetOutputPort())

@@ -1,4 +1,4 @@
-add_executable(test_cli config_test.cpp transfer_function_file_test.cpp)
+add_executable(test_cli config_test.cpp time_series_test.cpp transfer_function_file_test.cpp)
 target_link_libraries(test_cli PRIVATE tessera_cli_config Catch2::Catch2WithMain tessera_warnings)
 target_compile_definitions(test_cli PRIVATE TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(test_cli PROPERTIES TIMEOUT 60)
@@ -60,8 +60,16 @@ add_test(NAME mpi.brain_same_image_at_every_rank_count
 add_test(NAME mpi.round_robin_distribution_same_image
   COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_rr 1 1x1 3x1 4x1
   -- --set decomposition.distribution="round-robin")
+# Shaded frames (gradient lighting, issue 18): the same within one level at np 1 to 4.
+add_test(NAME mpi.shaded_brain_same_image_at_every_rank_count
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_brain.toml ${_work}/mpi_shaded_brain 1 1x1 2x1 3x1 4x1 2x2
+  -- --set shading.enabled=true)
+add_test(NAME mpi.shaded_jet_fixed_light_same_image_at_every_rank_count
+  COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_shaded_jet 1 1x1 2x1 3x1 4x1
+  -- --set shading.enabled=true --set "shading.light_direction=[-0.3,0.4,-1]")
 set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image_at_every_rank_count
-  mpi.round_robin_distribution_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
+  mpi.round_robin_distribution_same_image mpi.shaded_brain_same_image_at_every_rank_count
+  mpi.shaded_jet_fixed_light_same_image_at_every_rank_count PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
 # A failing or killed rank ends the whole job within 10 s with a non-zero exit and the message.
 foreach(_case truncated rank_throws kill9 config_on_one_rank sigterm_one_rank sigint_convert)
@@ -174,6 +182,11 @@ tessera_cli_test(convert_bad_block_size 2 "--block-size 0x16x16: expected at lea
 add_test(NAME mpi.gray_scott_in_situ_example
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/gray_scott.sh $<TARGET_FILE:gray_scott> ${_bin} ${_work})
 set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+# Time series (--timesteps): three Gray-Scott steps, in-situ = offline (raw and .tsb, np 1 and
+# 2), one stats entry per step; a missing, short or mismatched step and bad ranges are exit 2.
+add_test(NAME mpi.time_series_in_situ_equals_offline
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/time_series.sh $<TARGET_FILE:gray_scott> ${_bin} ${_work})
+set_tests_properties(mpi.time_series_in_situ_equals_offline PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
 # The bulk-synchronous baseline under mpirun: the same picture at every rank count, and exactly
 # the task scheme's picture (no opacity culling or early termination in either).

@@ -225,3 +225,35 @@ orbit = { frames = 8, axis = [1, 0, 0] }
 )");
     CHECK(error_of(fine) == "(no error)");
 }
+
+TEST_CASE(
+    "[shading] takes VTK's defaults, a headlight unless light_direction is given, and "
+    "rejects bad values naming the key",
+    "[cli][config]") {
+    std::string path = write_config("shading", kMinimal);
+    Config c = load_config(path, {});
+    CHECK_FALSE(c.shading.enabled);
+    CHECK(c.shading.ambient == 0.1);
+    CHECK(c.shading.diffuse == 0.7);
+    CHECK(c.shading.specular == 0.2);
+    CHECK(c.shading.specular_power == 10.0);
+    CHECK_FALSE(c.shading.light_direction);
+    c = load_config(path, {"shading.enabled=true", "shading.light_direction=[0, 1, -2]",
+                           "shading.specular_power=40", "shading.ambient=0.3"});
+    CHECK(c.shading.enabled);
+    REQUIRE(c.shading.light_direction);
+    CHECK(c.shading.light_direction->z == -2.0);
+    CHECK(c.shading.specular_power == 40.0);
+    CHECK(frame_settings(c).shading.ambient == 0.3);
+    CHECK_THAT(error_of(path, {"shading.diffuse=1.5"}),
+               Catch::Contains("shading.diffuse = 1.5; expected a value in [0, 1]"));
+    CHECK_THAT(error_of(path, {"shading.ambient=-0.1"}), Catch::Contains("shading.ambient = -0.1"));
+    CHECK_THAT(error_of(path, {"shading.specular_power=2000"}),
+               Catch::Contains("shading.specular_power = 2000; expected a value in [0, 1000]"));
+    CHECK_THAT(error_of(path, {"shading.light_direction=[0, 0, 0]"}),
+               Catch::Contains("shading.light_direction = (0, 0, 0); expected a finite, non-zero"));
+    CHECK_THAT(error_of(path, {"shading.light_direction=[1, 2]"}),
+               Catch::Contains("shading.light_direction"));
+    CHECK_THAT(error_of(path, {"shading.enabled=1"}), Catch::Contains("shading.enabled = 1"));
+    CHECK_THAT(error_of(path, {"shading.gloss=1"}), Catch::Contains("unknown key shading.gloss"));
+}

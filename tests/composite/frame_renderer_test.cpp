@@ -150,19 +150,47 @@ TEST_CASE("with early termination and opacity culling on, frames agree within on
     check_decompositions(volume, base, cases, 1);
 }
 
-TEST_CASE("the brain frame with the default termination and culling agrees within one level",
-          "[composite][frame_renderer]") {
+TEST_CASE(
+    "the brain frame with the default termination and culling agrees within one level, "
+    "shaded or not",
+    "[composite][frame_renderer][shading]") {
     render::RawVolume volume = brain_volume();
     FrameSettings base =
         settings_for(volume.desc(), {1.0, 0.3, 0.36}, 3.86, 128, 96, brain_tf(), 0.5);
     base.termination_alpha = 0.99f;
     base.opacity_culling = true;
+    base.shading.enabled = GENERATE(false, true);
+    CAPTURE(base.shading.enabled);
     check_decompositions(volume, base,
                          {{{64, 64, 64}, 0, 0, 1, 2},
                           {{37, 37, 37}, 61, 47, 3, 1},
                           {{32, 32, 32}, 29, 31, 4, 2},
                           {{128, 128, 128}, 47, 53, 7, 1}},
                          1);
+}
+
+TEST_CASE("shaded frames are seam-free and agree within one level across blocks, tiles and ranks",
+          "[composite][frame_renderer][shading]") {
+    // The gradient is taken on the global lattice (the stencil reaches into the ghost layer), so
+    // a block's edge changes no normal; a fixed light and the headlight, inside and outside.
+    render::ProceduralVolume volume({{96, 96, 128}, {1, 1, 1}, render::ScalarType::UInt8});
+    auto where = GENERATE(as<double>{}, 2.6, 0.3);
+    auto fixed_light = GENERATE(false, true);
+    FrameSettings base =
+        settings_for(volume.desc(), {1.0, 0.6, 0.45}, where, 160, 120, jet_tf(), 0.5);
+    base.termination_alpha = 0.99f;
+    base.opacity_culling = true;
+    base.shading.enabled = true;
+    if (fixed_light) base.shading.light_direction = Vec3{-0.4, 0.2, -1.0};
+    CAPTURE(where, fixed_light);
+    std::vector<Case> cases;
+    for (const Case& c : sweep(1 << 20)) {
+        if (c.threads == 2 && c.ranks != 3) continue;
+        cases.push_back(c);
+    }
+    cases.push_back({{16, 16, 16}, 37, 29, 7, 1});
+    cases.push_back({{13, 29, 41}, 23, 61, 5, 2});
+    check_decompositions(volume, base, cases, 1);
 }
 
 TEST_CASE("a volume that the transfer function makes transparent gives the background",

@@ -7,6 +7,7 @@ add_executable(test_render
   procedural_volume_test.cpp
   raw_volume_test.cpp
   sample_range_test.cpp
+  shading_test.cpp
   transfer_function_test.cpp
   volume_formats_test.cpp
 )
