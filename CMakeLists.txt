@@ -12,7 +12,8 @@ endif()
 option(TESSERA_BUILD_TESTS "Build the unit and integration tests" ON)
 option(TESSERA_BUILD_BENCHMARKS "Build the micro-benchmarks (Release)" OFF)
 option(TESSERA_ONLY_RUNTIME "Build only tessera_runtime and its tests (for the TSan job)" OFF)
-set(TESSERA_SANITIZE "" CACHE STRING "Sanitizer: address, undefined or thread (empty: none)")
+set(TESSERA_SANITIZE "" CACHE STRING
+    "Sanitizers, comma-separated: address, undefined, thread (thread alone; empty: none)")
 option(TESSERA_WERROR "Treat warnings as errors" OFF)
 
 add_library(tessera_warnings INTERFACE)
@@ -20,11 +21,27 @@ target_compile_options(tessera_warnings INTERFACE -Wall -Wextra -Wpedantic -Wno-
                        $<$<BOOL:${TESSERA_WERROR}>:-Werror>)
 
 if(TESSERA_SANITIZE)
-  if(NOT TESSERA_SANITIZE MATCHES "^(address|undefined|thread)$")
-    message(FATAL_ERROR "TESSERA_SANITIZE=${TESSERA_SANITIZE}; expected address, undefined or thread")
+  # A comma-separated list: "address,undefined" is the memory-error job (scripts/test.sh),
+  # "thread" the data-race one (ThreadSanitizer excludes the other two).
+  string(REPLACE "," ";" _sanitizers "${TESSERA_SANITIZE}")
+  list(REMOVE_DUPLICATES _sanitizers)
+  foreach(_s IN LISTS _sanitizers)
+    if(NOT _s MATCHES "^(address|undefined|thread)$")
+      message(FATAL_ERROR "TESSERA_SANITIZE=${TESSERA_SANITIZE}: '${_s}'; expected a comma-separated list of address, undefined and thread")
+    endif()
+  endforeach()
+  list(LENGTH _sanitizers _count)
+  if("thread" IN_LIST _sanitizers AND _count GREATER 1)
+    message(FATAL_ERROR "TESSERA_SANITIZE=${TESSERA_SANITIZE}: thread cannot be combined with address or undefined; expected thread alone")
   endif()
-  add_compile_options(-fsanitize=${TESSERA_SANITIZE} -fno-omit-frame-pointer -g)
-  add_link_options(-fsanitize=${TESSERA_SANITIZE})
+  string(REPLACE ";" "," _flag "${_sanitizers}")
+  add_compile_options(-fsanitize=${_flag} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${_flag})
+  if("undefined" IN_LIST _sanitizers)
+    # Undefined behaviour fails the test that hits it, instead of a message among its output.
+    add_compile_options(-fno-sanitize-recover=undefined)
+    add_link_options(-fno-sanitize-recover=undefined)
+  endif()
 endif()
 
 find_package(Threads REQUIRED)

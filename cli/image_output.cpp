@@ -1,6 +1,6 @@
 #include "cli/image_output.h"
 
-#include "runtime/interrupt.h"
+#include "runtime/temp_file.h"
 
 #include "composite/blend.h"
 #include "runtime/input_error.h"
@@ -72,31 +72,23 @@ WriteImage image_writer() {
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background) {
     const std::string ext = extension_of(path);
-    const std::filesystem::path final_path(path);
-    const std::string temp = (final_path.parent_path() / (final_path.stem().string() + ".tmp" +
-                                                          std::to_string(::getpid()) + ext))
-                                 .string();
-    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
+    // The writer picks the format by the name: the temporary name keeps the extension.
+    runtime::TempFile temp(path, ext);  // removed unless renamed, or if interrupted
+    temp.close();
     char error[1024] = {0};
     int status;
     if (ext == ".png") {
         std::vector<std::uint8_t> rgb(static_cast<size_t>(width) * static_cast<size_t>(height) * 3);
         composite::over_background_rgb8(rgba.data(), static_cast<std::int64_t>(width) * height,
                                         background, rgb.data());
-        status = image_writer()(temp.c_str(), rgb.data(), width, height, 3, error, sizeof(error));
+        status =
+            image_writer()(temp.path().c_str(), rgb.data(), width, height, 3, error, sizeof(error));
     } else {
-        status = image_writer()(temp.c_str(), rgba.data(), width, height, 4, error, sizeof(error));
+        status = image_writer()(temp.path().c_str(), rgba.data(), width, height, 4, error,
+                                sizeof(error));
     }
-    if (status != 0) {
-        std::remove(temp.c_str());
-        throw std::runtime_error("writing " + path + " failed: " + error);
-    }
-    std::error_code ec;
-    std::filesystem::rename(temp, final_path, ec);
-    if (ec) {
-        std::remove(temp.c_str());
-        throw std::runtime_error("renaming " + temp + " to " + path + " failed: " + ec.message());
-    }
+    if (status != 0) throw std::runtime_error("writing " + path + " failed: " + error);
+    temp.commit();
 }
 
 }  // namespace tessera::cli

@@ -176,7 +176,7 @@ int main(int argc, char** argv) {
         const std::string what = e.what();
         const bool everywhere = what.find(render.config) == 0 || what.find("--set") == 0 ||
                                 what.find("-o ") == 0 || what.find("--stats") == 0 ||
-                                what.find("--trace") == 0;
+                                what.find("--timesteps") == 0 || what.find("--trace") == 0;
         return fail(session, 2, what, everywhere);
     } catch (const std::exception& e) {
         return fail(session, 1, e.what(), false);

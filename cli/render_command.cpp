@@ -424,6 +424,9 @@ void RenderRun::render_frames() {
         // A series' next frame is another step's (its blocks are read ahead above), so the
         // compositor prefetches none for it.
         render_frame(f, settings, f + 1 < frames_ && !series ? &next : nullptr);
+        // What was read ahead for this step and not asked for goes now: while the next step
+        // is read ahead, the blocks a rank holds stay within twice runtime.max_block_memory.
+        if (auto* p = dynamic_cast<PrefetchingSource*>(source_.get())) p->release_unused();
         // The step's source is new with the step: what it handed out from memory, set-up
         // reads (a source without stored ranges) included.
         stats_.back().blocks_read_ahead = taken_ahead();
@@ -500,7 +503,10 @@ void RenderRun::finish() {
     totals_.wait_seconds = std::max(0.0, threads_ * frame_seconds - busy_seconds_);
     totals_.busy_seconds = busy_seconds_;
     totals_.peak_rss_bytes = peak_rss_bytes();
-    totals_.peak_block_bytes = stats_.empty() ? 0 : stats_.back().cache.peak_resident_bytes;
+    // A time series has a cache per step: its peak is the largest step's.
+    for (const composite::FrameStats& s : stats_) {
+        totals_.peak_block_bytes = std::max(totals_.peak_block_bytes, s.cache.peak_resident_bytes);
+    }
     const auto gathered = transport_.all_gather(pack_stats(totals_, stats_));
     if (!options_.trace.empty()) {
         take_traces();  // what the agent posted after the last frame ended here

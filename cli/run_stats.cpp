@@ -1,6 +1,6 @@
 #include "cli/run_stats.h"
 
-#include "runtime/interrupt.h"
+#include "runtime/temp_file.h"
 
 #include <unistd.h>
 #include <nlohmann/json.hpp>
@@ -62,17 +62,14 @@ json frame_json(int index, const std::vector<composite::FrameStats>& ranks) {
 }
 
 void write_atomically(const std::string& path, const std::string& text) {
-    const std::string temp = path + ".tmp" + std::to_string(::getpid());
-    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
+    runtime::TempFile temp(path);  // removed unless renamed, or if the process is interrupted
+    temp.close();
     {
-        std::ofstream out(temp);
+        std::ofstream out(temp.path());
         out << text;
-        if (!out) {
-            std::remove(temp.c_str());
-            throw std::runtime_error("writing " + temp + " failed");
-        }
+        if (!out) throw std::runtime_error("writing " + temp.path() + " failed");
     }
-    std::filesystem::rename(temp, path);
+    temp.commit();
 }
 
 }  // namespace

@@ -91,7 +91,7 @@ void PrefetchingSource::read_ahead(const std::vector<std::int32_t>& ids,
     scheduler_ = &scheduler;
     std::int64_t bytes = 0;
     for (size_t i = 0; i < ids.size(); ++i) {
-        const render::BlockExtent& extent = layout.extent(ids[i]);
+        const render::BlockExtent extent = layout.extent(ids[i]);
         bytes += render::block_memory_bytes(extent, layout.volume().type);
         if (max_bytes > 0 && bytes > max_bytes) break;
         runtime::TaskInfo info{runtime::TaskKind::Prefetch,
@@ -100,12 +100,16 @@ void PrefetchingSource::read_ahead(const std::vector<std::int32_t>& ids,
                                ids[i],
                                kReadAheadKey + static_cast<std::int64_t>(i),
                                true};
-        tasks_.push_back(scheduler.spawn(group_, info, [this, &extent] {
+        tasks_.push_back(scheduler.spawn(group_, info, [this, extent] {
             try {
+                {
+                    // The step's frame may have asked for it already (and read it itself).
+                    std::lock_guard lock(mutex_);
+                    if (released_ || loaded_.count(extent.id) > 0) return;
+                }
                 render::BlockData data = inner().load_block(extent);
                 std::lock_guard lock(mutex_);
-                // The frame may have asked for it meanwhile (and read it itself).
-                if (loaded_.count(extent.id) == 0) {
+                if (!released_ && loaded_.count(extent.id) == 0) {
                     ready_.emplace(extent.id, std::move(data));
                     ++read_;
                 }
@@ -128,6 +132,13 @@ void PrefetchingSource::wait() {
         // The tasks catch their own errors.
     }
     tasks_.clear();
+}
+
+void PrefetchingSource::release_unused() {
+    std::map<std::int32_t, render::BlockData> unused;  // freed after the lock is released
+    std::lock_guard lock(mutex_);
+    released_ = true;
+    unused.swap(ready_);
 }
 
 std::int64_t PrefetchingSource::blocks_read_ahead() const {

@@ -51,6 +51,9 @@ class PrefetchingSource : public render::ForwardingSource {
                     std::int64_t max_bytes, runtime::Scheduler& scheduler);
     // Cancels the reads not started yet and waits for the others. Never throws.
     void wait();
+    // Drops the blocks read ahead that no load_block took, and every later read's (the step's
+    // frame is done: they would only hold memory). Call from the application thread.
+    void release_unused();
 
     // Blocks read ahead so far, and how many of them load_block has handed out.
     std::int64_t blocks_read_ahead() const;
@@ -62,6 +65,7 @@ class PrefetchingSource : public render::ForwardingSource {
     mutable std::mutex mutex_;
     mutable std::map<std::int32_t, render::BlockData> ready_;  // guarded by mutex_
     mutable std::set<std::int32_t> loaded_;  // guarded by mutex_
+    bool released_ = false;  // guarded by mutex_
     std::int64_t read_ = 0;  // guarded by mutex_
     mutable std::int64_t taken_ = 0;  // guarded by mutex_
     runtime::TaskGroup group_;

@@ -1,6 +1,6 @@
 #include "cli/trace_output.h"
 
-#include "runtime/interrupt.h"
+#include "runtime/temp_file.h"
 
 #include <unistd.h>
 #include <nlohmann/json.hpp>
@@ -68,17 +68,14 @@ void write_chrome_trace(const std::string& path,
         }
     }
     json doc = {{"traceEvents", events}, {"displayTimeUnit", "ms"}};
-    const std::string temp = path + ".tmp" + std::to_string(::getpid());
-    const runtime::TempFileGuard guard(temp);  // removed if the process is interrupted
+    runtime::TempFile temp(path);  // removed unless renamed, or if the process is interrupted
+    temp.close();
     {
-        std::ofstream out(temp);
+        std::ofstream out(temp.path());
         out << doc.dump() << "\n";
-        if (!out) {
-            std::remove(temp.c_str());
-            throw std::runtime_error("writing " + temp + " failed");
-        }
+        if (!out) throw std::runtime_error("writing " + temp.path() + " failed");
     }
-    std::filesystem::rename(temp, path);
+    temp.commit();
 }
 
 }  // namespace tessera::cli

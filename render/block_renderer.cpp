@@ -45,9 +45,11 @@ detail::ShadeView shade_view(const Shading& shading, const Vec3& spacing, const 
     v.ambient = shading.ambient();
     v.diffuse = shading.diffuse();
     v.specular = shading.specular();
-    // The kernels' g is twice the derivative per voxel: |grad f| * min_spacing * lut.scale()
-    // (table entries per voxel) >= kMinGradient means |g / spacing|^2 >= this.
-    const double bound = 2.0 * double(kMinGradient) / (min_spacing * double(lut.scale()));
+    // The kernels' g is twice the derivative per voxel, times the table's entries per scalar
+    // unit: |grad f| * lut.scale() * min_spacing (table entries per voxel) >= kMinGradient
+    // means |g / spacing|^2 >= this, a constant of the spacing only.
+    v.gradient_scale = lut.scale();
+    const double bound = 2.0 * double(kMinGradient) / min_spacing;
     v.min_gradient2 = static_cast<float>(bound * bound);
     v.specular_table = shading.specular_table();
     return v;

@@ -348,10 +348,7 @@ BlockData BrickedVolume::load_block(const BlockExtent& extent) const {
 // ---- BrickedWriter ---------------------------------------------------------------------------
 
 BrickedWriter::BrickedWriter(std::string path, const VolumeDesc& desc, Index3 block_size)
-    : path_(std::move(path)),
-      temp_path_(fmt::format("{}.tmp.{}", path_, ::getpid())),
-      desc_(desc),
-      layout_(desc, block_size, "--block-size") {
+    : path_(std::move(path)), desc_(desc), layout_(desc, block_size, "--block-size") {
     std::int64_t at = align_up(kHeaderBytes + kEntryBytes * layout_.num_blocks());
     for (const BlockExtent& e : layout_.extents()) {
         offsets_.push_back(at);
@@ -359,17 +356,10 @@ BrickedWriter::BrickedWriter(std::string path, const VolumeDesc& desc, Index3 bl
     }
     ranges_.resize(static_cast<size_t>(layout_.num_blocks()));
     written_.assign(static_cast<size_t>(layout_.num_blocks()), false);
-    fd_ = ::open(temp_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd_ < 0) {
-        throw InputError(
-            fmt::format("{}: cannot create {}: {}", path_, temp_path_, std::strerror(errno)));
-    }
+    temp_ = detail::create_temp_file(path_);
 }
 
-BrickedWriter::~BrickedWriter() {
-    if (fd_ >= 0) ::close(fd_);
-    if (!committed_) ::unlink(temp_path_.c_str());
-}
+BrickedWriter::~BrickedWriter() = default;
 
 void BrickedWriter::write_block(const BlockData& block) {
     const std::int32_t id = block.extent.id;
@@ -381,10 +371,10 @@ void BrickedWriter::write_block(const BlockData& block) {
     TESSERA_CHECK(block.macro_grid == macro_grid_of(e), "block {} has no macro ranges computed",
                   id);
     const std::int64_t voxel_bytes = voxel_bytes_of(e, desc_.type);
-    detail::write_exact(fd_, block.data, voxel_bytes, offsets_[static_cast<size_t>(id)],
-                        temp_path_);
-    detail::write_exact(fd_, block.macro_ranges.data(), macro_bytes_of(e),
-                        offsets_[static_cast<size_t>(id)] + voxel_bytes, temp_path_);
+    detail::write_exact(temp_->fd(), block.data, voxel_bytes, offsets_[static_cast<size_t>(id)],
+                        temp_->path());
+    detail::write_exact(temp_->fd(), block.macro_ranges.data(), macro_bytes_of(e),
+                        offsets_[static_cast<size_t>(id)] + voxel_bytes, temp_->path());
     std::lock_guard lock(mutex_);
     ranges_[static_cast<size_t>(id)] = block.range;
     written_[static_cast<size_t>(id)] = true;
@@ -416,18 +406,10 @@ void BrickedWriter::commit() {
             put<float>(head, at + 20, ranges_[static_cast<size_t>(id)].max);
         }
     }
-    detail::write_exact(fd_, head.data(), static_cast<std::int64_t>(head.size()), 0, temp_path_);
+    detail::write_exact(temp_->fd(), head.data(), static_cast<std::int64_t>(head.size()), 0,
+                        temp_->path());
     // The last block may end before its aligned end: the file is as long as its data.
-    if (::fsync(fd_) != 0) {
-        throw InputError(fmt::format("{}: fsync failed: {}", temp_path_, std::strerror(errno)));
-    }
-    ::close(fd_);
-    fd_ = -1;
-    if (std::rename(temp_path_.c_str(), path_.c_str()) != 0) {
-        throw InputError(fmt::format("{}: cannot rename {} into place: {}", path_, temp_path_,
-                                     std::strerror(errno)));
-    }
-    committed_ = true;
+    detail::commit_temp_file(*temp_, path_);
 }
 
 }  // namespace tessera::render

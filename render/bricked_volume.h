@@ -25,9 +25,10 @@
 
 #include "render/block_layout.h"
 #include "render/volume_source.h"
-#include "runtime/interrupt.h"
+#include "runtime/temp_file.h"
 
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -93,16 +94,13 @@ class BrickedWriter {
 
   private:
     std::string path_;
-    std::string temp_path_;
-    runtime::TempFileGuard temp_guard_{temp_path_};  // removed if the process is interrupted
+    std::unique_ptr<runtime::TempFile> temp_;  // removed unless committed, or if interrupted
     VolumeDesc desc_;
     BlockLayout layout_;
     std::vector<std::int64_t> offsets_;
     std::mutex mutex_;
     std::vector<ValueRange> ranges_;  // guarded by mutex_
     std::vector<bool> written_;  // guarded by mutex_
-    int fd_ = -1;
-    bool committed_ = false;
 };
 
 }  // namespace tessera::render

@@ -73,33 +73,22 @@ BlockData RawVolume::load_block(const BlockExtent& extent) const {
 }
 
 RawWriter::RawWriter(std::string path, const VolumeDesc& desc)
-    : path_(std::move(path)), temp_(fmt::format("{}.tmp.{}", path_, ::getpid())), desc_(desc) {
-    fd_ = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd_ < 0)
-        throw InputError(
-            fmt::format("{}: cannot create {}: {}", path_, temp_, std::strerror(errno)));
-    // The destructor does not run for a constructor that throws: close and remove here.
-    auto fail = [&](const std::string& what) {
-        ::close(fd_);
-        fd_ = -1;
-        ::unlink(temp_.c_str());
-        throw InputError(what);
-    };
+    : path_(std::move(path)), desc_(desc) {
     const std::int64_t bytes = desc.size_bytes();
     if (bytes < 0) {
-        fail(fmt::format("{}: dims {} x {} x {} of {} do not fit in 64-bit bytes", path_,
-                         desc.dims[0], desc.dims[1], desc.dims[2], to_string(desc.type)));
+        throw InputError(fmt::format("{}: dims {} x {} x {} of {} do not fit in 64-bit bytes",
+                                     path_, desc.dims[0], desc.dims[1], desc.dims[2],
+                                     to_string(desc.type)));
     }
-    if (::ftruncate(fd_, static_cast<off_t>(bytes)) != 0) {
-        fail(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_, bytes,
-                         std::strerror(errno)));
+    temp_ = detail::create_temp_file(path_);
+    // A temp_ that cannot be sized is removed by its destructor (this constructor throws).
+    if (::ftruncate(temp_->fd(), static_cast<off_t>(bytes)) != 0) {
+        throw InputError(fmt::format("{}: cannot size {} to {} bytes: {}", path_, temp_->path(),
+                                     bytes, std::strerror(errno)));
     }
 }
 
-RawWriter::~RawWriter() {
-    if (fd_ >= 0) ::close(fd_);
-    if (!committed_) ::unlink(temp_.c_str());
-}
+RawWriter::~RawWriter() = default;
 
 void RawWriter::write_block(const BlockData& b) {
     const auto vb = static_cast<std::int64_t>(scalar_size(desc_.type));
@@ -110,21 +99,12 @@ void RawWriter::write_block(const BlockData& b) {
             const std::int64_t voxel =
                 b.extent.voxel_lo[0] + desc_.dims[0] * (b.extent.voxel_lo[1] + j +
                                                         desc_.dims[1] * (b.extent.voxel_lo[2] + k));
-            detail::write_exact(fd_, b.data + (j + d[1] * k) * row, row, voxel * vb, temp_);
+            detail::write_exact(temp_->fd(), b.data + (j + d[1] * k) * row, row, voxel * vb,
+                                temp_->path());
         }
     }
 }
 
-void RawWriter::commit() {
-    if (::fsync(fd_) != 0)
-        throw InputError(fmt::format("{}: fsync failed: {}", temp_, std::strerror(errno)));
-    ::close(fd_);
-    fd_ = -1;
-    if (std::rename(temp_.c_str(), path_.c_str()) != 0) {
-        throw InputError(
-            fmt::format("{}: cannot rename {} into place: {}", path_, temp_, std::strerror(errno)));
-    }
-    committed_ = true;
-}
+void RawWriter::commit() { detail::commit_temp_file(*temp_, path_); }
 
 }  // namespace tessera::render

@@ -5,8 +5,9 @@
 
 #include "render/detail/voxel_file.h"
 #include "render/volume_source.h"
-#include "runtime/interrupt.h"
+#include "runtime/temp_file.h"
 
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -39,8 +40,9 @@ class RawVolume : public VolumeSource {
 
 // Writes a raw copy (x fastest, little-endian, no header): construct, write_block() every block
 // of a layout (any order, from any threads: rows go where they lie, ghost rows twice with equal
-// values), then commit(). Written under "<path>.tmp.<pid>" and renamed by commit(), so a crash
-// never leaves a partial file under the final name; an uncommitted writer removes it.
+// values), then commit(). Written under an unpredictable temporary name (runtime/temp_file.h)
+// and renamed by commit(), so a crash never leaves a partial file under the final name; an
+// uncommitted writer removes it.
 class RawWriter {
   public:
     // Throws InputError naming `path` if the temporary file cannot be created or sized.
@@ -52,11 +54,9 @@ class RawWriter {
     void commit();
 
   private:
-    std::string path_, temp_;
-    runtime::TempFileGuard temp_guard_{temp_};  // removed if the process is interrupted
+    std::string path_;
+    std::unique_ptr<runtime::TempFile> temp_;  // removed unless committed, or if interrupted
     VolumeDesc desc_;
-    int fd_ = -1;
-    bool committed_ = false;
 };
 
 }  // namespace tessera::render

@@ -14,6 +14,7 @@
 #include <immintrin.h>
 
 #include <algorithm>
+#include <cfloat>
 
 namespace tessera::render::detail {
 namespace {
@@ -147,14 +148,20 @@ __attribute__((target("avx2"))) inline __m256 dot3(const __m256 g[3], const floa
 }
 
 // Shades 8 samples' premultiplied colours (opacity a) as the scalar kernel's shade() does.
-__attribute__((target("avx2"))) inline void shade(const ShadeView& sv, const __m256 g[3], __m256 a,
-                                                  __m256& r, __m256& gr, __m256& b) {
+__attribute__((target("avx2"))) inline void shade(const ShadeView& sv, const __m256 gradient[3],
+                                                  __m256 a, __m256& r, __m256& gr, __m256& b) {
     const __m256 zero = _mm256_setzero_ps(), unit = _mm256_set1_ps(1.0f);
+    const __m256 scale = _mm256_set1_ps(sv.gradient_scale);
+    const __m256 g[3] = {_mm256_mul_ps(gradient[0], scale), _mm256_mul_ps(gradient[1], scale),
+                         _mm256_mul_ps(gradient[2], scale)};
     const __m256 gw2 = _mm256_add_ps(
         _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(g[0], g[0]), _mm256_set1_ps(sv.inv_spacing2[0])),
                       _mm256_mul_ps(_mm256_mul_ps(g[1], g[1]), _mm256_set1_ps(sv.inv_spacing2[1]))),
         _mm256_mul_ps(_mm256_mul_ps(g[2], g[2]), _mm256_set1_ps(sv.inv_spacing2[2])));
-    const __m256 lit = _mm256_cmp_ps(gw2, _mm256_set1_ps(sv.min_gradient2), _CMP_GE_OQ);
+    // No gradient, or one that is NaN or beyond float: unshaded.
+    const __m256 lit =
+        _mm256_and_ps(_mm256_cmp_ps(gw2, _mm256_set1_ps(sv.min_gradient2), _CMP_GE_OQ),
+                      _mm256_cmp_ps(gw2, _mm256_set1_ps(FLT_MAX), _CMP_LE_OQ));
     if (_mm256_movemask_ps(lit) == 0) return;
     const __m256 inv = _mm256_div_ps(unit, _mm256_sqrt_ps(gw2));
     const __m256 dl = dot3(g, sv.light), dh = dot3(g, sv.halfway), dv = dot3(g, sv.view);

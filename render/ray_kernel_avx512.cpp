@@ -12,6 +12,7 @@
 #include <immintrin.h>
 
 #include <algorithm>
+#include <cfloat>
 
 #define TESSERA_AVX512 __attribute__((target("avx512f,avx512bw,avx512vl")))
 
@@ -157,14 +158,19 @@ TESSERA_AVX512 inline __m512 dot3(const __m512 g[3], const float w[3]) {
 }
 
 // Shades 16 samples' premultiplied colours (opacity a) as the scalar kernel's shade() does.
-TESSERA_AVX512 inline void shade(const ShadeView& sv, const __m512 g[3], __m512 a, __m512& r,
+TESSERA_AVX512 inline void shade(const ShadeView& sv, const __m512 gradient[3], __m512 a, __m512& r,
                                  __m512& gr, __m512& b) {
     const __m512 zero = _mm512_setzero_ps(), unit = _mm512_set1_ps(1.0f);
+    const __m512 scale = _mm512_set1_ps(sv.gradient_scale);
+    const __m512 g[3] = {_mm512_mul_ps(gradient[0], scale), _mm512_mul_ps(gradient[1], scale),
+                         _mm512_mul_ps(gradient[2], scale)};
     const __m512 gw2 = _mm512_add_ps(
         _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(g[0], g[0]), _mm512_set1_ps(sv.inv_spacing2[0])),
                       _mm512_mul_ps(_mm512_mul_ps(g[1], g[1]), _mm512_set1_ps(sv.inv_spacing2[1]))),
         _mm512_mul_ps(_mm512_mul_ps(g[2], g[2]), _mm512_set1_ps(sv.inv_spacing2[2])));
-    const __mmask16 lit = _mm512_cmp_ps_mask(gw2, _mm512_set1_ps(sv.min_gradient2), _CMP_GE_OQ);
+    // No gradient, or one that is NaN or beyond float: unshaded.
+    const __mmask16 lit = _mm512_cmp_ps_mask(gw2, _mm512_set1_ps(sv.min_gradient2), _CMP_GE_OQ) &
+                          _mm512_cmp_ps_mask(gw2, _mm512_set1_ps(FLT_MAX), _CMP_LE_OQ);
     if (lit == 0) return;
     const __m512 inv = _mm512_div_ps(unit, _mm512_sqrt_ps(gw2));
     const __m512 dl = dot3(g, sv.light), dh = dot3(g, sv.halfway), dv = dot3(g, sv.view);

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace tessera::render::detail {
 namespace {
@@ -44,10 +45,13 @@ void gradient(const RaySegment& s, const T* p, int ix, int iy, int iz, float fx,
 
 // Shades one sample's premultiplied colour c (opacity a) with gradient g (render/shading.h),
 // with the same operations in the same order as the SIMD kernels' shade().
-inline void shade(const ShadeView& sv, const float g[3], float a, float c[3]) {
+inline void shade(const ShadeView& sv, const float gradient[3], float a, float c[3]) {
+    const float g[3] = {gradient[0] * sv.gradient_scale, gradient[1] * sv.gradient_scale,
+                        gradient[2] * sv.gradient_scale};
     const float gw2 = g[0] * g[0] * sv.inv_spacing2[0] + g[1] * g[1] * sv.inv_spacing2[1] +
                       g[2] * g[2] * sv.inv_spacing2[2];
-    if (!(gw2 >= sv.min_gradient2)) return;  // no gradient (or a NaN one): unshaded
+    // No gradient, or one that is NaN or beyond float: unshaded.
+    if (!(gw2 >= sv.min_gradient2 && gw2 <= std::numeric_limits<float>::max())) return;
     const float inv = 1.0f / std::sqrt(gw2);
     const float dl = g[0] * sv.light[0] + g[1] * sv.light[1] + g[2] * sv.light[2];
     const float dh = g[0] * sv.halfway[0] + g[1] * sv.halfway[1] + g[2] * sv.halfway[2];

@@ -50,6 +50,7 @@ Shading::Shading(const ShadingModel& model, Vec3 view_direction)
 
 std::shared_ptr<const Shading> make_shading(const ShadingModel& model, Vec3 view_direction) {
     if (!model.enabled) return nullptr;
+    validate(model, "shading");  // the in-situ API's settings reach here unchecked
     return std::make_shared<const Shading>(model, view_direction);
 }
 

@@ -71,7 +71,8 @@ class Shading {
 };
 
 // The shading of a frame seen from a camera looking along `view_direction`, or null when the
-// model is disabled. Builds the specular table (about 10 us): call it once per frame.
+// model is disabled. Builds the specular table (about 10 us): call it once per frame. Throws
+// InputError as validate(model, "shading") does.
 std::shared_ptr<const Shading> make_shading(const ShadingModel& model, Vec3 view_direction);
 
 }  // namespace tessera::render

@@ -7,6 +7,7 @@ add_library(tessera_runtime STATIC
   log.cpp
   scheduler.cpp
   task.cpp
+  temp_file.cpp
 )
 target_include_directories(tessera_runtime PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
                                                   $<INSTALL_INTERFACE:include/tessera>)

@@ -39,8 +39,11 @@ struct ShadeView {
     float halfway[3];  // the Blinn half vector
     float view[3];  // camera into the scene (the two-sided flip)
     float inv_spacing2[3];  // 1 / spacing^2 per axis: |g|^2 in world units
+    // g is first multiplied by this (the table's entries per scalar unit), so that the squares
+    // neither underflow nor overflow whatever the data's scale.
+    float gradient_scale;
     float ambient, diffuse, specular;
-    float min_gradient2;  // |g|^2 in world units below which a sample is not shaded
+    float min_gradient2;  // |g|^2 below which (or when not finite) a sample is not shaded
     const float* specular_table;  // kSpecularTableSize + 1 entries
 };
 

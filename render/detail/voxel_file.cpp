@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
+#include <system_error>
 #include <vector>
 
 #include <fmt/format.h>
@@ -250,6 +251,25 @@ void write_exact(int fd, const void* src, std::int64_t size, std::int64_t offset
                                          n < 0 ? std::strerror(errno) : "no progress"));
         }
         done += n;
+    }
+}
+
+std::unique_ptr<runtime::TempFile> create_temp_file(const std::string& destination) {
+    try {
+        return std::make_unique<runtime::TempFile>(destination);
+    } catch (const std::system_error& e) {
+        throw InputError(fmt::format("{}: {}", destination, e.what()));
+    }
+}
+
+void commit_temp_file(runtime::TempFile& temp, const std::string& destination) {
+    if (::fsync(temp.fd()) != 0) {
+        throw InputError(fmt::format("{}: fsync failed: {}", temp.path(), std::strerror(errno)));
+    }
+    try {
+        temp.commit();
+    } catch (const std::system_error& e) {
+        throw InputError(fmt::format("{}: {}", destination, e.what()));
     }
 }
 

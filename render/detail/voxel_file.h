@@ -5,12 +5,14 @@
 // compressed files can be read per block as well (gzip cannot seek).
 
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
 
 #include "render/block.h"
 #include "render/volume.h"
+#include "runtime/temp_file.h"
 
 namespace tessera::render::detail {
 
@@ -64,6 +66,11 @@ void read_exact(int fd, std::byte* dst, std::int64_t size, std::int64_t offset,
 // pwrite() exactly `size` bytes at `offset`; throws InputError naming `destination` on failure.
 void write_exact(int fd, const void* src, std::int64_t size, std::int64_t offset,
                  const std::string& destination);
+// A new temporary file for writing `destination` (runtime/temp_file.h). Throws InputError naming
+// `destination` if it cannot be created.
+std::unique_ptr<runtime::TempFile> create_temp_file(const std::string& destination);
+// fsync()s `temp` and renames it to `destination`. Throws InputError naming both on failure.
+void commit_temp_file(runtime::TempFile& temp, const std::string& destination);
 // Bytes of dims[0] x dims[1] x dims[2] voxels of `type`; throws InputError naming `source` if
 // that overflows 64 bits.
 std::int64_t data_bytes(const Index3& dims, FileScalar type, const std::string& source);

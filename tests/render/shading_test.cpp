@@ -178,3 +178,40 @@ TEST_CASE("shading coefficients out of range are rejected, naming the key and va
     CHECK_THROWS_WITH(validate(m, "shading"),
                       Catch::Contains("shading.light_direction = (0, 0, 0); expected a finite"));
 }
+
+TEST_CASE("shading does not depend on the scale of the data, in every kernel",
+          "[render][shading]") {
+    // The same ramp as float32 values scaled by 1e-30 .. 1e30, with the transfer function's
+    // points scaled alike: the same picture (no underflow of |g|^2 to "no gradient", no
+    // overflow to NaN).
+    VolumeDesc desc{{41, 21, 21}, {1, 1, 1}, ScalarType::Float32};
+    BlockLayout layout(desc, {100, 100, 100});
+    CameraView view({{80, 10, 10}, {0, 10, 10}, {0, 0, 1}, 10.0}, 16, 12);
+    const Rect all{0, 0, 16, 12};
+    std::vector<PartialImage> reference;
+    for (double scale : {1.0, 1e-30, 1e-12, 1e12, 1e30}) {
+        BlockData block = allocate_block(layout.extent(0), desc.type);
+        fill<float>(block, [&](auto i, auto, auto) { return double(5 * i) * scale; });
+        TransferFunction tf = flat_tf(0.05);
+        for (auto& p : tf.color) p.x *= scale;
+        for (auto& p : tf.opacity) p.x *= scale;
+        TransferLut lut(tf, 0.5);
+        ShadingModel m = on();
+        m.light_direction = Vec3{-0.5, 0, -0.8};
+        for (int kernel = 0; kernel < 3; ++kernel) {
+            MarchStats st;
+            const PartialImage image =
+                march_block(block, nullptr, view, all, lut,
+                            shaded(m, view, 0.5, kernel > 0, kernel == 1 ? 8 : 16), st);
+            CAPTURE(scale, kernel);
+            if (reference.size() < 3) {
+                reference.push_back(image);
+                continue;
+            }
+            for (size_t i = 0; i < image.rgba.size(); ++i) {
+                REQUIRE(std::isfinite(image.rgba[i]));
+                REQUIRE(image.rgba[i] == Approx(reference[size_t(kernel)].rgba[i]).margin(1e-5));
+            }
+        }
+    }
+}

@@ -7,6 +7,7 @@ add_executable(test_runtime
   scheduler_test.cpp
   scheduler_cancel_test.cpp
   scheduler_io_test.cpp
+  temp_file_test.cpp
 )
 target_link_libraries(test_runtime PRIVATE tessera_runtime Catch2::Catch2WithMain tessera_warnings)
 catch_discover_tests(test_runtime PROPERTIES TIMEOUT 60)
