@@ -107,10 +107,21 @@ __attribute__((target("avx2"))) inline void gradient(const RaySegment& s, __m256
     const __m256i rows[4] = {base, b010, b001, b011};
     __m256 dx[8];
     for (int r = 0; r < 4; ++r) {
-        const __m256 first = v[2 * r], second = v[2 * r + 1];
-        dx[2 * r] = _mm256_sub_ps(second, gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xm)));
-        dx[2 * r + 1] =
-            _mm256_sub_ps(gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xp)), first);
+        __m256 minus, plus;
+        if constexpr (sizeof(T) == 1) {
+            // One 32-bit gather at the -1 neighbour holds the +2 one too: it is byte xp - xm.
+            const __m256i w = _mm256_i32gather_epi32(reinterpret_cast<const int*>(s.data),
+                                                     _mm256_add_epi32(rows[r], xm), 1);
+            const __m256i byte = _mm256_set1_epi32(0xff);
+            minus = _mm256_cvtepi32_ps(_mm256_and_si256(w, byte));
+            plus = _mm256_cvtepi32_ps(_mm256_and_si256(
+                _mm256_srlv_epi32(w, _mm256_slli_epi32(_mm256_sub_epi32(xp, xm), 3)), byte));
+        } else {
+            minus = gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xm));
+            plus = gather_voxels<T>(s.data, _mm256_add_epi32(rows[r], xp));
+        }
+        dx[2 * r] = _mm256_sub_ps(v[2 * r + 1], minus);
+        dx[2 * r + 1] = _mm256_sub_ps(plus, v[2 * r]);
     }
     g[0] = trilerp(dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], fx, fy, fz);
     // y: the rows before and after the stencil, at z and z + 1.

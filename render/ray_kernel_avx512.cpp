@@ -119,10 +119,21 @@ TESSERA_AVX512 inline void gradient(const RaySegment& s, __m512i base, __m512i i
     const __m512i rows[4] = {base, b010, b001, b011};
     __m512 dx[8];
     for (int r = 0; r < 4; ++r) {
-        dx[2 * r] =
-            _mm512_sub_ps(v[2 * r + 1], gather_one<T>(s.data, _mm512_add_epi32(rows[r], xm)));
-        dx[2 * r + 1] =
-            _mm512_sub_ps(gather_one<T>(s.data, _mm512_add_epi32(rows[r], xp)), v[2 * r]);
+        __m512 minus, plus;
+        if constexpr (sizeof(T) == 1) {
+            // One 32-bit gather at the -1 neighbour holds the +2 one too: it is byte xp - xm.
+            const __m512i w = _mm512_i32gather_epi32(_mm512_add_epi32(rows[r], xm),
+                                                     reinterpret_cast<const int*>(s.data), 1);
+            const __m512i byte = _mm512_set1_epi32(0xff);
+            minus = _mm512_cvtepi32_ps(_mm512_and_si512(w, byte));
+            plus = _mm512_cvtepi32_ps(_mm512_and_si512(
+                _mm512_srlv_epi32(w, _mm512_slli_epi32(_mm512_sub_epi32(xp, xm), 3)), byte));
+        } else {
+            minus = gather_one<T>(s.data, _mm512_add_epi32(rows[r], xm));
+            plus = gather_one<T>(s.data, _mm512_add_epi32(rows[r], xp));
+        }
+        dx[2 * r] = _mm512_sub_ps(v[2 * r + 1], minus);
+        dx[2 * r + 1] = _mm512_sub_ps(plus, v[2 * r]);
     }
     g[0] = trilerp(dx[0], dx[1], dx[2], dx[3], dx[4], dx[5], dx[6], dx[7], fx, fy, fz);
     __m512 m0, m1, p0, p1;

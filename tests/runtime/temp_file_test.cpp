@@ -27,7 +27,8 @@ TEST_CASE("temporary names are unpredictable, keep the extension, and never coll
     const std::string final_path = (dir / "frame.png").string();
     TempFile a(final_path, ".png"), b(final_path, ".png");
     CHECK(a.path() != b.path());
-    const std::regex form(".*/frame\\.tmp\\." + std::to_string(::getpid()) + "\\.[0-9a-f]{16}\\.png");
+    const std::regex form(".*/frame\\.tmp\\." + std::to_string(::getpid()) +
+                          "\\.[0-9a-f]{16}\\.png");
     CHECK(std::regex_match(a.path(), form));
     CHECK(std::filesystem::exists(a.path()));
     CHECK(a.fd() >= 0);
