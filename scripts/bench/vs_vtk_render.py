@@ -75,6 +75,14 @@ volume.SetProperty(prop)
 
 renderer = vtk.vtkRenderer()
 renderer.AddVolume(volume)
+if shade:
+    # VTK's automatic light is a headlight with ambient colour (0, 0, 0), which silences the
+    # property's ambient coefficient; this one is the same headlight with white ambient light,
+    # the model Tessera's [shading] follows (docs/render.md, "Shading").
+    light = vtk.vtkLight()
+    light.SetLightTypeToHeadlight()
+    light.SetAmbientColor(1, 1, 1)
+    renderer.AddLight(light)
 renderer.SetBackground(0, 0, 0)
 window = vtk.vtkRenderWindow()
 window.SetSize(width, height)
