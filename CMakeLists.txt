@@ -35,7 +35,7 @@ if(TESSERA_SANITIZE)
     message(FATAL_ERROR "TESSERA_SANITIZE=${TESSERA_SANITIZE}: thread cannot be combined with address or undefined; expected thread alone")
   endif()
   string(REPLACE ";" "," _flag "${_sanitizers}")
-  add_compile_options(-fsanitize=${_flag} -fno-omit-frame-pointer -g)
+  add_compile_options(-fsanitize=${_flag} -fno-omit-frame-pointer -g1)
   add_link_options(-fsanitize=${_flag})
   if("undefined" IN_LIST _sanitizers)
     # Undefined behaviour fails the test that hits it, instead of a message among its output.

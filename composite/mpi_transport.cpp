@@ -7,12 +7,14 @@
 
 #include <mpi.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstring>
 #include <deque>
 #include <exception>
+#include <limits>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -57,6 +59,55 @@ void wait_without_spinning(MPI_Request& request, const char* call, int rank) {
         sleep = std::min(sleep * 2, std::chrono::microseconds(2000));
     }
 }
+
+// `bytes` bytes as an MPI (count, datatype) pair whatever their number: MPI counts are int, so
+// past INT_MAX bytes the buffer is described as one element of a derived type (blocks of
+// kLargeChunk bytes and the remainder) instead of a count that would wrap. The type is freed by
+// the destructor; MPI lets the operations that use it complete after that.
+class ByteCount {
+  public:
+    static constexpr std::int64_t kLargeChunk = std::int64_t(1) << 30;
+
+    ByteCount(std::int64_t bytes, int rank) {
+        if (bytes <= std::numeric_limits<int>::max()) {
+            count_ = static_cast<int>(bytes);
+            return;
+        }
+        const std::int64_t chunks = bytes / kLargeChunk, rest = bytes % kLargeChunk;
+        MPI_Datatype chunk, body;
+        check_mpi(MPI_Type_contiguous(static_cast<int>(kLargeChunk), MPI_BYTE, &chunk),
+                  "MPI_Type_contiguous", rank, -1);
+        check_mpi(MPI_Type_contiguous(static_cast<int>(chunks), chunk, &body),
+                  "MPI_Type_contiguous", rank, -1);
+        if (rest > 0) {
+            int lengths[2] = {1, static_cast<int>(rest)};
+            MPI_Aint displacements[2] = {0, static_cast<MPI_Aint>(chunks * kLargeChunk)};
+            MPI_Datatype types[2] = {body, MPI_BYTE};
+            check_mpi(MPI_Type_create_struct(2, lengths, displacements, types, &type_),
+                      "MPI_Type_create_struct", rank, -1);
+            MPI_Type_free(&body);
+        } else {
+            type_ = body;
+        }
+        MPI_Type_free(&chunk);
+        check_mpi(MPI_Type_commit(&type_), "MPI_Type_commit", rank, -1);
+        count_ = 1;
+        derived_ = true;
+    }
+    ~ByteCount() {
+        if (derived_) MPI_Type_free(&type_);
+    }
+    ByteCount(const ByteCount&) = delete;
+    ByteCount& operator=(const ByteCount&) = delete;
+
+    int count() const { return count_; }
+    MPI_Datatype type() const { return type_; }
+
+  private:
+    int count_ = 0;
+    MPI_Datatype type_ = MPI_BYTE;
+    bool derived_ = false;
+};
 
 }  // namespace
 
@@ -172,6 +223,8 @@ struct MpiTransport::Impl {
     bool post_sends();
     bool receive_one();
     bool complete_receives();
+    // True while a message of 4 MiB or more is being sent or received (progress thread only).
+    bool moving_large() const;
     bool complete_sends();
     void deliver(Message&& m);
 };
@@ -271,8 +324,9 @@ bool MpiTransport::Impl::post_sends() {
         }
         in_flight.push_back({MPI_REQUEST_NULL, std::move(bytes), dest});
         InFlight& f = in_flight.back();
-        check_mpi(MPI_Issend(f.bytes.data(), static_cast<int>(f.bytes.size()), MPI_BYTE, dest,
-                             kTagMessage, comm, &f.request),
+        const ByteCount count(static_cast<std::int64_t>(f.bytes.size()), rank);
+        check_mpi(MPI_Issend(f.bytes.data(), count.count(), count.type(), dest, kTagMessage, comm,
+                             &f.request),
                   "MPI_Issend", rank, dest);
         if (traced) {
             record(runtime::TaskKind::Send, start, out.frame, out.tile_index, dest, moved);
@@ -289,8 +343,10 @@ bool MpiTransport::Impl::receive_one() {
               "MPI_Improbe", rank, -1);
     if (!flag) return false;
     const std::int64_t start = tracing.load(std::memory_order_relaxed) ? now_ns() : 0;
-    int count = 0;
-    check_mpi(MPI_Get_count(&status, MPI_BYTE, &count), "MPI_Get_count", rank, status.MPI_SOURCE);
+    // MPI_Get_elements_x: a message of more than INT_MAX bytes has no int count.
+    MPI_Count count = 0;
+    check_mpi(MPI_Get_elements_x(&status, MPI_BYTE, &count), "MPI_Get_elements_x", rank,
+              status.MPI_SOURCE);
     TESSERA_CHECK_EQ(status.MPI_TAG, kTagMessage, "rank {}: the tag of a message from {}", rank,
                      status.MPI_SOURCE);
     // Counted when matched: the sender's synchronous send completes at the match, so once every
@@ -300,8 +356,9 @@ bool MpiTransport::Impl::receive_one() {
     receiving.push_back({MPI_REQUEST_NULL, std::vector<std::byte>(static_cast<size_t>(count)),
                          status.MPI_SOURCE, start});
     Receiving& r = receiving.back();
-    check_mpi(MPI_Imrecv(r.bytes.data(), count, MPI_BYTE, &handle, &r.request), "MPI_Imrecv", rank,
-              r.source);
+    const ByteCount elements(count, rank);
+    check_mpi(MPI_Imrecv(r.bytes.data(), elements.count(), elements.type(), &handle, &r.request),
+              "MPI_Imrecv", rank, r.source);
     return true;
 }
 
@@ -358,6 +415,17 @@ bool MpiTransport::Impl::complete_sends() {
     return true;
 }
 
+bool MpiTransport::Impl::moving_large() const {
+    constexpr std::size_t kLarge = std::size_t(4) << 20;
+    for (const InFlight& f : in_flight) {
+        if (f.bytes.size() >= kLarge) return true;
+    }
+    for (const Receiving& r : receiving) {
+        if (!r.arrived && r.bytes.size() >= kLarge) return true;
+    }
+    return false;
+}
+
 void MpiTransport::Impl::run() {
     auto sleep_us = std::chrono::microseconds(200);
     // Shutdown (non-blocking consensus, "NBX"): once stopping with nothing left to send, join
@@ -397,6 +465,15 @@ void MpiTransport::Impl::run() {
         }
         if (!outbox.empty()) continue;
         const bool moving = !in_flight.empty() || !receiving.empty();
+        if (moving_large()) {
+            // A message of megabytes moves in thousands of fragments, each needing a call here:
+            // with a sleep between calls a 2 GiB tile took minutes. Poll without sleeping
+            // until it has moved (what a rank does while bytes are in flight is its choice).
+            lock.unlock();
+            std::this_thread::yield();
+            sleep_us = std::chrono::microseconds(200);
+            continue;
+        }
         const auto start = std::chrono::steady_clock::now();
         if (!moving && (active_frames == 0 || size == 1) && !stop && barrier == MPI_REQUEST_NULL) {
             // Between frames (or alone) with nothing in flight: nothing can be on its way that
@@ -567,27 +644,52 @@ void MpiTransport::drain() {
 }
 
 std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<std::byte>& mine) {
-    int my_count = static_cast<int>(mine.size());
-    std::vector<int> counts(static_cast<size_t>(impl_->size));
+    const int size = impl_->size, rank = impl_->rank;
+    std::int64_t my_count = static_cast<std::int64_t>(mine.size());
+    std::vector<std::int64_t> counts(static_cast<size_t>(size));
     MPI_Request request;
-    check_mpi(
-        MPI_Iallgather(&my_count, 1, MPI_INT, counts.data(), 1, MPI_INT, impl_->comm, &request),
-        "MPI_Iallgather", impl_->rank, -1);
-    wait_without_spinning(request, "MPI_Iallgather", impl_->rank);
-    std::vector<int> offsets(counts.size(), 0);
-    int total = 0;
+    check_mpi(MPI_Iallgather(&my_count, 1, MPI_INT64_T, counts.data(), 1, MPI_INT64_T, impl_->comm,
+                             &request),
+              "MPI_Iallgather", rank, -1);
+    wait_without_spinning(request, "MPI_Iallgather", rank);
+    std::int64_t total = 0;
+    for (std::int64_t c : counts) total += c;
+    std::vector<std::vector<std::byte>> out(counts.size());
+    if (total > std::numeric_limits<int>::max()) {
+        // MPI_Allgatherv's int counts and displacements cannot hold this (a long run's trace):
+        // each rank's bytes are broadcast from it in pieces of at most 1 GiB instead.
+        for (int root = 0; root < size; ++root) {
+            std::vector<std::byte>& bytes = out[size_t(root)];
+            if (root == rank) {
+                bytes = mine;
+            } else {
+                bytes.resize(static_cast<size_t>(counts[size_t(root)]));
+            }
+            for (std::int64_t at = 0; at < counts[size_t(root)]; at += ByteCount::kLargeChunk) {
+                const int piece = static_cast<int>(
+                    std::min<std::int64_t>(ByteCount::kLargeChunk, counts[size_t(root)] - at));
+                check_mpi(
+                    MPI_Ibcast(bytes.data() + at, piece, MPI_BYTE, root, impl_->comm, &request),
+                    "MPI_Ibcast", rank, root);
+                wait_without_spinning(request, "MPI_Ibcast", rank);
+            }
+        }
+        return out;
+    }
+    std::vector<int> small(counts.size()), offsets(counts.size(), 0);
+    int at = 0;
     for (size_t i = 0; i < counts.size(); ++i) {
-        offsets[i] = total;
-        total += counts[i];
+        small[i] = static_cast<int>(counts[i]);
+        offsets[i] = at;
+        at += small[i];
     }
     std::vector<std::byte> all(static_cast<size_t>(total));
-    check_mpi(MPI_Iallgatherv(mine.data(), my_count, MPI_BYTE, all.data(), counts.data(),
-                              offsets.data(), MPI_BYTE, impl_->comm, &request),
-              "MPI_Iallgatherv", impl_->rank, -1);
-    wait_without_spinning(request, "MPI_Iallgatherv", impl_->rank);
-    std::vector<std::vector<std::byte>> out(counts.size());
+    check_mpi(MPI_Iallgatherv(mine.data(), static_cast<int>(my_count), MPI_BYTE, all.data(),
+                              small.data(), offsets.data(), MPI_BYTE, impl_->comm, &request),
+              "MPI_Iallgatherv", rank, -1);
+    wait_without_spinning(request, "MPI_Iallgatherv", rank);
     for (size_t i = 0; i < counts.size(); ++i) {
-        out[i].assign(all.begin() + offsets[i], all.begin() + offsets[i] + counts[i]);
+        out[i].assign(all.begin() + offsets[i], all.begin() + offsets[i] + small[i]);
     }
     return out;
 }

@@ -48,7 +48,12 @@ case $case in
     timeout 60 mpirun -np 3 "$bin" render "$cfg/tiny.toml" --orbit 1000000 --set runtime.threads=1 \
       -o "$work/frames/f_%07d.png" > "$log" 2>&1 &
     runner=$!
-    sleep 3
+    # Mid-orbit: once frames are being written (slower builds, e.g. under the sanitizers, take
+    # longer to start), at most 30 s.
+    for _ in $(seq 300); do
+      [ "$(find "$work/frames" -name 'f_*.png' | wc -l)" -gt 1 ] && break
+      sleep 0.1
+    done
     # Anchored: a rank's command line starts with the binary (mpirun's has it further in).
     victim=$(pgrep -f "^$bin render $cfg/tiny.toml --orbit 1000000" | head -n 1)
     [ -n "$victim" ] || { echo "failure.sh: no rank to signal"; cat "$log"; exit 1; }

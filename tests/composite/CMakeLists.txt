@@ -29,6 +29,10 @@ add_executable(test_mpi_transport mpi_transport_test.cpp mpi_catch_main.cpp)
 target_link_libraries(test_mpi_transport PRIVATE tessera_mpi MPI::MPI_CXX Catch2::Catch2 tessera_warnings)
 foreach(_np 2 3)
   add_test(NAME mpi.transport_np${_np}
-    COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np ${_np} $<TARGET_FILE:test_mpi_transport>")
+    COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np ${_np} $<TARGET_FILE:test_mpi_transport> '~[large]'")
   set_tests_properties(mpi.transport_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 endforeach()
+# Messages and gathers past MPI's int counts (2 GiB): about 8 GiB of memory, so apart, at np 2.
+add_test(NAME mpi.transport_large
+  COMMAND bash -c "source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 2 $<TARGET_FILE:test_mpi_transport> '[large]'")
+set_tests_properties(mpi.transport_large PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE LABELS large)

@@ -22,10 +22,10 @@ Message tile_message(int frame, int tile, int w, int h) {
     return Message::tile_image(frame, tile, std::move(image));
 }
 
-// Waits (sleeping) until `done` holds, at most 30 s.
+// Waits (sleeping) until `done` holds, at most `limit`.
 template <typename Pred>
-bool wait_until(Pred done) {
-    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+bool wait_until(Pred done, std::chrono::seconds limit = std::chrono::seconds(30)) {
+    const auto end = std::chrono::steady_clock::now() + limit;
     while (!done()) {
         if (std::chrono::steady_clock::now() > end) return false;
         std::this_thread::sleep_for(std::chrono::milliseconds(1));
@@ -170,4 +170,68 @@ TEST_CASE("between frames the progress agent blocks until there is work",
         transport.frame_ended();
     }
     transport.drain();
+}
+
+// MPI counts are int: past 2^31 - 1 bytes a message goes as one element of a derived datatype
+// and the receiver sizes it with MPI_Get_elements_x (issue 17). Tagged [large]: about 8 GiB of
+// memory between the two ranks, so ctest runs these apart, at np 2 (mpi.transport_large).
+TEST_CASE("a message of more than 2 GiB arrives whole", "[composite][mpi_transport][large]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank();
+    REQUIRE(transport.num_ranks() >= 2);
+    constexpr int kWidth = 16384, kHeight = 8200;  // 2.15e9 bytes of pixels: past INT_MAX
+    transport.frame_begun();
+    std::atomic<int> received{0};
+    std::atomic<bool> whole{false};
+    transport.set_handler([&](Message&& m) {
+        bool ok = m.image.rect == render::Rect{0, 0, kWidth, kHeight} &&
+                  m.image.rgba.size() == size_t(kWidth) * kHeight * 4;
+        // Spot checks over the whole payload (the pattern tile_message writes).
+        for (size_t i = 0; ok && i < m.image.rgba.size(); i += 999983) {
+            ok = m.image.rgba[i] == float(i % 7) * 0.125f;
+        }
+        ok = ok && m.image.rgba.back() == float((m.image.rgba.size() - 1) % 7) * 0.125f;
+        whole = ok;
+        received.fetch_add(1);
+    });
+    MPI_Barrier(MPI_COMM_WORLD);
+    if (rank == 1) {
+        Message m = tile_message(0, 3, kWidth, kHeight);
+        REQUIRE(encoded_size(m) > std::size_t(std::numeric_limits<int>::max()));
+        transport.send(0, std::move(m));
+    }
+    if (rank == 0) {
+        // Filling, encoding, moving and decoding 2 GiB takes seconds to tens of seconds on a
+        // busy 2-core host (first touch of fresh pages): a bound, not a time being measured.
+        CHECK(wait_until([&] { return received.load() == 1; }, std::chrono::seconds(240)));
+        CHECK(whole.load());
+        CHECK(transport.stats().bytes_received > std::numeric_limits<int>::max());
+    }
+    transport.drain();
+    transport.frame_ended();
+    transport.clear_handler();
+}
+
+TEST_CASE("all_gather of more than 2 GiB in all gives every rank every rank's bytes",
+          "[composite][mpi_transport][large]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    // Rank 1 gives 2^31 + 5 bytes, the others a few: the total passes INT_MAX.
+    const std::size_t big = (std::size_t(1) << 31) + 5;
+    std::vector<std::byte> mine(rank == 1 ? big : std::size_t(rank) + 3);
+    for (std::size_t i = 0; i < mine.size(); i += 4093) mine[i] = std::byte(i % 251 + rank);
+    mine.back() = std::byte(77 + rank);
+    const std::vector<std::vector<std::byte>> all = transport.all_gather(mine);
+    REQUIRE(all.size() == size_t(size));
+    for (int r = 0; r < size; ++r) {
+        const auto& got = all[size_t(r)];
+        CAPTURE(r);
+        REQUIRE(got.size() == (r == 1 ? big : std::size_t(r) + 3));
+        CHECK(got.back() == std::byte(77 + r));
+        bool ok = true;
+        for (std::size_t i = 0; ok && i + 1 < got.size(); i += 4093) {
+            ok = got[i] == std::byte(i % 251 + r);
+        }
+        CHECK(ok);
+    }
 }
