@@ -19,7 +19,8 @@
 #   THREADS  worker threads per rank                (default $SLURM_CPUS_PER_TASK)
 #   OUT      output image, .png or .exr; %d in the name writes every frame of an orbit
 #                                                   (default out/tessera-$SLURM_JOB_ID.png)
-#   STATS    statistics JSON                        (default OUT with .json)
+#   STATS    statistics JSON                        (default OUT with .json, its printf
+#                                                   field dropped: out/brain_%04d.png -> out/brain.json)
 #   TESSERA  the tessera binary                     (default build/cli/tessera)
 #
 # Files: every rank opens the volume file and checks the output directories, and rank 0 writes
@@ -37,7 +38,9 @@ cd "${SLURM_SUBMIT_DIR:-.}"
 CONFIG=${CONFIG:-configs/default.toml}
 THREADS=${THREADS:-${SLURM_CPUS_PER_TASK:-1}}
 OUT=${OUT:-out/tessera-${SLURM_JOB_ID:-0}.png}
-STATS=${STATS:-${OUT%.*}.json}
+# The default stats name is OUT's without its frame-number field (one file for the whole run).
+stem=$(printf '%s' "${OUT%.*}" | sed -E 's/[_.-]?%0?[0-9]{0,2}d//')
+STATS=${STATS:-$stem.json}
 TESSERA=${TESSERA:-build/cli/tessera}
 mkdir -p "$(dirname "$OUT")" "$(dirname "$STATS")"
 
@@ -46,10 +49,22 @@ mkdir -p "$(dirname "$OUT")" "$(dirname "$STATS")"
 # libraries it links from starting threads of its own on the rank's cores.
 export OMP_NUM_THREADS=1
 
+# srun starts the ranks through a PMI plugin that Open MPI must support: Debian's Open MPI has
+# no support for Slurm's own PMI ("OMPI was not built with SLURM's PMI support") but works with
+# PMIx. Unless SLURM_MPI_TYPE (or an --mpi in SLURM_* options) says otherwise, take pmix where
+# srun offers it, else pmi2, else srun's default.
+if [ -z "${SLURM_MPI_TYPE:-}" ]; then
+  plugins=$(srun --mpi=list 2>&1 || true)
+  if grep -Eqw 'pmix(_v[0-9]+)?' <<<"$plugins"; then
+    export SLURM_MPI_TYPE=pmix
+  elif grep -qw pmi2 <<<"$plugins"; then
+    export SLURM_MPI_TYPE=pmi2
+  fi
+fi
+
 # With --cpu-bind=cores each rank's affinity mask holds its --cpus-per-task cores, which is also
 # what runtime.threads=0 would pick. Slurm 22.05 stopped handing the job's --cpus-per-task on
-# to srun; the explicit flag works with every version. Add --mpi=pmix (or what
-# `srun --mpi=list` offers) if your site's Open MPI needs it.
+# to srun; the explicit flag works with every version.
 srun --cpu-bind=cores --cpus-per-task="${SLURM_CPUS_PER_TASK:-1}" \
   "$TESSERA" render "$CONFIG" -o "$OUT" --stats "$STATS" --set runtime.threads="$THREADS" "$@"
 

@@ -182,6 +182,10 @@ tessera_cli_test(convert_bad_block_size 2 "--block-size 0x16x16: expected at lea
 add_test(NAME mpi.gray_scott_in_situ_example
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/gray_scott.sh $<TARGET_FILE:gray_scott> ${_bin} ${_work})
 set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+# The Slurm batch script's own logic (PMI choice, the stats name), with a stand-in srun.
+add_test(NAME cli.slurm_script_picks_pmi_and_names_stats
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_script.sh ${PROJECT_SOURCE_DIR} ${_work})
+set_tests_properties(cli.slurm_script_picks_pmi_and_names_stats PROPERTIES TIMEOUT 30)
 # Time series (--timesteps): three Gray-Scott steps, in-situ = offline (raw and .tsb, np 1 and
 # 2), one stats entry per step; a missing, short or mismatched step and bad ranges are exit 2.
 add_test(NAME mpi.time_series_in_situ_equals_offline
