@@ -63,12 +63,7 @@ json frame_json(int index, const std::vector<composite::FrameStats>& ranks) {
 
 void write_atomically(const std::string& path, const std::string& text) {
     runtime::TempFile temp(path);  // removed unless renamed, or if the process is interrupted
-    temp.close();
-    {
-        std::ofstream out(temp.path());
-        out << text;
-        if (!out) throw std::runtime_error("writing " + temp.path() + " failed");
-    }
+    temp.write_all(text.data(), text.size());
     temp.commit();
 }
 

@@ -69,12 +69,8 @@ void write_chrome_trace(const std::string& path,
     }
     json doc = {{"traceEvents", events}, {"displayTimeUnit", "ms"}};
     runtime::TempFile temp(path);  // removed unless renamed, or if the process is interrupted
-    temp.close();
-    {
-        std::ofstream out(temp.path());
-        out << doc.dump() << "\n";
-        if (!out) throw std::runtime_error("writing " + temp.path() + " failed");
-    }
+    const std::string text = doc.dump() + "\n";
+    temp.write_all(text.data(), text.size());
     temp.commit();
 }
 

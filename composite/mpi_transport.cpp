@@ -223,7 +223,7 @@ struct MpiTransport::Impl {
     bool post_sends();
     bool receive_one();
     bool complete_receives();
-    // True while a message of 4 MiB or more is being sent or received (progress thread only).
+    // True while a matched message of 4 MiB or more is being received (progress thread only).
     bool moving_large() const;
     bool complete_sends();
     void deliver(Message&& m);
@@ -416,10 +416,10 @@ bool MpiTransport::Impl::complete_sends() {
 }
 
 bool MpiTransport::Impl::moving_large() const {
+    // Receives only: a receive exists once its message was matched, so its bytes are moving
+    // now. A large send may wait unmatched until the receiver begins that frame (it does not
+    // probe between frames); spinning for it could hold a core that long.
     constexpr std::size_t kLarge = std::size_t(4) << 20;
-    for (const InFlight& f : in_flight) {
-        if (f.bytes.size() >= kLarge) return true;
-    }
     for (const Receiving& r : receiving) {
         if (!r.arrived && r.bytes.size() >= kLarge) return true;
     }
@@ -466,9 +466,9 @@ void MpiTransport::Impl::run() {
         if (!outbox.empty()) continue;
         const bool moving = !in_flight.empty() || !receiving.empty();
         if (moving_large()) {
-            // A message of megabytes moves in thousands of fragments, each needing a call here:
-            // with a sleep between calls a 2 GiB tile took minutes. Poll without sleeping
-            // until it has moved (what a rank does while bytes are in flight is its choice).
+            // A message of megabytes arrives in thousands of fragments, each needing a call
+            // here: with a sleep between calls a 2 GiB tile took minutes. Poll without sleeping
+            // until it has arrived (what a rank does while bytes are in flight is its choice).
             lock.unlock();
             std::this_thread::yield();
             sleep_us = std::chrono::microseconds(200);

@@ -39,20 +39,41 @@ TempFile::TempFile(const std::string& final_path, const std::string& extension)
 }
 
 TempFile::~TempFile() {
-    close();
+    if (fd_ >= 0) ::close(fd_);
     if (!committed_) ::unlink(path_.c_str());
     unregister_temp_file(path_);
 }
 
+void TempFile::write_all(const void* data, std::size_t size) {
+    const char* at = static_cast<const char*>(data);
+    while (size > 0) {
+        const ssize_t n = ::write(fd_, at, size);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+            const int error = n < 0 ? errno : EIO;
+            throw std::system_error(error, std::generic_category(),
+                                    fmt::format("writing {}", path_));
+        }
+        at += n;
+        size -= static_cast<std::size_t>(n);
+    }
+}
+
 void TempFile::close() {
-    if (fd_ >= 0) ::close(fd_);
+    if (fd_ < 0) return;
+    const int result = ::close(fd_);
+    const int error = errno;
     fd_ = -1;
+    if (result != 0) {
+        throw std::system_error(error, std::generic_category(), fmt::format("closing {}", path_));
+    }
 }
 
 void TempFile::commit() {
     close();
     if (std::rename(path_.c_str(), final_path_.c_str()) != 0) {
-        throw std::system_error(errno, std::generic_category(),
+        const int error = errno;  // before the message's allocation can change it
+        throw std::system_error(error, std::generic_category(),
                                 fmt::format("renaming {} to {}", path_, final_path_));
     }
     committed_ = true;

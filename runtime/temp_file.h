@@ -3,8 +3,11 @@
 // unpredictable temporary name next to its final one and renamed over it when complete. The name
 // is registered for removal on SIGINT and SIGTERM (runtime/interrupt.h) before the file exists,
 // so no signal can leave it behind, and it is created exclusively, so an existing file or a
-// planted symbolic link of that name is never opened or truncated.
+// planted symbolic link of that name is never opened or truncated by the creation. Write through
+// fd() (write_all) to keep that for the whole write; a writer that must reopen the file by its
+// name (an image library) has only the name's unpredictability.
 
+#include <cstddef>
 #include <string>
 
 namespace tessera::runtime {
@@ -24,7 +27,10 @@ class TempFile {
     const std::string& path() const { return path_; }
     // The open descriptor (write-only), or -1 after close().
     int fd() const { return fd_; }
-    // Closes the descriptor (writers that reopen the file by its name call it first).
+    // Writes all of `text` at the current offset. Throws std::system_error naming the path.
+    void write_all(const void* data, std::size_t size);
+    // Closes the descriptor (writers that reopen the file by its name call it first). Throws
+    // std::system_error naming the path if close() reports an error (deferred write errors).
     void close();
     // Closes the descriptor and renames the file to the final path. Throws std::system_error
     // naming both paths on failure (the temporary file is then removed by the destructor).

@@ -51,7 +51,7 @@ export OMP_NUM_THREADS=1
 
 # srun starts the ranks through a PMI plugin that Open MPI must support: Debian's Open MPI has
 # no support for Slurm's own PMI ("OMPI was not built with SLURM's PMI support") but works with
-# PMIx. Unless SLURM_MPI_TYPE (or an --mpi in SLURM_* options) says otherwise, take pmix where
+# PMIx. Unless SLURM_MPI_TYPE says otherwise, take pmix where
 # srun offers it, else pmi2, else srun's default.
 if [ -z "${SLURM_MPI_TYPE:-}" ]; then
   plugins=$(srun --mpi=list 2>&1 || true)

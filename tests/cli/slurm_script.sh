@@ -16,7 +16,7 @@ chmod +x "$work/bin/srun"
 run() {  # PLUGINS [VAR=VALUE]: runs the script, leaves srun's record in $work/record
   local plugins=$1
   shift
-  env "$@" PATH="$work/bin:$PATH" PLUGINS="$plugins" RECORD="$work/record" SLURM_SUBMIT_DIR="$root" \
+  env -u SLURM_MPI_TYPE "$@" PATH="$work/bin:$PATH" PLUGINS="$plugins" RECORD="$work/record" SLURM_SUBMIT_DIR="$root" \
     OUT="$work/out/brain_%04d.png" bash "$root/scripts/slurm/tessera.sbatch" --orbit 3 >/dev/null
 }
 fail() { echo "slurm_script.sh: $*"; cat "$work/record"; exit 1; }

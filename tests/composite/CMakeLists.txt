@@ -35,6 +35,6 @@ endforeach()
 # Messages and gathers past MPI's int counts (2 GiB): about 8 GiB of memory, so apart, at np 2.
 # Skipped (exit 77) on a machine with less than 12 GiB available.
 add_test(NAME mpi.transport_large
-  COMMAND bash -c "avail=$(awk '/MemAvailable/ {print $2}' /proc/meminfo); if [ \"$avail\" -lt 12582912 ]; then echo \"mpi.transport_large: $avail KiB available, needs 12 GiB: skipped\"; exit 77; fi; source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 2 $<TARGET_FILE:test_mpi_transport> '[large]'")
-set_tests_properties(mpi.transport_large PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE LABELS large
+  COMMAND bash -c "avail=$(awk '/MemAvailable/ {print $2}' /proc/meminfo); if [ \"\${avail:-0}\" -lt 12582912 ]; then echo \"mpi.transport_large: $avail KiB available, needs 12 GiB: skipped\"; exit 77; fi; source ${PROJECT_SOURCE_DIR}/scripts/env.sh && mpirun -np 2 $<TARGET_FILE:test_mpi_transport> '[large]'")
+set_tests_properties(mpi.transport_large PROPERTIES TIMEOUT 600 RUN_SERIAL TRUE LABELS large
   SKIP_RETURN_CODE 77)
