@@ -15,6 +15,7 @@ option(TESSERA_ONLY_RUNTIME "Build only tessera_runtime and its tests (for the T
 set(TESSERA_SANITIZE "" CACHE STRING
     "Sanitizers, comma-separated: address, undefined, thread (thread alone; empty: none)")
 option(TESSERA_WERROR "Treat warnings as errors" OFF)
+option(TESSERA_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; with ASan and UBSan)" OFF)
 
 add_library(tessera_warnings INTERFACE)
 target_compile_options(tessera_warnings INTERFACE -Wall -Wextra -Wpedantic -Wno-unused-parameter
@@ -42,6 +43,20 @@ if(TESSERA_SANITIZE)
     add_compile_options(-fno-sanitize-recover=undefined)
     add_link_options(-fno-sanitize-recover=undefined)
   endif()
+endif()
+
+if(TESSERA_FUZZ)
+  # Every library is built with the fuzzer's coverage and the memory-error and undefined-behaviour
+  # sanitizers (fatal); the fuzz targets add libFuzzer's main (tests/fuzz/CMakeLists.txt).
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "TESSERA_FUZZ=ON needs clang (CMAKE_CXX_COMPILER=clang++); the compiler is ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  if(TESSERA_SANITIZE)
+    message(FATAL_ERROR "TESSERA_FUZZ=ON sets its own sanitizers; leave TESSERA_SANITIZE empty (it is '${TESSERA_SANITIZE}')")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 
 find_package(Threads REQUIRED)
@@ -106,4 +121,7 @@ endif()
 
 if(TESSERA_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+if(TESSERA_FUZZ AND NOT TESSERA_BUILD_TESTS AND NOT TESSERA_ONLY_RUNTIME)
+  add_subdirectory(tests/fuzz)  # else tests/ adds it
 endif()

@@ -47,7 +47,8 @@ render::TransferFunction read_transfer_function_file(const std::string& path) {
     nlohmann::json doc;
     try {
         doc = nlohmann::json::parse(in);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
+        // parse_error, and out_of_range for a number past a double (1e400): found by fuzzing.
         throw InputError(fmt::format("{}: not valid JSON: {}", path, e.what()));
     }
     if (doc.is_array()) {

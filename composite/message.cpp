@@ -147,11 +147,23 @@ Message decode(const std::byte* data, std::size_t size, int peer) {
     unpack(m, h.a, h.b);
     const render::Rect rect{h.x0, h.y0, h.x1, h.y1};
     const bool pixels = carries_pixels(m.kind);
-    const bool valid_rect = h.x1 >= h.x0 && h.y1 >= h.y0;
-    const std::size_t expected =
-        sizeof(Header) +
-        (pixels && valid_rect ? static_cast<size_t>(rect.area()) * 4 * sizeof(float) : 0);
-    if (!valid_rect || size != expected) {
+    // Pixel coordinates are not negative, and the pixels must fit in the buffer: checked in
+    // 64 bits before Rect's int arithmetic sees them (a corrupt header can hold any integers).
+    const bool valid_rect = h.x0 >= 0 && h.y0 >= 0 && h.x1 >= h.x0 && h.y1 >= h.y0;
+    std::uint64_t pixel_bytes = 0;
+    const bool fits =
+        valid_rect &&
+        !__builtin_mul_overflow(std::uint64_t(h.x1 - h.x0), std::uint64_t(h.y1 - h.y0),
+                                &pixel_bytes) &&
+        !__builtin_mul_overflow(pixel_bytes, std::uint64_t(4 * sizeof(float)), &pixel_bytes);
+    if (!fits) {
+        throw std::runtime_error(fmt::format(
+            "message from rank {} (frame {}, tile {}) has a bad rect [{},{})x[{},{}); expected "
+            "0 <= x0 <= x1 and 0 <= y0 <= y1",
+            peer, h.frame, h.tile, h.x0, h.x1, h.y0, h.y1));
+    }
+    const std::uint64_t expected = sizeof(Header) + (pixels ? pixel_bytes : 0);
+    if (size != expected) {
         throw std::runtime_error(fmt::format(
             "message from rank {} (frame {}, tile {}) has {} bytes for rect {}; expected {}", peer,
             h.frame, h.tile, size, rect, expected));

@@ -6,6 +6,17 @@
 
 namespace tessera::render {
 
+double BlockLayout::count_blocks(const VolumeDesc& desc, Index3 block_size) {
+    // In double: the product of three grid sizes of up to 2^40 overflows 64 bits. Written so
+    // that no block size overflows (cells + size - 1 would, for sizes near 2^63).
+    double count = 1;
+    for (int a = 0; a < 3; ++a) {
+        const std::int64_t cells = desc.dims[a] - 1;
+        count *= double(cells / block_size[a] + (cells % block_size[a] != 0 ? 1 : 0));
+    }
+    return count;
+}
+
 BlockLayout::BlockLayout(const VolumeDesc& desc, Index3 block_size, const std::string& source)
     : desc_(desc), block_size_(block_size) {
     for (int a = 0; a < 3; ++a) {
@@ -18,8 +29,7 @@ BlockLayout::BlockLayout(const VolumeDesc& desc, Index3 block_size, const std::s
     // Written so that no block size overflows (cells + size - 1 would, for sizes near 2^63).
     for (int a = 0; a < 3; ++a)
         grid_[a] = cells[a] / block_size[a] + (cells[a] % block_size[a] != 0 ? 1 : 0);
-    // The count in double: the product of three grid sizes of up to 2^40 overflows 64 bits.
-    const double count = double(grid_[0]) * double(grid_[1]) * double(grid_[2]);
+    const double count = count_blocks(desc, block_size);
     if (count > double(kMaxBlocks)) {
         throw InputError(fmt::format(
             "{} = [{}, {}, {}] gives {:.0f} blocks; expected at most 2^24 = {} (every rank keeps "

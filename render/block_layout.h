@@ -55,6 +55,10 @@ class BlockLayout {
     // World-space width of a full block along each axis (block_size * spacing).
     Vec3 block_world_size() const;
 
+    // The number of blocks BlockLayout(desc, block_size) would have, without building it (in
+    // double: up to 2^120 for dims of 2^40 per axis); block sizes must be >= 1.
+    static double count_blocks(const VolumeDesc& desc, Index3 block_size);
+
   private:
     VolumeDesc desc_;
     Index3 block_size_;

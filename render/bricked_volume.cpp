@@ -166,20 +166,32 @@ BrickedVolume::BrickedVolume(std::string path)
         detail::read_exact(fd_, head.data(), kHeaderBytes, 0, path_);
         const Header h = parse_header(path_, head);
         desc_ = h.desc;
-        layout_ = BlockLayout(desc_, h.block_size, path_ + " block size");
-        if (h.num_blocks != layout_.num_blocks()) {
+        // The table must be in the file before the layout is built: a header of a few bytes can
+        // claim 2^24 blocks, whose extents alone take a gigabyte (found by fuzzing).
+        if (h.num_blocks < 1 || h.num_blocks > kMaxBlocks ||
+            file_bytes < kHeaderBytes + kEntryBytes * h.num_blocks) {
+            throw InputError(fmt::format(
+                "{}: truncated, or a bad block count: the header says {} blocks; the file's {} "
+                "bytes "
+                "hold a block table of at most {} (and a file at most 2^24)",
+                path_, h.num_blocks, file_bytes, (file_bytes - kHeaderBytes) / kEntryBytes));
+        }
+        for (int a = 0; a < 3; ++a) {
+            if (h.block_size[a] < 1) {
+                throw InputError(fmt::format("{}: block size {}x{}x{}; expected positive sizes",
+                                             path_, h.block_size[0], h.block_size[1],
+                                             h.block_size[2]));
+            }
+        }
+        if (double(h.num_blocks) != BlockLayout::count_blocks(desc_, h.block_size)) {
             throw InputError(fmt::format(
                 "{}: header says {} blocks; dims {}x{}x{} with block size {}x{}x{} "
-                "give {}",
+                "give {:.0f}",
                 path_, h.num_blocks, desc_.dims[0], desc_.dims[1], desc_.dims[2], h.block_size[0],
-                h.block_size[1], h.block_size[2], layout_.num_blocks()));
+                h.block_size[1], h.block_size[2], BlockLayout::count_blocks(desc_, h.block_size)));
         }
+        layout_ = BlockLayout(desc_, h.block_size, path_ + " block size");
         const std::int64_t table_end = kHeaderBytes + kEntryBytes * h.num_blocks;
-        if (file_bytes < table_end) {
-            throw InputError(
-                fmt::format("{}: truncated: {} bytes, but the block table ends at byte {}", path_,
-                            file_bytes, table_end));
-        }
         std::vector<std::byte> table(static_cast<size_t>(kEntryBytes * h.num_blocks));
         detail::read_exact(fd_, table.data(), static_cast<std::int64_t>(table.size()), kHeaderBytes,
                            path_);

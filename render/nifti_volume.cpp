@@ -4,11 +4,13 @@
 #include "runtime/input_error.h"
 
 #include <nifti2_io.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -62,26 +64,6 @@ std::array<double, 3> stored_pixdim(const std::string& path) {
     return pixdim;
 }
 
-struct Header {
-    NiftiImagePtr image;
-    std::array<double, 3> pixdim;
-};
-
-Header read_header(const std::string& path) {
-    std::lock_guard<std::mutex> lock(nifti_mutex());
-    // Level 0 keeps nifticlib from printing to stderr (library code never does); the errors it
-    // would print are reported below as an InputError instead.
-    nifti_set_debug_level(0);
-    NiftiImagePtr nim(nifti_image_read(path.c_str(), 0));
-    if (!nim) {
-        throw InputError(
-            fmt::format("{}: not a readable NIfTI-1 or NIfTI-2 file (nifticlib cannot parse its "
-                        "header); expected a .nii or .nii.gz file",
-                        path));
-    }
-    return {std::move(nim), stored_pixdim(path)};
-}
-
 std::optional<FileScalar> file_scalar(int datatype) {
     switch (datatype) {
         case DT_INT8:
@@ -103,6 +85,71 @@ std::optional<FileScalar> file_scalar(int datatype) {
         default:
             return std::nullopt;
     }
+}
+
+InputError unsupported_datatype(const std::string& path, int datatype) {
+    return InputError(fmt::format(
+        "{}: datatype = {} ({}); expected uint8, int8, uint16, int16, uint32, int32, float32 "
+        "or float64 (complex, RGB, 64-bit integer and 128-bit float images are not read)",
+        path, datatype, nifti_datatype_string(datatype)));
+}
+
+// dim[0] and the datatype, read from the raw header before nifticlib converts it: Debian 12's
+// nifticlib 3.0.1 overruns its stack (stack smashing, SIGSEGV) converting a NIfTI-2 header with
+// dim[0] > 7 (it fixes up dim[2..dim[0]] in an array of 8) or a datatype it does not know (found
+// by fuzzing, tests/fuzz/regressions/nifti). Read through zlib, which reads .gz and plain files
+// alike. A file too short or without a NIfTI sizeof_hdr is left for nifticlib to refuse.
+void check_header_first(const std::string& path) {
+    gzFile file = gzopen(path.c_str(), "rb");
+    if (!file) return;
+    std::array<unsigned char, 540> b{};
+    const int n = gzread(file, b.data(), static_cast<unsigned>(b.size()));
+    gzclose(file);
+    auto get = [&](auto v, std::size_t at, bool swap) {
+        std::memcpy(&v, b.data() + at, sizeof v);
+        if (swap) {
+            auto* bytes = reinterpret_cast<unsigned char*>(&v);
+            std::reverse(bytes, bytes + sizeof v);
+        }
+        return v;
+    };
+    if (n < 4) return;
+    for (bool swap : {false, true}) {
+        const std::int32_t sizeof_hdr = get(std::int32_t{}, 0, swap);
+        const bool v1 = sizeof_hdr == 348, v2 = sizeof_hdr == 540;
+        if ((!v1 && !v2) || n < sizeof_hdr) continue;
+        const std::int64_t rank =
+            v1 ? get(std::int16_t{}, 40, swap) : get(std::int64_t{}, 16, swap);
+        if (rank != 3 && rank != 4) {
+            throw InputError(fmt::format(
+                "{}: dim[0] = {}; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1)", path,
+                rank));
+        }
+        const int datatype = get(std::int16_t{}, v1 ? 70 : 12, swap);
+        if (!file_scalar(datatype)) throw unsupported_datatype(path, datatype);
+        return;
+    }
+}
+
+struct Header {
+    NiftiImagePtr image;
+    std::array<double, 3> pixdim;
+};
+
+Header read_header(const std::string& path) {
+    std::lock_guard<std::mutex> lock(nifti_mutex());
+    // Level 0 keeps nifticlib from printing to stderr (library code never does); the errors it
+    // would print are reported below as an InputError instead.
+    nifti_set_debug_level(0);
+    check_header_first(path);
+    NiftiImagePtr nim(nifti_image_read(path.c_str(), 0));
+    if (!nim) {
+        throw InputError(
+            fmt::format("{}: not a readable NIfTI-1 or NIfTI-2 file (nifticlib cannot parse its "
+                        "header); expected a .nii or .nii.gz file",
+                        path));
+    }
+    return {std::move(nim), stored_pixdim(path)};
 }
 
 void check_dims(const nifti_image& nim, const std::string& path) {
@@ -145,12 +192,7 @@ NiftiVolume::NiftiVolume(std::string path) : path_(std::move(path)) {
     }
     check_dims(*nim, path_);
     auto type = file_scalar(nim->datatype);
-    if (!type) {
-        throw InputError(fmt::format(
-            "{}: datatype = {} ({}); expected uint8, int8, uint16, int16, uint32, int32, float32 "
-            "or float64 (complex, RGB, 64-bit integer and 128-bit float images are not read)",
-            path_, nim->datatype, nifti_datatype_string(nim->datatype)));
-    }
+    if (!type) throw unsupported_datatype(path_, nim->datatype);
     // nifticlib reads a non-finite scl_slope or scl_inter as 0: a NaN slope means no scaling, as
     // in nibabel.
     const double slope = nim->scl_slope;

@@ -49,6 +49,12 @@ void validate(const VolumeDesc& desc, const std::string& source) {
                 fmt::format("{}: spacing = {}; expected finite values > 0", source, desc.spacing));
         }
     }
+    if (desc.size_bytes() < 0) {
+        throw InputError(fmt::format(
+            "{}: dims = [{}, {}, {}] of {} hold more than 2^63 bytes; expected a volume whose "
+            "size fits in 64 bits",
+            source, desc.dims[0], desc.dims[1], desc.dims[2], to_string(desc.type)));
+    }
 }
 
 }  // namespace tessera::render

@@ -2,7 +2,7 @@
 # Installs Tessera's build and test dependencies from Debian 12's archive if any is missing.
 # Safe to run repeatedly; uses sudo when not root.
 set -euo pipefail
-packages=(cmake ninja-build g++ pkg-config python3 clang-format
+packages=(cmake ninja-build g++ pkg-config python3 clang-format clang libclang-rt-14-dev
   libopenmpi-dev openmpi-bin libembree-dev libopenimageio-dev openimageio-tools libopencv-core-dev
   libcli11-dev libspdlog-dev catch2 libtomlplusplus-dev nlohmann-json3-dev
   libnifti2-dev libhdf5-dev zlib1g-dev)

@@ -4,7 +4,8 @@
 # ctest (unit, end-to-end and mpirun tests), then builds the runtime under ThreadSanitizer and
 # runs its tests there, and the frame renderer's threaded tests (chains, block cache, prefetch),
 # then builds everything under AddressSanitizer + UndefinedBehaviorSanitizer and runs the unit,
-# end-to-end and mpirun tests again there (docs/testing.md).
+# end-to-end and mpirun tests again there, and last builds the fuzz targets with clang and runs
+# each for 30 s after replaying every input that ever crashed one (docs/testing.md).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/scripts/install_deps.sh"
@@ -43,3 +44,7 @@ for t in runtime/test_runtime render/test_render cli/test_cli; do
   ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1" UBSAN_OPTIONS="print_stacktrace=1" \
     "$root/build-asan/tests/$t"
 done
+# Fuzzing (libFuzzer, clang, ASan + UBSan): the regressions, then 30 s of each target, two at a
+# time, from a fixed seed (about 6 minutes with the build). scripts/fuzz --seconds N runs them
+# for longer.
+"$root/scripts/fuzz" --seconds 30 --seed 1 --jobs "$(nproc)"

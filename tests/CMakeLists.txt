@@ -6,6 +6,7 @@ if(NOT TESSERA_ONLY_RUNTIME)
   add_subdirectory(composite)
   add_subdirectory(cli)
   add_subdirectory(tools)
+  add_subdirectory(fuzz)
 endif()
 
 if(TESSERA_BUILD_BENCHMARKS AND NOT TESSERA_ONLY_RUNTIME)

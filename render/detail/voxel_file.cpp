@@ -350,8 +350,14 @@ VoxelFile::VoxelFile(UniqueFd fd, std::string source, VoxelLayout layout,
       layout_(layout),
       output_type_(layout.scale ? ScalarType::Float32 : load_type(layout.type)) {
     const std::int64_t voxels = data_bytes(layout_.dims, layout_.type, source_);
-    const std::int64_t expected = layout_.offset + voxels;
     const std::int64_t actual = file_size(fd_.get());
+    std::int64_t expected = 0;
+    // A header's offset can be any integer (a NIfTI vox_offset near 2^63: found by fuzzing).
+    if (layout_.offset < 0 || __builtin_add_overflow(layout_.offset, voxels, &expected)) {
+        throw InputError(fmt::format(
+            "{}: {} {}; expected 0 up to the file's {} bytes less the {} bytes of voxels", source_,
+            offset_what, layout_.offset, actual, voxels));
+    }
     if (actual != expected) {
         const std::string offset =
             layout_.offset ? fmt::format("{} {} + ", layout_.offset, offset_what) : std::string();

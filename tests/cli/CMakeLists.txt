@@ -46,6 +46,9 @@ tessera_cli_test(tf_span_too_narrow 2 "scalar values span \\[0, 1e-36\\]; expect
   render ${_cfg}/tiny.toml --set "transfer_function.points=[[0,0,0,0,0],[1e-36,1,1,1,1]]")
 tessera_cli_test(raw_name_dims_overflow 2 "v_99999999999999999999x2x2_uint8.raw: the name says dims 99999999999999999999 x 2 x 2; expected at most 2\\^40"
   render ${_cfg}/missing_file.toml --set "volume.path=\"v_99999999999999999999x2x2_uint8.raw\"")
+# Each axis under 2^40 but the product past 2^63 bytes (found by fuzzing: size_bytes() was -1).
+tessera_cli_test(raw_name_bytes_overflow 2 "v_911212099999x9999992x2_uint8.raw: dims = \\[911212099999, 9999992, 2\\] of uint8 hold more than 2\\^63 bytes"
+  render ${_cfg}/missing_file.toml --set "volume.path=\"v_911212099999x9999992x2_uint8.raw\"")
 tessera_cli_test(memory_bound_beyond_double 2 "runtime.max_block_memory = .*; too large"
   render ${_cfg}/tiny.toml --set "runtime.max_block_memory=\"1${_400_nines} MiB\"")
 tessera_cli_test(renders_png 0 "frame 1/1" render ${_cfg}/tiny.toml -o tiny.png --stats tiny.json)
@@ -143,7 +146,11 @@ set(_bad_files
   "nrrd_detached_fifo|v.raw: is not a regular file"
   "nifti_fifo|f.nii: is not a regular file"
   "hdf5_fifo|f.h5: is not a regular file"
-  "bricked_fifo|f.tsb: is not a regular file")
+  "bricked_fifo|f.tsb: is not a regular file"
+  "fuzz_nifti2_dim0_past_7|r.nii: dim\\[0\\] = 8195. expected a 3D image"
+  "fuzz_nifti2_dim0_768|r.nii: dim\\[0\\] = 768. expected a 3D image"
+  "fuzz_nifti_vox_offset_overflow|r.nii: bytes before the voxels \\(vox_offset\\) 8246779703540740722. expected 0 up to"
+  "fuzz_bricked_block_count|r.tsb: header says 2 blocks. dims 50331649x9x8 with block size 8x8x8 give 6291456")
 foreach(_entry ${_bad_files})
   string(FIND "${_entry}" "|" _bar)
   string(SUBSTRING "${_entry}" 0 ${_bar} _case)

@@ -26,6 +26,8 @@ p, at, fmt, v = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
 b = bytearray(open(p, 'rb').read())
 struct.pack_into(fmt, b, at, int(v))
 open(p, 'wb').write(b)" "$dir/$1" "$2" "$3" "$4"; }
+# An input fuzzing crashed on (tests/fuzz/regressions), as the file the config names.
+regression() { cp "$(dirname "$0")/../fuzz/regressions/$1" "$dir/$2"; }
 dataset=""
 case "$case" in
   raw_directory) mkdir "$dir/d_12x10x8_uint16.raw"; file=d_12x10x8_uint16.raw ;;
@@ -56,6 +58,10 @@ case "$case" in
   nifti_fifo) mkfifo "$dir/f.nii"; file=f.nii ;;
   hdf5_fifo) mkfifo "$dir/f.h5"; file=f.h5; dataset=/volume ;;
   bricked_fifo) mkfifo "$dir/f.tsb"; file=f.tsb ;;
+  fuzz_nifti2_dim0_past_7) regression nifti/nifti2_dim0_past_7_overruns_nifticlib_stack.nii r.nii; file=r.nii ;;
+  fuzz_nifti2_dim0_768) regression nifti/nifti2_dim0_768_overruns_nifticlib_stack.nii r.nii; file=r.nii ;;
+  fuzz_nifti_vox_offset_overflow) regression nifti/vox_offset_plus_voxels_overflows.nii r.nii; file=r.nii ;;
+  fuzz_bricked_block_count) regression bricked/header_claims_2e24_blocks_before_table_check.tsb r.tsb; file=r.tsb ;;
   *) echo "bad_files.sh: unknown case $case"; exit 1 ;;
 esac
 for mode in in-situ offline; do

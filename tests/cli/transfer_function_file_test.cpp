@@ -42,6 +42,11 @@ TEST_CASE("bad transfer function files are rejected naming the file",
     std::string bad = write_json("bad", "{ not json");
     CHECK_THROWS_WITH(read_transfer_function_file(bad),
                       Catch::Contains(bad) && Catch::Contains("not valid JSON"));
+    // A number past a double: nlohmann's out_of_range escaped as exit 1 (found by fuzzing).
+    std::string huge = write_json("huge", R"({"points": [[-1e400, 0, 0, 0, 0], [1, 1, 1, 1, 1]]})");
+    CHECK_THROWS_WITH(read_transfer_function_file(huge), Catch::Contains(huge) &&
+                                                             Catch::Contains("not valid JSON") &&
+                                                             Catch::Contains("number overflow"));
     std::string sharp =
         write_json("sharp", R"({"RGBPoints": [0, 0, 0, 0], "Points": [0, 0, 0.3, 0]})");
     CHECK_THROWS_WITH(read_transfer_function_file(sharp), Catch::Contains("midpoint 0.3"));

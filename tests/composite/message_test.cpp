@@ -2,6 +2,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <cstring>
+
 using namespace tessera::composite;
 
 TEST_CASE("a message survives encoding and decoding", "[composite][message]") {
@@ -52,4 +54,25 @@ TEST_CASE("a truncated or corrupt message is rejected naming the peer", "[compos
     CHECK_THROWS_WITH(decode(bytes.data(), 10, 2), Catch::Contains("rank 2"));
     bytes[0] = std::byte{0};
     CHECK_THROWS_WITH(decode(bytes.data(), bytes.size(), 3), Catch::Contains("bad header"));
+}
+
+TEST_CASE("a header whose rect overflows int arithmetic is rejected (found by fuzzing)",
+          "[composite][message]") {
+    // x0 = -2147483586, x1 = 131072: x1 - x0 overflowed int in Rect::width before the size check
+    // (tests/fuzz/regressions/message). Negative pixel coordinates, and widths whose byte count
+    // overflows 64 bits, are refused as a bad rect.
+    Message m = Message::swap_piece(0, 0, {0, 1}, tessera::render::PartialImage({0, 0, 1, 1}));
+    auto bytes = encode(m);
+    auto put = [&](std::size_t field, std::int32_t v) {
+        std::memcpy(bytes.data() + 4 * field, &v, 4);
+    };
+    put(7,
+        -2147483586);  // x0 (fields: magic, kind, frame, tile, a, b, source rank, x0, y0, x1, y1)
+    put(9, 131072);
+    CHECK_THROWS_WITH(decode(bytes.data(), bytes.size(), 4),
+                      Catch::Contains("rank 4") && Catch::Contains("bad rect"));
+    put(7, 0);
+    put(9, 2147483647);
+    put(10, 2147483647);  // 2^31 x 2^31 pixels x 16 bytes: past 64 bits
+    CHECK_THROWS_WITH(decode(bytes.data(), bytes.size(), 4), Catch::Contains("bad rect"));
 }
