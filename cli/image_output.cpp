@@ -9,7 +9,9 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <memory>
 #include <stdexcept>
 #include <vector>
 
@@ -39,11 +41,18 @@ void check_output_path(const std::string& path, const std::string& flag) {
 namespace {
 
 using WriteImage = int (*)(const char*, const void*, int, int, int, char*, std::size_t);
+using EncodeImage = int (*)(const char*, const void*, int, int, int, unsigned char**, std::size_t*,
+                            char*, std::size_t);
+
+struct ImageWriter {
+    WriteImage write = nullptr;
+    EncodeImage encode = nullptr;  // absent in an older module: then write by name
+};
 
 // Loads the image writer module once (next to the executable in the build tree, or in
 // ../lib/tessera when installed).
-WriteImage image_writer() {
-    static WriteImage writer = [] {
+const ImageWriter& image_writer() {
+    static const ImageWriter writer = [] {
         std::error_code ec;
         const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
         std::vector<std::filesystem::path> candidates;
@@ -56,7 +65,11 @@ WriteImage image_writer() {
         for (const auto& path : candidates) {
             if (void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL)) {
                 if (void* symbol = ::dlsym(handle, "tessera_write_image")) {
-                    return reinterpret_cast<WriteImage>(symbol);
+                    ImageWriter w;
+                    w.write = reinterpret_cast<WriteImage>(symbol);
+                    w.encode =
+                        reinterpret_cast<EncodeImage>(::dlsym(handle, "tessera_encode_image"));
+                    return w;
                 }
             }
             const char* why = ::dlerror();
@@ -72,22 +85,41 @@ WriteImage image_writer() {
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background) {
     const std::string ext = extension_of(path);
-    // The writer picks the format by the name: the temporary name keeps the extension.
-    runtime::TempFile temp(path, ext);  // removed unless renamed, or if interrupted
-    temp.close();
-    char error[1024] = {0};
-    int status;
+    std::vector<std::uint8_t> rgb;
+    const void* pixels = rgba.data();
+    int channels = 4;
     if (ext == ".png") {
-        std::vector<std::uint8_t> rgb(static_cast<size_t>(width) * static_cast<size_t>(height) * 3);
+        rgb.resize(static_cast<size_t>(width) * static_cast<size_t>(height) * 3);
         composite::over_background_rgb8(rgba.data(), static_cast<std::int64_t>(width) * height,
                                         background, rgb.data());
-        status =
-            image_writer()(temp.path().c_str(), rgb.data(), width, height, 3, error, sizeof(error));
-    } else {
-        status = image_writer()(temp.path().c_str(), rgba.data(), width, height, 4, error,
-                                sizeof(error));
+        pixels = rgb.data();
+        channels = 3;
     }
-    if (status != 0) throw std::runtime_error("writing " + path + " failed: " + error);
+    const ImageWriter& writer = image_writer();
+    char error[1024] = {0};
+    if (writer.encode) {
+        // Encoded in memory, then written to a file without a name until it is complete: even a
+        // SIGKILL mid-write leaves nothing behind (runtime/temp_file.h).
+        unsigned char* bytes = nullptr;
+        std::size_t size = 0;
+        const int status = writer.encode(path.c_str(), pixels, width, height, channels, &bytes,
+                                         &size, error, sizeof(error));
+        if (status == 1) throw std::runtime_error("writing " + path + " failed: " + error);
+        if (status == 0) {
+            const std::unique_ptr<unsigned char, void (*)(void*)> owned(bytes, std::free);
+            runtime::TempFile temp(path);
+            temp.write_all(bytes, size);
+            temp.commit();
+            return;
+        }
+    }
+    // The writer picks the format by the name: the temporary name keeps the extension.
+    runtime::TempFile temp(path, ext, runtime::TempFile::Naming::Named);  // it reopens the file
+    temp.close();
+    if (writer.write(temp.path().c_str(), pixels, width, height, channels, error, sizeof(error)) !=
+        0) {
+        throw std::runtime_error("writing " + path + " failed: " + error);
+    }
     temp.commit();
 }
 

@@ -120,7 +120,7 @@ void check_header_first(const std::string& path) {
         if ((!v1 && !v2) || n < sizeof_hdr) continue;
         const std::int64_t rank =
             v1 ? get(std::int16_t{}, 40, swap) : get(std::int64_t{}, 16, swap);
-        if (rank != 3 && rank != 4) {
+        if (rank < 1 || rank > 7) {  // 1..7: check_dims below names every dim
             throw InputError(fmt::format(
                 "{}: dim[0] = {}; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1)", path,
                 rank));

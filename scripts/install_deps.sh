@@ -3,6 +3,7 @@
 # Safe to run repeatedly; uses sudo when not root.
 set -euo pipefail
 packages=(cmake ninja-build g++ pkg-config python3 clang-format clang libclang-rt-14-dev
+  slurmctld slurmd slurm-client munge
   libopenmpi-dev openmpi-bin libembree-dev libopenimageio-dev openimageio-tools libopencv-core-dev
   libcli11-dev libspdlog-dev catch2 libtomlplusplus-dev nlohmann-json3-dev
   libnifti2-dev libhdf5-dev zlib1g-dev)

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The whole test suite: installs what is missing, checks the C++ formatting (clang-format, with
 # .clang-format), fetches the brain data set, builds (Release, -Werror), runs every test through
-# ctest (unit, end-to-end and mpirun tests), then builds the runtime under ThreadSanitizer and
-# runs its tests there, and the frame renderer's threaded tests (chains, block cache, prefetch),
-# then builds everything under AddressSanitizer + UndefinedBehaviorSanitizer and runs the unit,
-# end-to-end and mpirun tests again there, and last builds the fuzz targets with clang and runs
-# each for 30 s after replaying every input that ever crashed one (docs/testing.md).
+# ctest (unit, end-to-end, mpirun and single-node Slurm tests) and a short stress run, then builds
+# the runtime under ThreadSanitizer and runs its tests there, and the frame renderer's threaded
+# tests (chains, block cache, prefetch), then builds everything under AddressSanitizer +
+# UndefinedBehaviorSanitizer and runs the unit, end-to-end and mpirun tests again there, and last
+# builds the fuzz targets with clang and runs each for 30 s after replaying every input that ever
+# crashed one (docs/testing.md).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 "$root/scripts/install_deps.sh"
@@ -14,6 +15,9 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 source "$root/scripts/env.sh"
 "$root/scripts/build.sh" -DTESSERA_WERROR=ON
 ctest --test-dir "$root/build" -j "$(nproc)" --output-on-failure
+# Stress, short: 20 random orbits at np 2-7 with injected faults (scripts/stress; 500 runs are
+# quoted in docs/testing.md).
+"$root/scripts/stress" --runs 20 --seed 7 --build "$root/build"
 cmake -S "$root" -B "$root/build-tsan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DTESSERA_ONLY_RUNTIME=ON -DTESSERA_SANITIZE=thread -DTESSERA_WERROR=ON >/dev/null
 cmake --build "$root/build-tsan" -j "$(nproc)"

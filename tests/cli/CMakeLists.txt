@@ -193,6 +193,12 @@ set_tests_properties(mpi.gray_scott_in_situ_example PROPERTIES TIMEOUT 300 RUN_S
 add_test(NAME cli.slurm_script_picks_pmi_and_names_stats
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_script.sh ${PROJECT_SOURCE_DIR} ${_work})
 set_tests_properties(cli.slurm_script_picks_pmi_and_names_stats PROPERTIES TIMEOUT 30)
+# The batch script under a real single-node Slurm (slurmctld + slurmd + munge, started and stopped
+# by the test): a job that completes with its frames and stats, and one whose rank fails.
+add_test(NAME cli.slurm_cluster_runs_the_batch_script_and_fails_a_failing_job
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_cluster.sh ${PROJECT_SOURCE_DIR} ${_bin} ${_work})
+set_tests_properties(cli.slurm_cluster_runs_the_batch_script_and_fails_a_failing_job PROPERTIES
+  TIMEOUT 300 SKIP_RETURN_CODE 77 RUN_SERIAL TRUE LABELS slurm)
 # Time series (--timesteps): three Gray-Scott steps, in-situ = offline (raw and .tsb, np 1 and
 # 2), one stats entry per step; a missing, short or mismatched step and bad ranges are exit 2.
 add_test(NAME mpi.time_series_in_situ_equals_offline

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # slurm_script.sh ROOT WORK: scripts/slurm/tessera.sbatch's own logic, with a stand-in srun on
-# PATH (the real Slurm test is not here yet; docs/testing.md): it picks pmix where srun offers
-# it, else pmi2, keeps a SLURM_MPI_TYPE the user set, and names the default stats file after OUT
+# PATH (slurm_cluster.sh runs the script under a real Slurm): it picks pmix where srun offers it,
+# else pmi2, keeps a SLURM_MPI_TYPE the user set, and names the default stats file after OUT
 # without its frame-number field.
 set -euo pipefail
 root=$1 work=$2/slurm_script

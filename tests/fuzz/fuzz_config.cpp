@@ -31,14 +31,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         std::size_t at = split + marker.size();
         while (at <= input.size()) {
             const std::size_t end = input.find('\n', at);
-            sets.push_back(input.substr(at, end == std::string::npos ? std::string::npos : end - at));
+            sets.push_back(
+                input.substr(at, end == std::string::npos ? std::string::npos : end - at));
             if (end == std::string::npos) break;
             at = end + 1;
         }
     }
-    const std::string path =
-        fuzz::write_input("config.toml", reinterpret_cast<const std::uint8_t*>(file.data()),
-                          file.size());
+    const std::string path = fuzz::write_input(
+        "config.toml", reinterpret_cast<const std::uint8_t*>(file.data()), file.size());
     try {
         const cli::Config config = cli::load_config(path, sets);
         (void)cli::to_json(config);
@@ -48,7 +48,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         const int stride = frames <= 64 ? 1 : frames / 64;
         for (int f = 0; f < frames; f += stride) {
             const render::Camera camera =
-                config.orbit ? render::orbit_camera(config.camera, *config.orbit, f) : config.camera;
+                config.orbit ? render::orbit_camera(config.camera, *config.orbit, f)
+                             : config.camera;
             const render::CameraView view(camera, config.width, config.height);
             if (!finite(view.eye()) || !finite(view.forward())) std::abort();
         }

@@ -12,13 +12,13 @@
 #include "render/block_layout.h"
 #include "render/volume_source.h"
 
+#include <unistd.h>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <stdexcept>
 #include <string>
-#include <unistd.h>
 
 namespace tessera::fuzz {
 
@@ -27,8 +27,8 @@ namespace tessera::fuzz {
 inline const std::string& work_dir() {
     static const std::string dir = [] {
         const char* tmp = std::getenv("TMPDIR");
-        std::string d = std::string(tmp && *tmp ? tmp : "/tmp") + "/tessera-fuzz-" +
-                        std::to_string(::getpid());
+        std::string d =
+            std::string(tmp && *tmp ? tmp : "/tmp") + "/tessera-fuzz-" + std::to_string(::getpid());
         std::string cmd = "mkdir -p '" + d + "'";
         if (std::system(cmd.c_str()) != 0) std::abort();
         return d;

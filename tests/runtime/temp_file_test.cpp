@@ -7,10 +7,13 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <regex>
+#include <stdexcept>
 #include <system_error>
 
 using tessera::runtime::TempFile;
+using Naming = TempFile::Naming;
 
 namespace {
 std::filesystem::path scratch(const std::string& name) {
@@ -25,13 +28,47 @@ TEST_CASE("temporary names are unpredictable, keep the extension, and never coll
           "[runtime][temp_file]") {
     const auto dir = scratch("names");
     const std::string final_path = (dir / "frame.png").string();
-    TempFile a(final_path, ".png"), b(final_path, ".png");
+    TempFile a(final_path, ".png", Naming::Named), b(final_path, ".png", Naming::Named);
     CHECK(a.path() != b.path());
     const std::regex form(".*/frame\\.tmp\\." + std::to_string(::getpid()) +
                           "\\.[0-9a-f]{16}\\.png");
     CHECK(std::regex_match(a.path(), form));
     CHECK(std::filesystem::exists(a.path()));
+    CHECK(a.named());
     CHECK(a.fd() >= 0);
+}
+
+namespace {
+std::size_t entries(const std::filesystem::path& dir) {
+    return static_cast<std::size_t>(std::distance(std::filesystem::directory_iterator(dir),
+                                                  std::filesystem::directory_iterator()));
+}
+}  // namespace
+
+TEST_CASE("an unnamed temporary file has no name until commit, so nothing can be left of it",
+          "[runtime][temp_file]") {
+    const auto dir = scratch("unnamed");
+    const std::string final_path = (dir / "frame.png").string();
+    {
+        TempFile t(final_path);  // Naming::Unnamed: O_TMPFILE (the test directory has it)
+        REQUIRE_FALSE(t.named());
+        t.write_all("abc", 3);
+        CHECK(entries(dir) == 0);  // written, and still no directory entry
+        CHECK_THROWS_AS(t.close(), std::logic_error);
+    }
+    CHECK(entries(dir) == 0);  // dropped uncommitted: gone with its descriptor
+    std::ofstream(final_path) << "old";
+    {
+        TempFile t(final_path);
+        t.write_all("new", 3);
+        t.commit();  // linked under a temporary name, then renamed over the old file
+        CHECK(t.named());
+    }
+    CHECK(entries(dir) == 1);
+    std::ifstream in(final_path);
+    std::string text;
+    in >> text;
+    CHECK(text == "new");
 }
 
 TEST_CASE("an uncommitted temporary file is removed; a committed one replaces the final file",
@@ -40,13 +77,13 @@ TEST_CASE("an uncommitted temporary file is removed; a committed one replaces th
     const std::string final_path = (dir / "stats.json").string();
     std::string left;
     {
-        TempFile t(final_path);
+        TempFile t(final_path, "", Naming::Named);
         left = t.path();
     }
     CHECK_FALSE(std::filesystem::exists(left));
     std::ofstream(final_path) << "old";
     {
-        TempFile t(final_path);
+        TempFile t(final_path, "", Naming::Named);
         REQUIRE(::write(t.fd(), "new", 3) == 3);
         t.commit();
         left = t.path();
@@ -62,10 +99,13 @@ TEST_CASE("a temporary file takes the umask, and a missing directory is an error
           "[runtime][temp_file]") {
     const auto dir = scratch("mode");
     const mode_t old = ::umask(027);
-    {
-        TempFile t((dir / "out.raw").string());
+    for (Naming naming : {Naming::Named, Naming::Unnamed}) {
+        TempFile t((dir / "out.raw").string(), "", naming);
         struct stat info {};
-        REQUIRE(::stat(t.path().c_str(), &info) == 0);
+        REQUIRE(::fstat(t.fd(), &info) == 0);
+        CHECK((info.st_mode & 0777) == 0640);
+        t.commit();
+        REQUIRE(::stat((dir / "out.raw").c_str(), &info) == 0);
         CHECK((info.st_mode & 0777) == 0640);
     }
     ::umask(old);
