@@ -63,12 +63,11 @@ extern "C" __attribute__((visibility("default"))) int tessera_write_image(const 
 extern "C" __attribute__((visibility("default"))) int tessera_encode_image(
     const char* name, const void* pixels, int width, int height, int channels, unsigned char** data,
     std::size_t* size, char* error, std::size_t error_size) {
+    std::vector<unsigned char> bytes;
+    OIIO::Filesystem::IOVecOutput memory(bytes);  // declared first: it outlives the writer
     auto out = create_writer(name, error, error_size);
     if (!out) return 1;
-    if (!out->supports("ioproxy")) return 2;
-    std::vector<unsigned char> bytes;
-    OIIO::Filesystem::IOVecOutput memory(bytes);
-    if (!out->set_ioproxy(&memory)) return 2;
+    if (!out->supports("ioproxy") || !out->set_ioproxy(&memory)) return 2;
     if (!write_pixels(*out, name, pixels, width, height, channels, error, error_size)) return 1;
     *data = static_cast<unsigned char*>(std::malloc(bytes.empty() ? 1 : bytes.size()));
     if (!*data) {

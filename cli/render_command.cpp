@@ -38,13 +38,6 @@ std::int64_t peak_rss_bytes() {
     return 0;
 }
 
-// Frame f's output path: the first printf integer field in the name is replaced by the frame
-// number (a time series: the step number) as printf would write it (cli/time_series.h); names
-// without one are used as they are.
-std::string frame_path(const std::string& pattern, std::int64_t number) {
-    return with_step(pattern, number);
-}
-
 // Loads the blocks this rank holds in parallel on the scheduler.
 std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& source,
                                                  const render::BlockLayout& layout,
@@ -214,6 +207,10 @@ class RenderRun {
     // the next step's blocks ahead into next_source_.
     std::shared_ptr<render::VolumeSource> source_;
     std::shared_ptr<PrefetchingSource> next_source_;
+    // source_ as the time series' read-ahead wrapper (offline series: run_source), else null.
+    PrefetchingSource* prefetching() const {
+        return dynamic_cast<PrefetchingSource*>(source_.get());
+    }
     std::set<std::int32_t> last_step_blocks_;  // blocks the previous step's frame read here
     const render::BlockLayout layout_;
     runtime::Scheduler scheduler_;
@@ -262,11 +259,11 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
 RenderRun::~RenderRun() {
     // Reads ahead hold the sources and run on the scheduler: done before either goes.
     if (next_source_) next_source_->wait();
-    if (auto* p = dynamic_cast<PrefetchingSource*>(source_.get())) p->wait();
+    if (PrefetchingSource* p = prefetching()) p->wait();
 }
 
 std::int64_t RenderRun::taken_ahead() const {
-    const auto* p = dynamic_cast<const PrefetchingSource*>(source_.get());
+    const PrefetchingSource* p = prefetching();
     return p ? p->blocks_taken() : 0;
 }
 
@@ -275,7 +272,7 @@ Config RenderRun::step_config(int f) const {
 }
 
 void RenderRun::open_step(int f) {
-    auto* previous = dynamic_cast<PrefetchingSource*>(source_.get());
+    PrefetchingSource* previous = prefetching();
     if (previous) last_step_blocks_ = previous->loaded_ids();
     compositor_.reset();  // the previous step's blocks go before the next step's come
     if (previous) previous->wait();
@@ -426,7 +423,7 @@ void RenderRun::render_frames() {
         render_frame(f, settings, f + 1 < frames_ && !series ? &next : nullptr);
         // What was read ahead for this step and not asked for goes now: while the next step
         // is read ahead, the blocks a rank holds stay within twice runtime.max_block_memory.
-        if (auto* p = dynamic_cast<PrefetchingSource*>(source_.get())) p->release_unused();
+        if (PrefetchingSource* p = prefetching()) p->release_unused();
         // The step's source is new with the step: what it handed out from memory, set-up
         // reads (a source without stored ranges) included.
         stats_.back().blocks_read_ahead = taken_ahead();
@@ -447,10 +444,13 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
     stats_.push_back(result.stats);
     if (rank_ != 0) return;
     log_frame(f, result.stats);
-    if (!options_.output.empty() && (f == 0 || frame_path(options_.output, 1) != options_.output)) {
+    // Frame f's output path: the first printf integer field in the name is replaced by the frame
+    // number (a time series: the step number), as printf would write it (cli/time_series.h);
+    // names without one are used as they are, for frame 0 only.
+    if (!options_.output.empty() && (f == 0 || with_step(options_.output, 1) != options_.output)) {
         // A time series' frames take their step number.
         const std::int64_t number = steps_.empty() ? f : steps_[size_t(f)];
-        write_frame(frame_path(options_.output, number), result.rgba, config_.width, config_.height,
+        write_frame(with_step(options_.output, number), result.rgba, config_.width, config_.height,
                     config_.background);
     }
     compositor_->recycle(std::move(result.rgba));

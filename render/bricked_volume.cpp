@@ -173,15 +173,8 @@ BrickedVolume::BrickedVolume(std::string path)
             throw InputError(fmt::format(
                 "{}: truncated, or a bad block count: the header says {} blocks; the file's {} "
                 "bytes "
-                "hold a block table of at most {} (and a file at most 2^24)",
+                "hold a block table of at most {} (and a file at most 2^24 blocks)",
                 path_, h.num_blocks, file_bytes, (file_bytes - kHeaderBytes) / kEntryBytes));
-        }
-        for (int a = 0; a < 3; ++a) {
-            if (h.block_size[a] < 1) {
-                throw InputError(fmt::format("{}: block size {}x{}x{}; expected positive sizes",
-                                             path_, h.block_size[0], h.block_size[1],
-                                             h.block_size[2]));
-            }
         }
         if (double(h.num_blocks) != BlockLayout::count_blocks(desc_, h.block_size)) {
             throw InputError(fmt::format(

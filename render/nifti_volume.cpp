@@ -100,7 +100,10 @@ InputError unsupported_datatype(const std::string& path, int datatype) {
 // by fuzzing, tests/fuzz/regressions/nifti). Read through zlib, which reads .gz and plain files
 // alike. A file too short or without a NIfTI sizeof_hdr is left for nifticlib to refuse.
 void check_header_first(const std::string& path) {
-    gzFile file = gzopen(path.c_str(), "rb");
+    // The file nifticlib will take the header from: `path`, or the .hdr of an .img pair.
+    const std::unique_ptr<char, void (*)(void*)> header(nifti_findhdrname(path.c_str()), std::free);
+    if (!header) return;
+    gzFile file = gzopen(header.get(), "rb");
     if (!file) return;
     std::array<unsigned char, 540> b{};
     const int n = gzread(file, b.data(), static_cast<unsigned>(b.size()));
@@ -120,13 +123,15 @@ void check_header_first(const std::string& path) {
         if ((!v1 && !v2) || n < sizeof_hdr) continue;
         const std::int64_t rank =
             v1 ? get(std::int16_t{}, 40, swap) : get(std::int64_t{}, 16, swap);
+        const std::string where =
+            header.get() == path ? path : fmt::format("{} (header of {})", header.get(), path);
         if (rank < 1 || rank > 7) {  // 1..7: check_dims below names every dim
             throw InputError(fmt::format(
-                "{}: dim[0] = {}; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1)", path,
+                "{}: dim[0] = {}; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1)", where,
                 rank));
         }
         const int datatype = get(std::int16_t{}, v1 ? 70 : 12, swap);
-        if (!file_scalar(datatype)) throw unsupported_datatype(path, datatype);
+        if (!file_scalar(datatype)) throw unsupported_datatype(where, datatype);
         return;
     }
 }

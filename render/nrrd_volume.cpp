@@ -471,8 +471,14 @@ NrrdVolume::NrrdVolume(std::string path) : path_(std::move(path)) {
     }
     // byte skip -1: the voxels are the file's last bytes (a short file fails the size check).
     const std::int64_t size = detail::file_size(data_fd.get());
-    layout.offset =
-        format.byte_skip == -1 ? std::max(size - bytes, start) : start + format.byte_skip;
+    std::int64_t offset = std::max(size - bytes, start);
+    // A header's byte skip can be up to 2^63 - 1 (found by review after fuzzing the overflow of
+    // NIfTI's vox_offset): an offset past int64 is refused, not wrapped.
+    if (format.byte_skip != -1 && __builtin_add_overflow(start, format.byte_skip, &offset)) {
+        throw InputError(fmt::format("{}: byte skip {} after a {}-byte header is past 2^63 bytes",
+                                     source, format.byte_skip, start));
+    }
+    layout.offset = offset;
     file_ = std::make_unique<detail::VoxelFile>(std::move(data_fd), source, layout,
                                                 "header and skipped bytes");
 }

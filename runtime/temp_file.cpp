@@ -7,6 +7,7 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <random>
 #include <stdexcept>
 #include <system_error>
@@ -17,7 +18,11 @@ namespace tessera::runtime {
 
 TempFile::TempFile(const std::string& final_path, const std::string& extension, Naming naming)
     : final_path_(final_path) {
-    if (naming == Naming::Unnamed) {
+    // O_TMPFILE needs /proc at commit (linkat through /proc/self/fd): without it, or when
+    // TESSERA_NAMED_TEMP_FILES is set (the tests of the signal handlers' removal), Named.
+    const char* force_named = std::getenv("TESSERA_NAMED_TEMP_FILES");
+    if (naming == Naming::Unnamed && !(force_named && *force_named) &&
+        ::access("/proc/self/fd", X_OK) == 0) {
         const auto slash = final_path.rfind('/');
         const std::string dir = slash == std::string::npos ? "." : final_path.substr(0, slash + 1);
         fd_ = ::open(dir.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0666);
@@ -105,7 +110,32 @@ void TempFile::close() {
 }
 
 void TempFile::commit() {
-    if (unnamed_) make_named("", true);
+    if (unnamed_) {
+        // Straight to the final name where it is free (then no temporary name ever exists, and
+        // no signal can leave one); else under a temporary name, renamed over the final file.
+        const std::string proc_fd = fmt::format("/proc/self/fd/{}", fd_);
+        if (::linkat(AT_FDCWD, proc_fd.c_str(), AT_FDCWD, final_path_.c_str(), AT_SYMLINK_FOLLOW) ==
+            0) {
+            unnamed_ = false;
+            path_ = final_path_;
+            committed_ = true;
+            const int result = ::close(fd_);
+            const int error = errno;
+            fd_ = -1;
+            if (result != 0) {
+                ::unlink(final_path_.c_str());  // its data may be incomplete
+                throw std::system_error(error, std::generic_category(),
+                                        fmt::format("closing {}", final_path_));
+            }
+            return;
+        }
+        if (errno != EEXIST) {
+            const int error = errno;
+            throw std::system_error(error, std::generic_category(),
+                                    fmt::format("linking {} as {}", path_, final_path_));
+        }
+        make_named("", true);
+    }
     close();
     if (std::rename(path_.c_str(), final_path_.c_str()) != 0) {
         const int error = errno;  // before the message's allocation can change it

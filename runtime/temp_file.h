@@ -8,6 +8,8 @@
 // SIGTERM (runtime/interrupt.h) before the file exists, so no catchable signal can leave it
 // behind, and it is created exclusively, so an existing file or a planted symbolic link of that
 // name is never opened or truncated by the creation. Write through fd() (write_all).
+// TESSERA_NAMED_TEMP_FILES=1 in the environment makes every file Named (the tests of the signal
+// handlers' removal use it).
 
 #include <cstddef>
 #include <string>
@@ -20,12 +22,13 @@ class TempFile {
         Unnamed,  // O_TMPFILE where the file system has it, else Named
         Named,  // always a name: for writers that reopen the file by path()
     };
-    // Unnamed: an O_TMPFILE file in final_path's directory; path() is then only a description
-    // for messages. Named (or no O_TMPFILE): creates "<final_path without extension>.tmp.<pid>.
-    // <16 random hex digits><extension>" (`extension` is kept last for writers that pick the
-    // format by it, e.g. ".png"; "" for none) with O_CREAT | O_EXCL | O_NOFOLLOW, retrying
-    // another name on a clash. Mode 0666 less the umask either way. Throws std::system_error
-    // naming the path if it cannot be created.
+    // Unnamed: an O_TMPFILE file in final_path's directory (where /proc is mounted: commit()
+    // links through /proc/self/fd); path() is then only a description for messages. Named (or no
+    // O_TMPFILE): creates "<final_path without extension>.tmp.<pid>. <16 random hex
+    // digits><extension>" (`extension` is kept last for writers that pick the format by it, e.g.
+    // ".png"; "" for none) with O_CREAT | O_EXCL | O_NOFOLLOW, retrying another name on a clash.
+    // Mode 0666 less the umask either way. Throws std::system_error naming the path if it cannot be
+    // created.
     explicit TempFile(const std::string& final_path, const std::string& extension = "",
                       Naming naming = Naming::Unnamed);
     // Closes the descriptor; removes the file unless commit() renamed it.
@@ -45,9 +48,9 @@ class TempFile {
     // unnamed file would be gone, so that is a logic error). Throws std::system_error naming the
     // path if close() reports an error (deferred write errors).
     void close();
-    // Gives an unnamed file a temporary name (linkat), closes the descriptor and renames the file
-    // to the final path. Throws std::system_error naming both paths on failure (the temporary
-    // file is then removed by the destructor).
+    // Unnamed: links the file to the final path if that is free, else to a temporary name that
+    // is then renamed over it; Named: renames. Closes the descriptor. Throws std::system_error
+    // naming both paths on failure (the temporary file is then removed by the destructor).
     void commit();
 
   private:

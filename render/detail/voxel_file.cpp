@@ -303,7 +303,13 @@ UniqueFd inflate_to_temp_file(int fd, std::int64_t offset, std::int64_t skip_byt
     }
     gzbuffer(gz.get(), static_cast<unsigned>(kChunkBytes));
     std::vector<std::byte> chunk(kChunkBytes);
-    const std::int64_t total = skip_bytes + expected_bytes;
+    std::int64_t total = 0;
+    if (skip_bytes < 0 || __builtin_add_overflow(skip_bytes, expected_bytes, &total)) {
+        throw InputError(fmt::format(
+            "{}: {} bytes to skip in the gzip data; expected 0 up to 2^63 less the {} bytes of "
+            "voxels",
+            source, skip_bytes, expected_bytes));
+    }
     std::int64_t inflated = 0;
     while (inflated < total) {
         auto want = static_cast<std::size_t>(std::min<std::int64_t>(total - inflated, kChunkBytes));

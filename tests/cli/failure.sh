@@ -10,8 +10,14 @@
 #     temporary file left
 #   config_on_one_rank: only rank 2's config is missing (a node without the file): an error
 #     rank 0 prints for all when every rank has it  -> exit 2, rank 2 prints it itself
+#   *_named: the same with TESSERA_NAMED_TEMP_FILES=1, so that outputs are written under temporary
+#     names (as on a file system without O_TMPFILE) and the signal handler must remove them
 set -u
 bin=$1 cfg=$2 work=$3 case=$4
+if [[ "$case" == *_named ]]; then
+  export TESSERA_NAMED_TEMP_FILES=1  # local ranks inherit mpirun's environment
+  case=${case%_named}
+fi
 source "$(dirname "$0")/../../scripts/env.sh"
 mkdir -p "$work"
 cd "$work"

@@ -12,12 +12,22 @@ root=$1 bin=$2 work=$3/slurm_cluster
 for tool in slurmctld slurmd munged sbatch scontrol sinfo; do
   command -v "$tool" >/dev/null || { echo "slurm_cluster.sh: $tool not installed; skipped"; exit 77; }
 done
+[ "$(nproc)" -ge 2 ] || { echo "slurm_cluster.sh: one CPU; the 2-task jobs need 2; skipped"; exit 77; }
+# An outer Slurm job's variables (CI under Slurm) must not reach the inner sbatch and srun.
+while read -r v; do unset "$v"; done < <(env | sed -n 's/^\(SLURM_[A-Z_]*\|SBATCH_[A-Z_]*\|SRUN_[A-Z_]*\)=.*/\1/p')
 rm -rf "$work" && mkdir -p "$work"/{munge,state,spool,log,out,out_fail}
 chmod 700 "$work/munge"
 pids=()
 cleanup() {
+  # Jobs first (a timed-out sbatch --wait leaves its job running), then the daemons.
+  if [ -n "${SLURM_CONF:-}" ] && [ -f "$SLURM_CONF" ]; then
+    scancel --full --quiet --user="$(id -un)" 2>/dev/null || true
+    for _ in $(seq 50); do
+      [ -z "$(squeue -h -o %i 2>/dev/null)" ] && break
+      sleep 0.2
+    done
+  fi
   for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-  [ -S "$work/munge/munge.sock" ] && munged --stop --socket="$work/munge/munge.sock" >/dev/null 2>&1 || true
   for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
 }
 trap cleanup EXIT
@@ -30,14 +40,20 @@ fail() {
 # munge: a fresh key and a private socket (the system's munged, if any, is not touched).
 head -c 1024 /dev/urandom >"$work/munge/munge.key"
 chmod 400 "$work/munge/munge.key"
-munged --force --key-file="$work/munge/munge.key" --socket="$work/munge/munge.sock" \
+munged --foreground --force --key-file="$work/munge/munge.key" --socket="$work/munge/munge.sock" \
   --pid-file="$work/munge/munged.pid" --log-file="$work/log/munged.log" \
-  --seed-file="$work/munge/munged.seed" || fail "munged did not start"
+  --seed-file="$work/munge/munged.seed" >"$work/log/munged.out" 2>&1 &
+pids+=($!)
+for _ in $(seq 50); do
+  [ -S "$work/munge/munge.sock" ] && break
+  sleep 0.1
+done
+[ -S "$work/munge/munge.sock" ] || fail "munged did not start"
 
-# Slurm: one node (this host, all its CPUs), ports drawn per run so that a second run or a
-# system Slurm does not collide.
+# Slurm: one node (this host, all its CPUs), ports drawn per run below the ephemeral range so
+# that a second run or a system Slurm does not collide.
 host=$(hostname -s)
-port=$((20000 + RANDOM % 20000))
+port=$((12000 + RANDOM % 20000))
 user=$(id -un)
 export SLURM_CONF="$work/slurm.conf"
 cat >"$SLURM_CONF" <<EOF
@@ -97,6 +113,7 @@ code=$?
 set -e
 [ "$code" -eq 0 ] || fail "the job failed (sbatch --wait exit $code)"
 job=${job%%;*}
+[ -n "$job" ] || fail "sbatch printed no job id"
 for f in f_000.png f_001.png f_002.png f.json; do
   [ -s "$work/out/$f" ] || fail "job $job wrote no $f"
 done
@@ -107,7 +124,6 @@ assert len(s['frames']) == 3, len(s['frames'])
 assert len(s['ranks']) == 2, len(s['ranks'])
 " "$work/out/f.json" || fail "job $job's stats do not hold 3 frames of 2 ranks"
 scontrol show job "$job" | grep -q "JobState=COMPLETED" || fail "job $job not COMPLETED"
-grep -q "SLURM_MPI_TYPE\|pmix\|pmi2" "$work/job-$job.out" 2>/dev/null || true
 
 # 2. Rank 1 throws before frame 1: the job must fail, naming rank 1.
 set +e
@@ -115,6 +131,7 @@ job=$(ORBIT=30 submit "$work/out_fail" fault TESSERA_FAULT_RANK=1 TESSERA_FAULT_
 code=$?
 set -e
 job=${job%%;*}
+[ -n "$job" ] || fail "sbatch printed no job id for the failing job"
 [ "$code" -ne 0 ] || fail "a job whose rank 1 failed exited 0"
 [ "$code" -ne 124 ] || fail "a job whose rank 1 failed hung (sbatch --wait timed out)"
 scontrol show job "$job" | grep -q "JobState=FAILED" || fail "job $job not FAILED: $(scontrol show job "$job" | grep JobState)"

@@ -16,24 +16,33 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <stdexcept>
 #include <string>
 
 namespace tessera::fuzz {
 
-// $TMPDIR (or /tmp)/tessera-fuzz-<pid>, made on first use. Left for the OS to clean: libFuzzer
-// ends a process with _exit on a crash, so an atexit removal would not run anyway.
+// $TMPDIR (or /tmp)/tessera-fuzz-<pid>, made on first use and removed at a normal exit (after a
+// crash libFuzzer leaves it, with the input that crashed, which it also saves).
 inline const std::string& work_dir() {
-    static const std::string dir = [] {
+    // Never destroyed, so that the exit handler below can still read it.
+    static const std::string* dir = [] {
         const char* tmp = std::getenv("TMPDIR");
-        std::string d =
-            std::string(tmp && *tmp ? tmp : "/tmp") + "/tessera-fuzz-" + std::to_string(::getpid());
-        std::string cmd = "mkdir -p '" + d + "'";
-        if (std::system(cmd.c_str()) != 0) std::abort();
-        return d;
+        const std::filesystem::path d = std::filesystem::path(tmp && *tmp ? tmp : "/tmp") /
+                                        ("tessera-fuzz-" + std::to_string(::getpid()));
+        std::filesystem::create_directories(d);
+        return new std::string(d.string());
     }();
-    return dir;
+    static const bool cleanup = [] {
+        std::atexit([] {
+            std::error_code ignored;
+            std::filesystem::remove_all(*dir, ignored);
+        });
+        return true;
+    }();
+    (void)cleanup;
+    return *dir;
 }
 
 // Writes `size` bytes to work_dir()/name, replacing it; returns the path.

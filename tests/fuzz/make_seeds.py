@@ -116,6 +116,7 @@ put("nifti", "uint8.nii", nifti1((5, 4, 3), 2, 8, voxels(60)))
 put("nifti", "int16_scaled.nii", nifti1((4, 4, 4), 4, 16, voxels(64, "h"), (1, 2, 3), 2.0, -5.0))
 put("nifti", "float32.nii", nifti1((3, 3, 3, 1), 16, 32, voxels(27, "f"), (0.5, 0.5, 1)))
 put("nifti", "nifti2_uint16.nii", nifti2((4, 3, 2), 512, 16, voxels(24, "H")))
+put("nifti", "uint8.nii.gz", gzip.compress(nifti1((5, 4, 3), 2, 8, voxels(60))))
 put("nifti", "overflowing_scale.nii", nifti1((2, 2, 2), 16, 32, voxels(8, "f"), slope=3e38))
 
 # --- bricked: tessera convert of small raw volumes (uint8, uint16, float32; odd block sizes).

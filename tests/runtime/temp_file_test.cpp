@@ -50,8 +50,11 @@ TEST_CASE("an unnamed temporary file has no name until commit, so nothing can be
     const auto dir = scratch("unnamed");
     const std::string final_path = (dir / "frame.png").string();
     {
-        TempFile t(final_path);  // Naming::Unnamed: O_TMPFILE (the test directory has it)
-        REQUIRE_FALSE(t.named());
+        TempFile t(final_path);  // Naming::Unnamed: O_TMPFILE where the file system has it
+        if (t.named()) {
+            WARN("no O_TMPFILE in " << dir << " (or TESSERA_NAMED_TEMP_FILES set): not tested");
+            return;
+        }
         t.write_all("abc", 3);
         CHECK(entries(dir) == 0);  // written, and still no directory entry
         CHECK_THROWS_AS(t.close(), std::logic_error);
@@ -69,6 +72,17 @@ TEST_CASE("an unnamed temporary file has no name until commit, so nothing can be
     std::string text;
     in >> text;
     CHECK(text == "new");
+    std::filesystem::remove(final_path);
+    {
+        TempFile t(final_path);
+        t.write_all("fresh", 5);
+        t.commit();  // no final file: linked straight to its name
+        CHECK(t.path() == final_path);
+    }
+    CHECK(entries(dir) == 1);
+    std::ifstream again(final_path);
+    again >> text;
+    CHECK(text == "fresh");
 }
 
 TEST_CASE("an uncommitted temporary file is removed; a committed one replaces the final file",
@@ -98,7 +112,10 @@ TEST_CASE("an uncommitted temporary file is removed; a committed one replaces th
 TEST_CASE("a temporary file takes the umask, and a missing directory is an error naming it",
           "[runtime][temp_file]") {
     const auto dir = scratch("mode");
-    const mode_t old = ::umask(027);
+    struct RestoreUmask {
+        mode_t old;
+        ~RestoreUmask() { ::umask(old); }
+    } restore{::umask(027)};
     for (Naming naming : {Naming::Named, Naming::Unnamed}) {
         TempFile t((dir / "out.raw").string(), "", naming);
         struct stat info {};
@@ -108,7 +125,6 @@ TEST_CASE("a temporary file takes the umask, and a missing directory is an error
         REQUIRE(::stat((dir / "out.raw").c_str(), &info) == 0);
         CHECK((info.st_mode & 0777) == 0640);
     }
-    ::umask(old);
     CHECK_THROWS_MATCHES(TempFile((dir / "missing" / "out.raw").string()), std::system_error,
                          Catch::Predicate<std::system_error>([](const std::system_error& e) {
                              return std::string(e.what()).find("missing/out.raw") !=
