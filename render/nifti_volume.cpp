@@ -11,9 +11,11 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <vector>
 
 #include <fmt/format.h>
 
@@ -103,13 +105,12 @@ void check_header_first(const std::string& path) {
     // The file nifticlib will take the header from: `path`, or the .hdr of an .img pair.
     const std::unique_ptr<char, void (*)(void*)> header(nifti_findhdrname(path.c_str()), std::free);
     if (!header) return;
-    gzFile file = gzopen(header.get(), "rb");
+    const std::unique_ptr<gzFile_s, int (*)(gzFile)> file(gzopen(header.get(), "rb"), gzclose);
     if (!file) return;
-    std::array<unsigned char, 540> b{};
-    const int n = gzread(file, b.data(), static_cast<unsigned>(b.size()));
-    gzclose(file);
-    auto get = [&](auto v, std::size_t at, bool swap) {
-        std::memcpy(&v, b.data() + at, sizeof v);
+    std::array<unsigned char, 544> b{};
+    const int n = gzread(file.get(), b.data(), static_cast<unsigned>(b.size()));
+    auto get = [](auto v, const unsigned char* at, bool swap) {
+        std::memcpy(&v, at, sizeof v);
         if (swap) {
             auto* bytes = reinterpret_cast<unsigned char*>(&v);
             std::reverse(bytes, bytes + sizeof v);
@@ -118,20 +119,58 @@ void check_header_first(const std::string& path) {
     };
     if (n < 4) return;
     for (bool swap : {false, true}) {
-        const std::int32_t sizeof_hdr = get(std::int32_t{}, 0, swap);
+        const std::int32_t sizeof_hdr = get(std::int32_t{}, b.data(), swap);
         const bool v1 = sizeof_hdr == 348, v2 = sizeof_hdr == 540;
         if ((!v1 && !v2) || n < sizeof_hdr) continue;
-        const std::int64_t rank =
-            v1 ? get(std::int16_t{}, 40, swap) : get(std::int64_t{}, 16, swap);
+        const std::int64_t rank = v1 ? get(std::int16_t{}, b.data() + 40, swap)
+                                     : get(std::int64_t{}, b.data() + 16, swap);
+        const bool pair = header.get() != path;
         const std::string where =
-            header.get() == path ? path : fmt::format("{} (header of {})", header.get(), path);
+            pair ? fmt::format("{} (header of {})", header.get(), path) : path;
         if (rank < 1 || rank > 7) {  // 1..7: check_dims below names every dim
             throw InputError(fmt::format(
                 "{}: dim[0] = {}; expected a 3D image (dim[0] = 3, or 4 with dim[4] = 1)", where,
                 rank));
         }
-        const int datatype = get(std::int16_t{}, v1 ? 70 : 12, swap);
+        const int datatype = get(std::int16_t{}, b.data() + (v1 ? 70 : 12), swap);
         if (!file_scalar(datatype)) throw unsupported_datatype(where, datatype);
+
+        // Extensions (the 4 bytes after the header say whether there are any). nifticlib
+        // allocates each extension's claimed size, bounded only by vox_offset, which the header
+        // also claims: a 600-byte file made it allocate 541 MB (found by fuzzing). Each claimed
+        // extension must be in the file: read through, in 64 KiB pieces.
+        const std::size_t ext_at = v1 ? 348 : 540;
+        if (n < static_cast<int>(ext_at) + 4 || b[ext_at] == 0) return;
+        std::int64_t end = std::numeric_limits<std::int64_t>::max();  // a pair: the .hdr's end
+        if (!pair) {
+            if (v1) {
+                const float offset = get(float{}, b.data() + 108, swap);
+                if (offset >= 0 && offset < 9e18f) end = static_cast<std::int64_t>(offset);
+            } else {
+                end = get(std::int64_t{}, b.data() + 168, swap);
+            }
+        }
+        std::int64_t at = static_cast<std::int64_t>(ext_at) + 4;
+        if (gzseek(file.get(), at, SEEK_SET) != at) return;
+        std::vector<unsigned char> piece(65536);
+        while (end - at >= 16) {
+            unsigned char e[8];
+            if (gzread(file.get(), e, 8) != 8) return;
+            const std::int32_t esize = get(std::int32_t{}, e, swap);
+            if (esize < 16 || esize > end - at) return;  // where nifticlib stops reading them
+            for (std::int64_t left = esize - 8; left > 0;) {
+                const int got = gzread(file.get(), piece.data(),
+                                       static_cast<unsigned>(std::min<std::int64_t>(left, 65536)));
+                if (got <= 0) {
+                    throw InputError(fmt::format(
+                        "{}: the header extension at byte {} claims {} bytes, past the end of the "
+                        "file; expected extensions within the file",
+                        where, at, esize));
+                }
+                left -= got;
+            }
+            at += esize;
+        }
         return;
     }
 }

@@ -151,6 +151,7 @@ set(_bad_files
   "fuzz_nifti2_dim0_past_7|r.nii: dim\\[0\\] = 8195. expected a 3D image"
   "fuzz_nifti2_dim0_768|r.nii: dim\\[0\\] = 768. expected a 3D image"
   "fuzz_nifti_vox_offset_overflow|r.nii: bytes before the voxels \\(vox_offset\\) 8246779703540740722. expected 0 up to"
+  "fuzz_nifti_extension_claim|r.nii: the header extension at byte 544 claims 541061120 bytes, past the end of the file"
   "fuzz_bricked_block_count|r.tsb: header says 2 blocks. dims 50331649x9x8 with block size 8x8x8 give 6291456")
 foreach(_entry ${_bad_files})
   string(FIND "${_entry}" "|" _bar)

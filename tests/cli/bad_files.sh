@@ -61,6 +61,7 @@ case "$case" in
   fuzz_nifti2_dim0_past_7) regression nifti/nifti2_dim0_past_7_overruns_nifticlib_stack.nii r.nii; file=r.nii ;;
   fuzz_nifti2_dim0_768) regression nifti/nifti2_dim0_768_overruns_nifticlib_stack.nii r.nii; file=r.nii ;;
   fuzz_nifti_vox_offset_overflow) regression nifti/vox_offset_plus_voxels_overflows.nii r.nii; file=r.nii ;;
+  fuzz_nifti_extension_claim) regression nifti/extension_claims_541_mb_nifticlib_allocates.nii r.nii; file=r.nii ;;
   fuzz_bricked_block_count) regression bricked/header_claims_2e24_blocks_before_table_check.tsb r.tsb; file=r.tsb ;;
   *) echo "bad_files.sh: unknown case $case"; exit 1 ;;
 esac

@@ -77,7 +77,18 @@ case $case in
     rm -f big.tsb big.tsb.tmp.*
     "$bin" convert big.toml big.tsb > "$log" 2>&1 &
     runner=$!
-    sleep 2
+    # A background job of a script starts with SIGINT ignored: signal only once tessera has its
+    # handler (SigCgt bit 2 in /proc), and, with named files, once the temporary file exists
+    # (a loaded machine takes seconds to get there; at most 30 s).
+    for _ in $(seq 300); do
+      cgt=$(awk '/^SigCgt:/ {print $2}' "/proc/$runner/status" 2>/dev/null)
+      if [ -n "$cgt" ] && (( (16#$cgt >> 1) & 1 )); then
+        [ -z "${TESSERA_NAMED_TEMP_FILES:-}" ] && break
+        compgen -G "big.tsb.tmp.*" >/dev/null && break
+      fi
+      sleep 0.1
+    done
+    sleep 0.5
     start=$(date +%s.%N)
     kill -INT "$runner"
     wait "$runner"

@@ -79,7 +79,7 @@ put("nrrd", "int16_big.nrrd", nrrd([("type", "short"), ("dimension", 3), ("sizes
 put("nrrd", "float_gzip.nrrd", nrrd([("type", "float"), ("dimension", 3), ("sizes", "5 5 5"),
                                      ("encoding", "gzip"), ("space directions",
                                                             "(1,0,0) (0,1.5,0) (0,0,2)")],
-                                    gzip.compress(voxels(125, "f"))))
+                                    gzip.compress(voxels(125, "f"), mtime=0)))
 put("nrrd", "four_axes.nrrd", nrrd([("type", "uint16"), ("dimension", 4), ("sizes", "1 3 3 3"),
                                     ("encoding", "raw")], voxels(27, "H")))
 put("nrrd", "detached.nhdr", nrrd([("type", "uint8"), ("dimension", 3), ("sizes", "16 16 16"),
@@ -90,16 +90,17 @@ put("nrrd", "detached_line_skip.nhdr", nrrd([("type", "double"), ("dimension", 3
                                              ("line skip", 1), ("datafile", "./data.raw")]))
 
 # --- nifti: NIfTI-1 (348-byte header + 4 bytes extension flag) and NIfTI-2 (540 + 4).
-def nifti1(dims, datatype, bitpix, data, pixdim=(1, 1, 1), slope=0.0, inter=0.0, magic=b"n+1\0"):
+def nifti1(dims, datatype, bitpix, data, pixdim=(1, 1, 1), slope=0.0, inter=0.0, magic=b"n+1\0",
+           ext=b""):
     h = bytearray(348)
     struct.pack_into("<i", h, 0, 348)
     struct.pack_into("<8h", h, 40, len(dims), *dims, *([1] * (7 - len(dims))))
     struct.pack_into("<hh", h, 70, datatype, bitpix)
     struct.pack_into("<8f", h, 76, 1.0, *pixdim, 1, 1, 1, 1)
-    struct.pack_into("<f", h, 108, 352.0)  # vox_offset
+    struct.pack_into("<f", h, 108, 352.0 + len(ext))  # vox_offset
     struct.pack_into("<ff", h, 112, slope, inter)
     h[344:348] = magic
-    return bytes(h) + b"\0\0\0\0" + data
+    return bytes(h) + (b"\1\0\0\0" if ext else b"\0\0\0\0") + ext + data
 
 def nifti2(dims, datatype, bitpix, data):
     h = bytearray(540)
@@ -116,7 +117,9 @@ put("nifti", "uint8.nii", nifti1((5, 4, 3), 2, 8, voxels(60)))
 put("nifti", "int16_scaled.nii", nifti1((4, 4, 4), 4, 16, voxels(64, "h"), (1, 2, 3), 2.0, -5.0))
 put("nifti", "float32.nii", nifti1((3, 3, 3, 1), 16, 32, voxels(27, "f"), (0.5, 0.5, 1)))
 put("nifti", "nifti2_uint16.nii", nifti2((4, 3, 2), 512, 16, voxels(24, "H")))
-put("nifti", "uint8.nii.gz", gzip.compress(nifti1((5, 4, 3), 2, 8, voxels(60))))
+put("nifti", "with_extension.nii", nifti1((5, 4, 3), 2, 8, voxels(60),
+                                        ext=struct.pack("<ii", 32, 6) + b"comment text, 24 bytes.."))
+put("nifti", "uint8.nii.gz", gzip.compress(nifti1((5, 4, 3), 2, 8, voxels(60)), mtime=0))
 put("nifti", "overflowing_scale.nii", nifti1((2, 2, 2), 16, 32, voxels(8, "f"), slope=3e38))
 
 # --- bricked: tessera convert of small raw volumes (uint8, uint16, float32; odd block sizes).

@@ -580,6 +580,39 @@ TEST_CASE("a NIfTI-1 .nii file is read block by block from vox_offset on", "[ren
     check_blocks(volume, kDims, values);
 }
 
+// A header extension of `esize` bytes (code 6, a comment) after the header's 4 flag bytes, with
+// vox_offset moved past it; `claimed` is what its esize field says (a lie when != esize).
+Bytes with_extension(Bytes header, std::int32_t esize, std::int32_t claimed) {
+    header[348] = 1;  // the extension flag
+    Bytes ext(static_cast<std::size_t>(esize), 'x');
+    const std::int32_t code = 6;
+    std::memcpy(ext.data(), &claimed, 4);
+    std::memcpy(ext.data() + 4, &code, 4);
+    const float vox_offset = 352.0f + float(esize);
+    std::memcpy(header.data() + 108, &vox_offset, 4);
+    return header + ext;
+}
+
+TEST_CASE("a NIfTI header extension is skipped; one that claims more than the file is refused",
+          "[render][formats]") {
+    // nifticlib allocates what an extension claims, bounded only by the header's own
+    // vox_offset: a 600-byte file made it allocate 541 MB (found by fuzzing,
+    // tests/fuzz/regressions/nifti). Tessera checks each extension against the file first.
+    TempDir dir;
+    auto values = make_values<std::uint16_t>(kDims, [](auto g) { return g * 3 + 1; });
+    const std::string good = dir.file("ext.nii");
+    write_bytes(good, with_extension(nifti1_header(NiftiSpec{}), 32, 32) + encode(values));
+    NiftiVolume volume(good);
+    check_blocks(volume, kDims, values);
+    const std::string bad = dir.file("lying_ext.nii");
+    Bytes lying = with_extension(nifti1_header(NiftiSpec{}), 32, 1 << 29);
+    const float huge_offset = 1e12f;  // so that vox_offset does not bound the claim
+    std::memcpy(lying.data() + 108, &huge_offset, 4);
+    write_bytes(bad, lying + encode(values));
+    CHECK_THAT(input_error([&] { NiftiVolume v(bad); }),
+               Contains(bad) && Contains("header extension at byte 352 claims 536870912 bytes"));
+}
+
 TEST_CASE("a .nii.gz file is inflated once and read block by block", "[render][formats]") {
     TempDir dir;
     const std::string path = dir.file("v.nii.gz");
