@@ -153,7 +153,7 @@ void check_header_first(const std::string& path) {
         std::int64_t at = static_cast<std::int64_t>(ext_at) + 4;
         if (gzseek(file.get(), at, SEEK_SET) != at) return;
         std::vector<unsigned char> piece(65536);
-        while (end - at >= 16) {
+        while (end > at && end - at >= 16) {  // a negative vox_offset: none (found by fuzzing)
             unsigned char e[8];
             if (gzread(file.get(), e, 8) != 8) return;
             const std::int32_t esize = get(std::int32_t{}, e, swap);
