@@ -119,13 +119,11 @@ void TempFile::commit() {
             unnamed_ = false;
             path_ = final_path_;
             committed_ = true;
-            const int result = ::close(fd_);
-            const int error = errno;
-            fd_ = -1;
-            if (result != 0) {
+            try {
+                close();
+            } catch (const std::system_error&) {
                 ::unlink(final_path_.c_str());  // its data may be incomplete
-                throw std::system_error(error, std::generic_category(),
-                                        fmt::format("closing {}", final_path_));
+                throw;
             }
             return;
         }
