@@ -7,7 +7,7 @@ target_link_libraries(tessera_cli_config
   PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json tessera_warnings)
 
 add_executable(tessera main.cpp convert_command.cpp render_command.cpp run_stats.cpp image_output.cpp
-  trace_output.cpp)
+  frame_writer.cpp trace_output.cpp)
 target_link_libraries(tessera PRIVATE tessera_cli_config tessera_mpi CLI11::CLI11
   nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS} tessera_warnings)
 

@@ -82,6 +82,8 @@ const ImageWriter& image_writer() {
 
 }  // namespace
 
+void load_image_writer() { image_writer(); }
+
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background) {
     const std::string ext = extension_of(path);

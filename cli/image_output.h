@@ -19,4 +19,8 @@ void check_output_path(const std::string& path, const std::string& flag);
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background);
 
+// Loads the image writer module now if it is not loaded yet (write_frame does it on first use).
+// Throws std::runtime_error naming the paths tried if it cannot be loaded. Thread-safe.
+void load_image_writer();
+
 }  // namespace tessera::cli

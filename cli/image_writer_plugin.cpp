@@ -35,6 +35,12 @@ bool write_pixels(OIIO::ImageOutput& out, const char* name, const void* pixels, 
     const OIIO::TypeDesc type = channels == 3 ? OIIO::TypeDesc::UINT8 : OIIO::TypeDesc::FLOAT;
     OIIO::ImageSpec spec(width, height, channels, type);
     if (channels == 4) spec.alpha_channel = 3;
+    // PNG: zlib level 1 and every row filtered "up" (libpng's PNG_FILTER_UP). A 1920x1080 frame
+    // of configs/default.toml then encodes in 22 ms and 195 KB here, against 92 ms and 143 KB
+    // with OIIO's defaults (level 6, libpng trying every filter on every row): an orbit's
+    // output rank encodes while it renders, and the encoding took a core for most of a frame.
+    spec.attribute("png:compressionLevel", 1);
+    spec.attribute("png:filter", 32);
     bool ok = out.open(name, spec) && out.write_image(type, pixels);
     ok = out.close() && ok;
     if (!ok) set_error(error, error_size, out.geterror());

@@ -1,6 +1,7 @@
 #include "cli/render_command.h"
 
 #include "cli/config.h"
+#include "cli/frame_writer.h"
 #include "cli/image_output.h"
 #include "cli/run_stats.h"
 #include "cli/time_series.h"
@@ -223,6 +224,8 @@ class RenderRun {
     std::vector<runtime::TraceEvent> trace_;
     double busy_seconds_ = 0;
     double run_seconds_ = 0;
+    // Rank 0 with -o: writes the frames while the next ones render.
+    std::unique_ptr<FrameWriter> writer_;
 };
 
 // A time series offline: the source wrapped so that the next step's blocks can be read ahead.
@@ -253,6 +256,8 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
                      : 0,
                  0) {
     if (!options_.trace.empty()) transport_.enable_trace();
+    // First, so that OpenImageIO loads while the blocks do.
+    if (rank_ == 0 && !options_.output.empty()) writer_ = std::make_unique<FrameWriter>();
     open_compositor(0);
 }
 
@@ -432,11 +437,19 @@ void RenderRun::render_frames() {
             draw_progress(f + 1, frames_, seconds_since(start));
         }
     }
+    if (writer_) writer_->finish();  // the run ends with its last frame on disk
     run_seconds_ = seconds_since(start);
 }
 
 void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
                              const composite::FrameSettings* next) {
+    // Frames written meanwhile give their buffers back: the frame then closes into pages
+    // already faulted in (composite/output_frame.h).
+    if (writer_) {
+        for (std::vector<float>& rgba : writer_->take_written()) {
+            compositor_->recycle(std::move(rgba));
+        }
+    }
     composite::FrameResult result = compositor_->render_frame(f, settings, next);
     const double busy_before = busy_seconds_;
     take_traces();  // every frame: without --trace a long orbit then holds none of it
@@ -450,8 +463,9 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
     if (!options_.output.empty() && (f == 0 || with_step(options_.output, 1) != options_.output)) {
         // A time series' frames take their step number.
         const std::int64_t number = steps_.empty() ? f : steps_[size_t(f)];
-        write_frame(with_step(options_.output, number), result.rgba, config_.width, config_.height,
-                    config_.background);
+        writer_->write({with_step(options_.output, number), std::move(result.rgba), config_.width,
+                        config_.height, config_.background});
+        return;
     }
     compositor_->recycle(std::move(result.rgba));
 }
@@ -497,6 +511,7 @@ void RenderRun::finish() {
     totals_.bytes_received = ts.bytes_received;
     totals_.packets_sent = ts.messages_sent;
     totals_.packets_received = ts.messages_received;
+    totals_.progress_wakeups = ts.progress_wakeups;
     // Worker time not spent in tasks during the frames: waiting for packets or for work.
     double frame_seconds = 0;
     for (const composite::FrameStats& s : stats_) frame_seconds += s.seconds;

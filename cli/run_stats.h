@@ -18,6 +18,7 @@ struct RankStats {
     double load_seconds = 0;  // set-up: loading blocks and building the compositor
     std::int64_t bytes_sent = 0, bytes_received = 0;  // composite/transport.h's TransportStats
     std::int64_t packets_sent = 0, packets_received = 0;
+    std::int64_t progress_wakeups = 0;  // the progress agent's wake-ups over the run
     double wait_seconds = 0;  // compute workers' time in the frames not spent in tasks
     double busy_seconds = 0;  // compute workers' time in the frames' tasks
     std::int64_t peak_rss_bytes = 0;
@@ -58,6 +59,7 @@ void RankStats::fields(Visit&& visit) {
     visit("bytes_received", TESSERA_STAT(bytes_received));
     visit("packets_sent", TESSERA_STAT(packets_sent));
     visit("packets_received", TESSERA_STAT(packets_received));
+    visit("progress_wakeups", TESSERA_STAT(progress_wakeups));
     visit("wait_seconds", TESSERA_STAT(wait_seconds));
     visit("busy_seconds", TESSERA_STAT(busy_seconds));
     visit("peak_rss_bytes", TESSERA_STAT(peak_rss_bytes));

@@ -24,6 +24,8 @@ struct TransportStats {
     std::int64_t bytes_received = 0;
     std::int64_t messages_sent = 0;
     std::int64_t messages_received = 0;
+    // Times a progress agent woke from a sleep or wait (transports without one: 0).
+    std::int64_t progress_wakeups = 0;
 };
 
 class Transport {
@@ -50,6 +52,17 @@ class Transport {
     // Collective over all ranks, outside the frame path (setup only): every rank passes its bytes
     // and receives everyone's, indexed by rank.
     virtual std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine) = 0;
+
+    // Frame reports (the measured half of the load balancing, balance_feedback.h): small vectors
+    // of doubles that every rank posts once per frame and gets back from every rank, without
+    // a barrier. post_frame_report starts the exchange of `frame`'s values and returns at once;
+    // take_frame_reports(frame) waits for its result (values by rank) and forgets it, or returns
+    // an empty vector if `frame` was not posted. Collective in effect: every rank posts the same
+    // frames, in the same order, with as many values, and takes them in the same order. A
+    // transport without the exchange (in-process) posts nothing and takes nothing, so simulated
+    // ranks balance on estimates alone. The thread that renders frames calls both.
+    virtual void post_frame_report(int frame, std::vector<double> values) {}
+    virtual std::vector<std::vector<double>> take_frame_reports(int frame) { return {}; }
 
     // Ends the job because of an error on this rank: `message` is logged by the caller already.
     // MPI: MPI_Abort. In-process: marks every simulated rank failed so their waits return.

@@ -59,12 +59,13 @@ void TempFile::make_named(const std::string& extension, bool link) {
             fd_ = ::open(name.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0666);
             result = fd_ >= 0 ? 0 : -1;
         }
+        const int error = errno;
+        temp_file_created(name);
         if (result == 0) {
             path_ = std::move(name);
             unnamed_ = false;
             return;
         }
-        const int error = errno;
         unregister_temp_file(name);
         if (error != EEXIST || attempt >= 16) {
             throw std::system_error(error, std::generic_category(),

@@ -75,7 +75,7 @@ set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image
   mpi.shaded_jet_fixed_light_same_image_at_every_rank_count PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
 # A failing or killed rank ends the whole job within 10 s with a non-zero exit and the message.
-foreach(_case truncated rank_throws kill9 config_on_one_rank sigterm_one_rank sigint_convert
+foreach(_case truncated rank_throws kill9 config_on_one_rank sigterm_one_rank sigint_convert write_fails
               sigterm_one_rank_named sigint_convert_named)
   add_test(NAME mpi.failure_${_case}_ends_job
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/failure.sh ${_bin} ${_cfg} ${_work}/failure ${_case})

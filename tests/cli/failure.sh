@@ -8,6 +8,9 @@
 #     exit != 0, and no temporary file is left (every frame on disk is under its final name)
 #   sigint_convert: SIGINT to `tessera convert` mid-write -> exit 130, neither the output nor its
 #     temporary file left
+#   write_fails: rank 0's writes start failing mid-orbit (its file size limit lowered to 8 KiB
+#     once frames are on disk): the writer thread's error ends the job with exit 1, naming the
+#     file; every frame left on disk is complete and no temporary file is left
 #   config_on_one_rank: only rank 2's config is missing (a node without the file): an error
 #     rank 0 prints for all when every rank has it  -> exit 2, rank 2 prints it itself
 #   *_named: the same with TESSERA_NAMED_TEMP_FILES=1, so that outputs are written under temporary
@@ -23,6 +26,24 @@ mkdir -p "$work"
 cd "$work"
 start=$(date +%s.%N)
 log="$work/$case.log"
+# orbit_writing_frames NP [ARGS]: starts a long orbit of tiny.toml at NP ranks that writes its
+# frames into frames/ (in the background: $runner) and returns once frames are being written
+# (slower builds, e.g. under the sanitizers, take longer to start), at most 30 s.
+orbit_writing_frames() {
+  local np=$1
+  shift
+  rm -rf frames && mkdir frames
+  timeout 60 mpirun -np "$np" "$bin" render "$cfg/tiny.toml" --orbit 1000000 --set runtime.threads=1 \
+    "$@" -o "$work/frames/f_%07d.png" > "$log" 2>&1 &
+  runner=$!
+  for _ in $(seq 300); do
+    [ "$(find "$work/frames" -name 'f_*.png' | wc -l)" -gt 1 ] && break
+    sleep 0.1
+  done
+}
+# The ranks of that orbit. Anchored: a rank's command line starts with the binary (mpirun's has
+# it further in).
+orbit_ranks() { pgrep -f "^$bin render $cfg/tiny.toml --orbit 1000000"; }
 case $case in
   truncated)
     head -c 728 /dev/zero > short_9x9x9_uint8.raw
@@ -50,18 +71,8 @@ case $case in
     want_code=nonzero pattern="."
     ;;
   sigterm_one_rank)
-    rm -rf frames && mkdir frames
-    timeout 60 mpirun -np 3 "$bin" render "$cfg/tiny.toml" --orbit 1000000 --set runtime.threads=1 \
-      -o "$work/frames/f_%07d.png" > "$log" 2>&1 &
-    runner=$!
-    # Mid-orbit: once frames are being written (slower builds, e.g. under the sanitizers, take
-    # longer to start), at most 30 s.
-    for _ in $(seq 300); do
-      [ "$(find "$work/frames" -name 'f_*.png' | wc -l)" -gt 1 ] && break
-      sleep 0.1
-    done
-    # Anchored: a rank's command line starts with the binary (mpirun's has it further in).
-    victim=$(pgrep -f "^$bin render $cfg/tiny.toml --orbit 1000000" | head -n 1)
+    orbit_writing_frames 3
+    victim=$(orbit_ranks | head -n 1)
     [ -n "$victim" ] || { echo "failure.sh: no rank to signal"; cat "$log"; exit 1; }
     start=$(date +%s.%N)
     kill -TERM "$victim"
@@ -95,6 +106,24 @@ case $case in
     code=$?
     ls big.tsb* 2>/dev/null && { echo "failure.sh: convert left files"; exit 1; }
     want_code=130 pattern="interrupted \(SIGINT\)"
+    ;;
+  write_fails)
+    orbit_writing_frames 2 --set image.width=320 --set image.height=240
+    [ -n "$(orbit_ranks)" ] || { echo "failure.sh: no rank to limit"; cat "$log"; exit 1; }
+    # Rank 0 is the one that writes; the ranks' order among the processes is not known here,
+    # so both get the limit (rank 1 writes no file).
+    start=$(date +%s.%N)
+    for p in $(orbit_ranks); do
+      prlimit --pid "$p" --fsize=8192 || { echo "failure.sh: prlimit failed"; exit 1; }
+    done
+    wait "$runner"
+    code=$?
+    left=$(find "$work/frames" -name '*tmp*' | wc -l)
+    [ "$left" -eq 0 ] || { echo "failure.sh: $left temporary files left"; exit 1; }
+    for f in "$work"/frames/f_*.png; do
+      tail -c 8 "$f" | od -An -c | grep -q "I   E   N   D" || { echo "failure.sh: $f is not a complete PNG"; exit 1; }
+    done
+    want_code=1 pattern="rank 0: writing .*f_[0-9]{7}\.png.*File too large"
     ;;
   config_on_one_rank)
     # MPMD: ranks 0 and 1 get the config, rank 2 a path that does not exist.

@@ -1,0 +1,79 @@
+#include "cli/frame_writer.h"
+
+#include "cli/image_output.h"
+
+#include <utility>
+
+namespace tessera::cli {
+namespace {
+constexpr std::size_t kQueued = 1;  // frames waiting besides the one being written
+}  // namespace
+
+FrameWriter::FrameWriter() : thread_([this] { run(); }) {}
+
+FrameWriter::~FrameWriter() {
+    {
+        std::lock_guard lock(mutex_);
+        stop_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+}
+
+void FrameWriter::rethrow_locked() {
+    if (error_) std::rethrow_exception(error_);
+}
+
+void FrameWriter::write(Frame frame) {
+    std::unique_lock lock(mutex_);
+    changed_.wait(lock, [&] { return error_ || queue_.size() < kQueued; });
+    rethrow_locked();
+    queue_.push_back(std::move(frame));
+    changed_.notify_all();
+}
+
+std::vector<std::vector<float>> FrameWriter::take_written() {
+    std::lock_guard lock(mutex_);
+    return std::exchange(written_, {});
+}
+
+void FrameWriter::finish() {
+    std::unique_lock lock(mutex_);
+    changed_.wait(lock, [&] { return error_ || (queue_.empty() && !writing_); });
+    rethrow_locked();
+}
+
+void FrameWriter::run() {
+    try {
+        load_image_writer();
+    } catch (...) {
+        std::lock_guard lock(mutex_);
+        error_ = std::current_exception();
+        changed_.notify_all();
+        return;
+    }
+    std::unique_lock lock(mutex_);
+    for (;;) {
+        changed_.wait(lock, [&] { return stop_ || !queue_.empty(); });
+        if (queue_.empty()) return;  // stopping with nothing left
+        Frame frame = std::move(queue_.front());
+        queue_.erase(queue_.begin());
+        writing_ = true;
+        changed_.notify_all();  // room in the queue
+        lock.unlock();
+        std::exception_ptr error;
+        try {
+            write_frame(frame.path, frame.rgba, frame.width, frame.height, frame.background);
+        } catch (...) {
+            error = std::current_exception();
+        }
+        lock.lock();
+        writing_ = false;
+        written_.push_back(std::move(frame.rgba));
+        if (error) error_ = error;
+        changed_.notify_all();
+        if (error_) return;
+    }
+}
+
+}  // namespace tessera::cli
