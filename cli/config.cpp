@@ -581,6 +581,7 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
         c.replication_memory = parse_bytes(s, "replication_memory", *n);
     }
     if (auto v = s.boolean("balance")) c.balance = *v;
+    if (auto v = s.boolean("balance_feedback")) c.balance_feedback = *v;
 }
 
 void read_render(Config& c, Reader& r, const toml::table& root) {
@@ -897,7 +898,8 @@ std::string to_json(const Config& c) {
           {"distribution", composite::to_string(c.distribution)},
           {"replication", c.replication == 0 ? json("auto") : json(c.replication)},
           {"replication_memory", c.replication_memory},
-          {"balance", c.balance}}},
+          {"balance", c.balance},
+          {"balance_feedback", c.balance_feedback}}},
         {"render",
          {{"step", c.step_voxels},
           {"termination_alpha", c.termination_alpha},
@@ -947,6 +949,7 @@ composite::FrameSettings frame_settings(const Config& config) {
     s.priority = config.priority;
     s.opacity_threshold = static_cast<float>(config.opacity_threshold);
     s.balance = config.balance;
+    s.balance_feedback = config.balance_feedback;
     s.shading = config.shading;
     return s;
 }

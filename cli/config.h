@@ -75,6 +75,7 @@ struct Config {
     int replication = 0;
     std::int64_t replication_memory = std::int64_t(1) << 30;
     bool balance = true;
+    bool balance_feedback = true;  // decomposition.balance_feedback
 
     double step_voxels = 0.5;
     double termination_alpha = 0.99;

@@ -3,6 +3,7 @@ add_library(tessera_composite STATIC
   blend_avx2.cpp
   block_cache.cpp
   block_ranges.cpp
+  balance_feedback.cpp
   block_summary.cpp
   bsp_renderer.cpp
   compositor.cpp

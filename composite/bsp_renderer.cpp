@@ -420,12 +420,23 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
         costs_->set_table(table_.lut());
     }
     const FramePlan plan(layout_, ranges_, table_.lut(), fs);
-    // The task scheme's assignment for the same frame: the baselines balance alike.
-    assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs);
+    // The task scheme's assignment for the same frame: the baselines balance alike, measured
+    // shares included.
+    const bool feedback = uses_feedback(fs, holdings_, transport_.num_ranks());
+    if (feedback) {
+        if (!feedback_) feedback_.emplace(transport_.num_ranks());
+        feedback_->take_reports(transport_, frame);
+    }
+    assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs,
+                               feedback ? &feedback_->shares() : nullptr);
     const bool output = transport_.rank() == output_rank_;
     if (output) output_.open(transport_, frame, fs.width, fs.height);
     Counters counts;
+    const auto render_start = std::chrono::steady_clock::now();
     Images rendered = render_all(frame, plan, fs, counts);
+    // The render phase keeps every worker busy until its end: its wall time is per worker.
+    const double render_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - render_start).count();
     const std::int64_t pieces = scheme_ == Scheme::BspBinarySwap
                                     ? binary_swap(frame, plan, rendered, counts)
                                     : direct_send(frame, plan, rendered, counts);
@@ -443,6 +454,13 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     result.stats.composite_steps = counts.steps.load();
     plan.count(result.stats);
     result.stats.estimated_cost = assignment_.cost[static_cast<size_t>(transport_.rank())];
+    if (feedback) {
+        // As the task scheme: nothing from the first frame (a cold one).
+        const bool warm = frames_reported_++ > 0;
+        BalanceFeedback::post_report(
+            transport_, frame,
+            warm ? RankReport{render_seconds, result.stats.estimated_cost} : RankReport{});
+    }
     result.stats.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

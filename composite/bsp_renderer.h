@@ -22,6 +22,7 @@
 //
 // Threading: as FrameRenderer (one caller thread, frames in increasing order).
 
+#include "composite/balance_feedback.h"
 #include "composite/compositor.h"
 #include "composite/cost_estimate.h"
 #include "composite/frame_plan.h"
@@ -121,6 +122,8 @@ class BspRenderer : public Compositor {
     std::vector<render::ValueRange> ranges_;
     std::optional<CostModel> costs_;
     Assignment assignment_;  // the current frame's (set before its tasks, read by them)
+    std::optional<BalanceFeedback> feedback_;  // the task scheme's measured shares, alike
+    int frames_reported_ = 0;
     std::map<std::int32_t, render::BlockData> local_;
     std::map<std::int32_t, std::unique_ptr<render::BlockAccel>> accels_;
     Transport& transport_;

@@ -41,6 +41,9 @@ struct FrameSettings {
     // Cross-rank load balancing (work_assignment.h): render work moves between the ranks that
     // hold a block. Off: every block is rendered by its owner.
     bool balance = true;
+    // With balance: the ranks' measured time per unit of the estimate (balance_feedback.h)
+    // sets their shares of the next frames' estimated cost. Off: equal shares.
+    bool balance_feedback = true;
 };
 
 // The alpha at which a ray stops: early termination, and with opacity culling the saturation

@@ -52,6 +52,7 @@ struct FrameRenderer::FrameState {
     std::shared_ptr<const render::Shading> shading;  // this frame's, or null
     std::optional<FramePlan> plan;
     Assignment assignment;  // who renders each position of the plan
+    std::vector<double> shares;  // each rank's share of the estimate (empty: equal)
     std::vector<Chain> chains;  // by tile
     std::vector<Message> early;  // messages that arrived before the plan
     // Render tasks created but maybe not submitted (waiting for their blocks): a failed frame
@@ -60,9 +61,15 @@ struct FrameRenderer::FrameState {
     std::int64_t positions_left = 0;  // this rank's positions not yet rendered or skipped
     std::int64_t tiles_left = 0;  // output rank: tiles not yet in the frame
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, positions_skipped{0};
+    std::atomic<std::int64_t> render_ns{0};  // this rank's workers' time in its render tasks
 
     const std::vector<std::int32_t>& order(int tile) const {
         return plan->orders[static_cast<size_t>(tile)];
+    }
+    // Wakes render_frame's wait once nothing is left (the caller holds `mutex`). Not at every
+    // count: a wake-up per finished task (~400 a second at np 2) took the worker's core each time.
+    void notify_if_done() {
+        if (positions_left == 0 && tiles_left == 0) cv.notify_all();
     }
 };
 
@@ -105,7 +112,8 @@ void FrameRenderer::plan_frame(FrameState& s) {
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
     s.stop = stop_alpha(fs);
     s.shading = render::make_shading(fs.shading, s.plan->view.forward());
-    s.assignment = assign_frame(*s.plan, holdings_, transport_.num_ranks(), *costs_, fs);
+    s.assignment = assign_frame(*s.plan, holdings_, transport_.num_ranks(), *costs_, fs,
+                                s.shares.empty() ? nullptr : &s.shares);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
     const int rank = transport_.rank();
     s.chains.resize(s.plan->tiles.size());
@@ -141,12 +149,14 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
     std::shared_ptr<FrameState> state = frame_state(frame);
     TESSERA_CHECK(state != nullptr, "frame {} rendered twice", frame);
     std::vector<Message> early;
+    std::vector<double> shares = take_shares(frame, settings);
     {
         std::lock_guard lock(state->mutex);
         // More ranks than the tiles can balance: finer tiles (the pixels do not change).
         state->settings = holdings_.can_balance()
                               ? tiles_for_balance(settings, transport_.num_ranks())
                               : settings;
+        state->shares = std::move(shares);
         plan_frame(*state);
         early.swap(state->early);
     }
@@ -247,6 +257,17 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     st.render_tasks_cancelled = s.positions_skipped.load();
     st.cache = cache_->take_stats();
     st.estimated_cost = s.assignment.cost[static_cast<size_t>(transport_.rank())];
+    if (uses_feedback(s.settings, holdings_, transport_.num_ranks())) {
+        // What the frame two frames on learns from (take_shares): per worker, as a rank with
+        // more workers does more in the same time. The renderer's first frame reports nothing
+        // (zeros): its tasks fault in pages and warm the caches, which later frames do not pay.
+        const bool warm = frames_reported_++ > 0;
+        BalanceFeedback::post_report(
+            transport_, s.frame,
+            warm ? RankReport{double(s.render_ns.load()) * 1e-9 / scheduler_.num_workers(),
+                              st.estimated_cost}
+                 : RankReport{});
+    }
     s.plan->count(st);
     erase();
     st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -323,7 +344,7 @@ void FrameRenderer::skip_local(FrameState& s, int tile, PositionSpan span) {
         ++s.positions_skipped;
         --s.positions_left;
     }
-    s.cv.notify_all();
+    s.notify_if_done();
 }
 
 void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, PartialImage&& rays) {
@@ -379,6 +400,15 @@ void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, Part
 }
 
 void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
+    struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
+        std::atomic<std::int64_t>& total;
+        std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
+        ~Timer() {
+            total += std::chrono::duration_cast<std::chrono::nanoseconds>(
+                         std::chrono::steady_clock::now() - start)
+                         .count();
+        }
+    } timer{s.render_ns};
     const auto& order = s.order(tile);
     if (rays.rgba.empty()) rays = PartialImage(rays.rect);  // a chain's first render
     const int count = run.last - run.first;
@@ -424,7 +454,7 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
         for (int p = run.first; p < run.last; ++p)
             c.status[static_cast<size_t>(p)] = Chain::Status::Done;
         s.positions_left -= count;
-        s.cv.notify_all();
+        s.notify_if_done();
     }
     advance(s, tile, run.last, std::move(rays));
 }
@@ -456,7 +486,7 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
         TESSERA_CHECK(output_.is_window(), "frame {}: tile {} placed by rank {} without a window",
                       s.frame, m.tile, m.source_rank);
         --s.tiles_left;
-        s.cv.notify_all();
+        s.notify_if_done();
         return;
     }
     // Spawned under the lock, so that it cannot race with render_frame closing the frame.
@@ -469,7 +499,7 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
         output_.copy(message->image);
         std::lock_guard lock(s.mutex);
         --s.tiles_left;
-        s.cv.notify_all();
+        s.notify_if_done();
     });
 }
 

@@ -25,6 +25,7 @@
 // scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
 // thread.
 
+#include "composite/balance_feedback.h"
 #include "composite/block_cache.h"
 #include "composite/compositor.h"
 #include "composite/cost_estimate.h"
@@ -147,6 +148,9 @@ class FrameRenderer : public Compositor {
     void exchange_summaries();
     void prepare_blocks(const FrameSettings& settings);
     int owner(const FrameState& state, int tile, int position) const;
+    // The shares of frame `frame`'s cut, after folding in the reports of frame - 2 (empty:
+    // equal shares).
+    std::vector<double> take_shares(int frame, const FrameSettings& settings);
 
     render::BlockLayout layout_;
     Holdings holdings_;
@@ -161,6 +165,8 @@ class FrameRenderer : public Compositor {
     // The output rank's frame buffer (reused from frame to frame).
     OutputFrame output_;
     TransferTable table_;
+    std::optional<BalanceFeedback> feedback_;  // the rendering thread's; made at first use
+    int frames_reported_ = 0;  // frames whose report this renderer posted
 
     // Prefetch of a frame's and the next frame's blocks (offline): queued at the start of a
     // frame, stopped at the start of the next render_frame.

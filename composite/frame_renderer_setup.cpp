@@ -141,7 +141,8 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         if (table_.matches(next.transfer_function, next.step_world)) {
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
             mark_assigned(next_plan,
-                          assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next),
+                          assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next,
+                                       feedback_ ? &feedback_->shares() : nullptr),
                           next_blocks);
         } else {
             // Another transfer function: its plan is not known yet; this rank's own visible
@@ -200,6 +201,13 @@ void FrameRenderer::stop_prefetch() {
     for (const runtime::TaskRef& t : tasks) scheduler_.cancel(t);
     wait_for_prefetch();  // prefetch tasks catch their errors; this never throws
     prefetch_stop_ = false;
+}
+
+std::vector<double> FrameRenderer::take_shares(int frame, const FrameSettings& settings) {
+    if (!uses_feedback(settings, holdings_, transport_.num_ranks())) return {};
+    if (!feedback_) feedback_.emplace(transport_.num_ranks());
+    feedback_->take_reports(transport_, frame);
+    return feedback_->shares();
 }
 
 }  // namespace tessera::composite

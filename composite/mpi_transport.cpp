@@ -15,6 +15,7 @@
 #include <deque>
 #include <exception>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -157,6 +158,14 @@ void MpiSession::barrier() {
 struct MpiTransport::Impl {
     MPI_Comm comm = MPI_COMM_NULL;
     int rank = 0, size = 1;
+    // Frame reports: MPI_Iallgather on a communicator of their own (the agent's shutdown
+    // barrier on `comm` cannot interleave with them), posted and taken by the rendering thread.
+    MPI_Comm report_comm = MPI_COMM_NULL;
+    struct Report {
+        MPI_Request request = MPI_REQUEST_NULL;
+        std::vector<double> mine, all;  // `all` is size x mine.size(), by rank
+    };
+    std::map<int, Report> reports;  // by frame; rendering thread only
 
     std::mutex mutex;
     std::condition_variable wake;
@@ -223,6 +232,9 @@ struct MpiTransport::Impl {
     bool post_sends();
     bool receive_one();
     bool complete_receives();
+    // True while a matched message is being received or a send too large to have left eagerly
+    // is in flight: its fragments need this side's calls (progress thread only).
+    bool moving_bytes() const;
     // True while a matched message of 4 MiB or more is being received (progress thread only).
     bool moving_large() const;
     bool complete_sends();
@@ -415,6 +427,20 @@ bool MpiTransport::Impl::complete_sends() {
     return true;
 }
 
+bool MpiTransport::Impl::moving_bytes() const {
+    if (!receiving.empty()) return true;
+    // A send below every transport's eager limit (Open MPI's shared-memory BTL: 4 KiB; TCP 64
+    // KiB) left with its bytes when it was posted; only its synchronous completion is pending,
+    // and nobody waits on that within a frame. A tile put one-sided leaves as such a header:
+    // polling every 50 us for it (until the output rank's agent matched it) woke the sender's
+    // agent ~2700 times a second at np 2 here, each time taking the worker's core.
+    constexpr std::size_t kEager = 4096;
+    for (const InFlight& s : in_flight) {
+        if (s.bytes.size() >= kEager) return true;
+    }
+    return false;
+}
+
 bool MpiTransport::Impl::moving_large() const {
     // Receives only: a receive exists once its message was matched, so its bytes are moving
     // now. A large send may wait unmatched until the receiver begins that frame (it does not
@@ -464,7 +490,7 @@ void MpiTransport::Impl::run() {
             continue;
         }
         if (!outbox.empty()) continue;
-        const bool moving = !in_flight.empty() || !receiving.empty();
+        const bool moving = moving_bytes();
         if (moving_large()) {
             // A message of megabytes arrives in thousands of fragments, each needing a call
             // here: with a sleep between calls a 2 GiB tile took minutes. Poll without sleeping
@@ -484,10 +510,11 @@ void MpiTransport::Impl::run() {
             });
             sleep_us = std::chrono::microseconds(200);
         } else {
-            // While bytes are moving (a send not yet received, a receive not yet complete) the
-            // peers' fragments need this side's calls: poll every 50 us. Inside a frame while a
-            // worker sleeps for lack of work the rank waits for a message: poll every 100 us
-            // (the idle core pays for it). Otherwise back off from 200 us to 2 ms.
+            // While bytes are moving (a receive not yet complete, a send past the eager limit
+            // not yet received) the peers' fragments need this side's calls: poll every 50 us.
+            // Inside a frame while a worker sleeps for lack of work the rank waits for a message:
+            // poll every 100 us (the idle core pays for it). Otherwise back off from 200 us to 2
+            // ms.
             auto wait = sleep_us;
             if (active_frames > 0 && (poked || (waiting && waiting()))) {
                 wait = std::min(wait, std::chrono::microseconds(100));
@@ -513,6 +540,9 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
               -1, -1);
     check_mpi(MPI_Comm_rank(impl_->comm, &impl_->rank), "MPI_Comm_rank", -1, -1);
     check_mpi(MPI_Comm_size(impl_->comm, &impl_->size), "MPI_Comm_size", impl_->rank, -1);
+    check_mpi(MPI_Comm_dup(impl_->comm, &impl_->report_comm), "MPI_Comm_dup", impl_->rank, -1);
+    check_mpi(MPI_Comm_set_errhandler(impl_->report_comm, MPI_ERRORS_RETURN),
+              "MPI_Comm_set_errhandler", impl_->rank, -1);
     impl_->output_rank = output_rank;
     if (window_floats > 0 && impl_->size > 1) {
         impl_->window_floats = window_floats;
@@ -562,6 +592,17 @@ MpiTransport::~MpiTransport() {
     impl_->wake.notify_all();
     impl_->progress.join();  // after the agent's shutdown barrier (see Impl::run)
     if (failing) return;
+    // Reports posted and never taken (the last frames'): every rank posted them, so they
+    // complete; their buffers must outlive them.
+    for (auto& [frame, report] : impl_->reports) {
+        try {
+            wait_without_spinning(report.request, "MPI_Iallgather", impl_->rank);
+        } catch (const std::exception& e) {
+            logger("composite")->error("{}", e.what());
+        }
+    }
+    impl_->reports.clear();
+    report_mpi(MPI_Comm_free(&impl_->report_comm), "MPI_Comm_free", impl_->rank);
     if (impl_->window != MPI_WIN_NULL) {
         report_mpi(MPI_Win_free(&impl_->window), "MPI_Win_free", impl_->rank);
     }
@@ -625,6 +666,35 @@ void MpiTransport::poke() {
         impl_->poked = true;
     }
     impl_->wake.notify_one();
+}
+
+void MpiTransport::post_frame_report(int frame, std::vector<double> values) {
+    if (impl_->size == 1) return;
+    TESSERA_CHECK(impl_->reports.count(frame) == 0, "rank {}: frame {} reported twice", impl_->rank,
+                  frame);
+    Impl::Report& r = impl_->reports[frame];
+    r.mine = std::move(values);
+    r.all.assign(r.mine.size() * static_cast<size_t>(impl_->size), 0.0);
+    const int count = static_cast<int>(r.mine.size());
+    check_mpi(MPI_Iallgather(r.mine.data(), count, MPI_DOUBLE, r.all.data(), count, MPI_DOUBLE,
+                             impl_->report_comm, &r.request),
+              "MPI_Iallgather", impl_->rank, -1);
+}
+
+std::vector<std::vector<double>> MpiTransport::take_frame_reports(int frame) {
+    auto it = impl_->reports.find(frame);
+    if (it == impl_->reports.end()) return {};
+    Impl::Report& r = it->second;
+    // Normally complete already: the peers posted it when they finished that frame, and the
+    // agent's calls into MPI progress the exchange meanwhile.
+    wait_without_spinning(r.request, "MPI_Iallgather", impl_->rank);
+    std::vector<std::vector<double>> out(static_cast<size_t>(impl_->size));
+    for (size_t q = 0; q < out.size(); ++q) {
+        out[q].assign(r.all.begin() + static_cast<std::ptrdiff_t>(q * r.mine.size()),
+                      r.all.begin() + static_cast<std::ptrdiff_t>((q + 1) * r.mine.size()));
+    }
+    impl_->reports.erase(it);
+    return out;
 }
 
 void MpiTransport::drain() {
@@ -698,7 +768,7 @@ void MpiTransport::abort_job(const std::string&, int exit_code) { MpiSession::ab
 
 TransportStats MpiTransport::stats() const {
     return {impl_->bytes_sent.load(), impl_->bytes_received.load(), impl_->messages_sent.load(),
-            impl_->messages_received.load()};
+            impl_->messages_received.load(), impl_->wakeups.load()};
 }
 
 float* MpiTransport::open_frame_buffer(int frame, int width, int height) {

@@ -78,6 +78,9 @@ class MpiTransport : public Transport {
     // Waits (sleeping) until this rank's synchronous sends have all completed, i.e. were matched
     // by their receivers, then joins a non-blocking barrier.
     void drain() override;
+    // MPI_Iallgather on a duplicate of the private communicator; take waits with sleeping tests.
+    void post_frame_report(int frame, std::vector<double> values) override;
+    std::vector<std::vector<double>> take_frame_reports(int frame) override;
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;
     // Between frames with nothing in flight the progress agent blocks; inside a frame it

@@ -48,10 +48,11 @@ std::vector<std::int32_t> Holdings::held_by(int rank) const {
 }
 
 Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
-                        const CostModel& costs, const FrameSettings& settings) {
+                        const CostModel& costs, const FrameSettings& settings,
+                        const std::vector<double>* shares) {
     if (num_ranks == 1) return assign_work(plan, holdings, num_ranks, nullptr, false);
     const FrameCosts c = costs.estimate(plan, settings, stop_alpha(settings));
-    return assign_work(plan, holdings, num_ranks, &c, settings.balance);
+    return assign_work(plan, holdings, num_ranks, &c, settings.balance, shares);
 }
 
 FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {
@@ -84,8 +85,10 @@ size_t nearest_cut(const std::vector<double>& prefix, double target, size_t lo, 
 }  // namespace
 
 Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_ranks,
-                       const FrameCosts* costs, bool balance) {
+                       const FrameCosts* costs, bool balance, const std::vector<double>* shares) {
     const int ranks = num_ranks;
+    TESSERA_CHECK(!shares || shares->size() == size_t(ranks), "{} shares for {} ranks",
+                  shares ? shares->size() : 0, ranks);
 
     Assignment a;
     a.cost.assign(size_t(ranks), 0.0);
@@ -144,14 +147,18 @@ Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_
     std::vector<double> prefix(items.size() + 1, 0.0);
     for (size_t k = 0; k < items.size(); ++k) prefix[k + 1] = prefix[k] + items[k].cost;
 
-    // Cut r starts rank r's run: near r/ranks of the total, within what r and r - 1 both hold.
+    // Cut r starts rank r's run: near r/ranks of the total (or the shares of the ranks before
+    // r), within what r and r - 1 both hold.
     std::vector<size_t> cut(size_t(ranks) + 1, 0);
     cut[size_t(ranks)] = items.size();
+    double before = 0;  // shares of the ranks before r
     for (int r = 1; r < ranks; ++r) {
+        before += shares ? (*shares)[size_t(r) - 1] : 1.0 / ranks;
         const auto lo = image_parallel ? 0 : static_cast<size_t>(begin[size_t(holdings.first(r))]);
         const auto hi = image_parallel ? items.size()
                                        : static_cast<size_t>(begin[size_t(holdings.last(r - 1))]);
-        cut[size_t(r)] = nearest_cut(prefix, prefix.back() * r / ranks, lo, hi);
+        const double target = shares ? prefix.back() * before : prefix.back() * r / ranks;
+        cut[size_t(r)] = nearest_cut(prefix, target, lo, hi);
         TESSERA_CHECK(cut[size_t(r)] >= cut[size_t(r) - 1], "cut {} before cut {}", r, r - 1);
     }
     std::fill(a.cost.begin(), a.cost.end(), 0.0);

@@ -75,9 +75,10 @@ struct Assignment {
 
 // The frame's assignment as both compositing schemes make it: with one rank nothing is estimated
 // (every position is rank 0's); otherwise `costs` (its table set for `settings`) estimates the
-// frame and assign_work cuts it, with settings.balance.
+// frame and assign_work cuts it, with settings.balance and `shares`.
 Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
-                        const CostModel& costs, const FrameSettings& settings);
+                        const CostModel& costs, const FrameSettings& settings,
+                        const std::vector<double>* shares = nullptr);
 
 // Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance).
 constexpr int kMinTilesPerRank = 32;
@@ -90,8 +91,11 @@ FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks);
 
 // The assignment of `plan`'s items over `num_ranks` ranks under `holdings` (made for as many
 // ranks). `costs` may be null; then, without `balance`, or when the holdings cannot balance,
-// every position goes to its block's owner.
+// every position goes to its block's owner. `shares` (null: equal) is each rank's share of the
+// estimated cost, positive and summing to 1 (balance_feedback.h): rank r's run starts at the
+// item boundary nearest shares[0] + ... + shares[r - 1] of the total.
 Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_ranks,
-                       const FrameCosts* costs, bool balance);
+                       const FrameCosts* costs, bool balance,
+                       const std::vector<double>* shares = nullptr);
 
 }  // namespace tessera::composite

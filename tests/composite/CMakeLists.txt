@@ -1,4 +1,5 @@
 add_executable(test_composite
+  balance_feedback_test.cpp
   blend_test.cpp
   bsp_renderer_test.cpp
   distribution_test.cpp

@@ -235,3 +235,27 @@ TEST_CASE("all_gather of more than 2 GiB in all gives every rank every rank's by
         CHECK(ok);
     }
 }
+
+// Frame reports (the measured load balancing): every rank gets every rank's values of a frame,
+// in rank order, two frames after posting them, with frames left untaken completed by the
+// destructor; a frame that was not posted gives nothing.
+TEST_CASE("frame reports reach every rank, by rank, without a barrier",
+          "[composite][mpi_transport]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    REQUIRE(size >= 2);
+    CHECK(transport.take_frame_reports(-2).empty());
+    constexpr int kFrames = 6;
+    for (int f = 0; f < kFrames; ++f) {
+        transport.post_frame_report(f, {double(rank), double(f), 0.5 * rank + f});
+        if (f < 2) continue;
+        const std::vector<std::vector<double>> all = transport.take_frame_reports(f - 2);
+        REQUIRE(all.size() == size_t(size));
+        for (int q = 0; q < size; ++q) {
+            CAPTURE(f, q);
+            CHECK(all[size_t(q)] == std::vector<double>{double(q), double(f - 2), 0.5 * q + f - 2});
+        }
+        CHECK(transport.take_frame_reports(f - 2).empty());  // taken once
+    }
+    // Frames kFrames - 2 and kFrames - 1 stay posted: the destructor completes them.
+}

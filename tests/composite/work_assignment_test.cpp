@@ -127,6 +127,43 @@ TEST_CASE("every position goes to a rank that holds its block, the same on every
     }
 }
 
+TEST_CASE("measured shares move the cut: each rank's estimated cost follows its share",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    const FrameSettings s = orbit_frame(volume.desc(), 1.1, 160, 120, 16, jet_tf());
+    render::TransferLut lut(s.transfer_function, s.step_world);
+    costs.set_table(lut);
+    const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+    const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+    double largest = 0;  // a cut lands on an item boundary: each run is off by at most one item
+    for (const auto& tile : c.cost)
+        for (double v : tile) largest = std::max(largest, v);
+    for (const std::vector<double>& shares :
+         {std::vector<double>{0.3, 0.7}, std::vector<double>{0.5, 0.2, 0.3},
+          std::vector<double>{0.1, 0.4, 0.4, 0.1}}) {
+        const int ranks = static_cast<int>(shares.size());
+        for (int replication : {ranks, 2}) {
+            const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
+            const Assignment a = assign_work(plan, holdings, ranks, &c, true, &shares);
+            CAPTURE(ranks, replication);
+            CHECK(std::accumulate(a.cost.begin(), a.cost.end(), 0.0) ==
+                  Approx(c.total).epsilon(1e-9));
+            for (size_t t = 0; t < plan.orders.size(); ++t) {
+                for (size_t p = 0; p < plan.orders[t].size(); ++p)
+                    CHECK(holdings.holds(a.rank[t][p], plan.orders[t][p]));
+            }
+            // Every block on every rank: the cut is free, so the costs follow the shares.
+            if (replication == ranks) {
+                for (int r = 0; r < ranks; ++r)
+                    CHECK(std::abs(a.cost[size_t(r)] - shares[size_t(r)] * c.total) <=
+                          2 * largest + 1e-9 * c.total);
+            }
+        }
+    }
+}
+
 TEST_CASE("transparent cells cost no samples, faint ones all of theirs, opaque ones stop the rays",
           "[composite][work_assignment]") {
     render::ProceduralVolume volume({{48, 48, 48}, {1, 1, 1}, render::ScalarType::UInt8});
