@@ -9,7 +9,8 @@ namespace {
 constexpr std::size_t kQueued = 1;  // frames waiting besides the one being written
 }  // namespace
 
-FrameWriter::FrameWriter() : thread_([this] { run(); }) {}
+FrameWriter::FrameWriter(const std::string& path, std::size_t frame_floats)
+    : thread_([this, path, frame_floats] { run(path, frame_floats); }) {}
 
 FrameWriter::~FrameWriter() {
     {
@@ -43,9 +44,14 @@ void FrameWriter::finish() {
     rethrow_locked();
 }
 
-void FrameWriter::run() {
+void FrameWriter::run(const std::string& path, std::size_t frame_floats) {
     try {
-        load_image_writer();
+        load_image_writer(path);
+        for (int i = 0; i < 2; ++i) {
+            std::vector<float> ready(frame_floats, 0.0f);  // zeroing faults in every page
+            std::lock_guard lock(mutex_);
+            written_.push_back(std::move(ready));
+        }
     } catch (...) {
         std::lock_guard lock(mutex_);
         error_ = std::current_exception();

@@ -25,9 +25,12 @@ class FrameWriter {
         std::array<float, 3> background{};
     };
 
-    // Starts the thread, which loads the image writer module at once: while the first frame
-    // renders, not after it. A module that does not load is the first write's error.
-    FrameWriter();
+    // Starts the thread, which loads the image writer module at once and readies it for the
+    // format of `path` (an output name: its extension), then makes two zeroed frame buffers of
+    // `frame_floats` floats for take_written to hand out: while the blocks load and the first
+    // frame renders, not after it (a fresh 1920x1080 buffer's first touch took 0.1-0.2 s of
+    // the frame that closed into it). A module that does not load is the first write's error.
+    FrameWriter(const std::string& path, std::size_t frame_floats);
     // Writes the frames still queued (each one complete), then joins. Does not throw: an error
     // then is lost only when the run is already failing (finish() reports it otherwise).
     ~FrameWriter();
@@ -39,19 +42,19 @@ class FrameWriter {
     // first error of an earlier write; the frames after a failed one are not written. One
     // thread calls write, take_written and finish.
     void write(Frame frame);
-    // The buffers of the frames written since the last call, for reuse.
+    // The buffers of the frames written since the last call, and the ready-made ones, for reuse.
     std::vector<std::vector<float>> take_written();
     // Waits until every queued frame is on disk; rethrows the first error of a write.
     void finish();
 
   private:
-    void run();
+    void run(const std::string& path, std::size_t frame_floats);
     void rethrow_locked();
 
     std::mutex mutex_;
     std::condition_variable changed_;
     std::vector<Frame> queue_;  // at most kQueued, oldest first
-    bool writing_ = false;      // the thread holds a frame
+    bool writing_ = false;  // the thread holds a frame
     bool stop_ = false;
     std::exception_ptr error_;
     std::vector<std::vector<float>> written_;

@@ -8,6 +8,7 @@
 #include <dlfcn.h>
 #include <unistd.h>
 
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -82,7 +83,20 @@ const ImageWriter& image_writer() {
 
 }  // namespace
 
-void load_image_writer() { image_writer(); }
+void load_image_writer(const std::string& path) {
+    const ImageWriter& writer = image_writer();
+    if (!writer.encode) return;
+    const bool png = extension_of(path) == ".png";
+    const std::uint8_t rgb[3] = {0, 0, 0};
+    const float rgba[4] = {0, 0, 0, 0};
+    unsigned char* bytes = nullptr;
+    std::size_t size = 0;
+    char error[256] = {0};
+    if (writer.encode(path.c_str(), png ? static_cast<const void*>(rgb) : rgba, 1, 1, png ? 3 : 4,
+                      &bytes, &size, error, sizeof(error)) == 0) {
+        std::free(bytes);
+    }
+}
 
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background) {

@@ -19,8 +19,11 @@ void check_output_path(const std::string& path, const std::string& flag);
 void write_frame(const std::string& path, const std::vector<float>& rgba, int width, int height,
                  std::array<float, 3> background);
 
-// Loads the image writer module now if it is not loaded yet (write_frame does it on first use).
-// Throws std::runtime_error naming the paths tried if it cannot be loaded. Thread-safe.
-void load_image_writer();
+// Loads the image writer module now if it is not loaded yet (write_frame does it on first use),
+// and encodes a 1x1 image of `path`'s format in memory, so that OpenImageIO's one-time set-up
+// for the format (finding and opening its plugin: 0.1-0.2 s here) is done too. Throws
+// std::runtime_error naming the paths tried if the module cannot be loaded; an encoding error
+// is left for the real write to report. Thread-safe.
+void load_image_writer(const std::string& path);
 
 }  // namespace tessera::cli

@@ -226,6 +226,7 @@ class RenderRun {
     double run_seconds_ = 0;
     // Rank 0 with -o: writes the frames while the next ones render.
     std::unique_ptr<FrameWriter> writer_;
+    std::vector<std::vector<float>> spare_;  // frame buffers back from writer_
 };
 
 // A time series offline: the source wrapped so that the next step's blocks can be read ahead.
@@ -257,7 +258,9 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
                  0) {
     if (!options_.trace.empty()) transport_.enable_trace();
     // First, so that OpenImageIO loads while the blocks do.
-    if (rank_ == 0 && !options_.output.empty()) writer_ = std::make_unique<FrameWriter>();
+    if (rank_ == 0 && !options_.output.empty())
+        writer_ = std::make_unique<FrameWriter>(
+            options_.output, static_cast<std::size_t>(config_.width) * config_.height * 4);
     open_compositor(0);
 }
 
@@ -444,10 +447,13 @@ void RenderRun::render_frames() {
 void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
                              const composite::FrameSettings* next) {
     // Frames written meanwhile give their buffers back: the frame then closes into pages
-    // already faulted in (composite/output_frame.h).
+    // already faulted in (composite/output_frame.h). The compositor keeps one; the others
+    // wait in spare_ (at most the writer's two ready-made buffers and its two frames).
     if (writer_) {
-        for (std::vector<float>& rgba : writer_->take_written()) {
-            compositor_->recycle(std::move(rgba));
+        for (std::vector<float>& rgba : writer_->take_written()) spare_.push_back(std::move(rgba));
+        if (!spare_.empty()) {
+            compositor_->recycle(std::move(spare_.back()));
+            if (spare_.back().empty()) spare_.pop_back();  // taken (else the compositor has one)
         }
     }
     composite::FrameResult result = compositor_->render_frame(f, settings, next);

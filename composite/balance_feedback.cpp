@@ -43,7 +43,8 @@ void BalanceFeedback::add(const std::vector<RankReport>& reports) {
     // Half way from the shares the last cut used to the measured ones: the estimate's error
     // moves with the view, and a frame's timing carries the host's noise, so a full step
     // would chase both.
-    for (size_t r = 0; r < n; ++r) shares_[r] = kStep * (speed[r] / total) + (1 - kStep) * shares_[r];
+    for (size_t r = 0; r < n; ++r)
+        shares_[r] = kStep * (speed[r] / total) + (1 - kStep) * shares_[r];
 }
 
 void BalanceFeedback::take_reports(Transport& transport, int frame) {
@@ -62,8 +63,7 @@ void BalanceFeedback::post_report(Transport& transport, int frame, RankReport mi
 }
 
 bool uses_feedback(const FrameSettings& settings, const Holdings& holdings, int num_ranks) {
-    return settings.balance && settings.balance_feedback && holdings.can_balance() &&
-           num_ranks > 1;
+    return settings.balance && settings.balance_feedback && holdings.can_balance() && num_ranks > 1;
 }
 
 }  // namespace tessera::composite

@@ -21,7 +21,7 @@ namespace tessera::composite {
 // One rank's report of one frame.
 struct RankReport {
     double seconds = 0;  // its workers' seconds in the frame's render work, per worker
-    double cost = 0;     // the estimated cost it was given (cost_estimate.h units)
+    double cost = 0;  // the estimated cost it was given (cost_estimate.h units)
 };
 
 // Each rank's share of a frame's estimated cost, learned from the reports of earlier frames.
