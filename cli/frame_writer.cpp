@@ -16,6 +16,9 @@ FrameWriter::~FrameWriter() {
     {
         std::lock_guard lock(mutex_);
         stop_ = true;
+        // The run is failing: the job is about to be aborted, so the queued frame is dropped
+        // rather than written first (a write in progress is waited for).
+        if (std::uncaught_exceptions() > 0) queue_.clear();
     }
     changed_.notify_all();
     thread_.join();

@@ -31,8 +31,10 @@ class FrameWriter {
     // frame renders, not after it (a fresh 1920x1080 buffer's first touch took 0.1-0.2 s of
     // the frame that closed into it). A module that does not load is the first write's error.
     FrameWriter(const std::string& path, std::size_t frame_floats);
-    // Writes the frames still queued (each one complete), then joins. Does not throw: an error
-    // then is lost only when the run is already failing (finish() reports it otherwise).
+    // Writes the frame still queued (complete) and joins; while an exception unwinds (the run is
+    // failing, an abort follows) drops the queued frame and waits only for the write in
+    // progress. Does not throw: an error then is lost only when the run is already failing
+    // (finish() reports it otherwise).
     ~FrameWriter();
     FrameWriter(const FrameWriter&) = delete;
     FrameWriter& operator=(const FrameWriter&) = delete;

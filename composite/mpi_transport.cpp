@@ -429,12 +429,14 @@ bool MpiTransport::Impl::complete_sends() {
 
 bool MpiTransport::Impl::moving_bytes() const {
     if (!receiving.empty()) return true;
-    // A send below every transport's eager limit (Open MPI's shared-memory BTL: 4 KiB; TCP 64
-    // KiB) left with its bytes when it was posted; only its synchronous completion is pending,
-    // and nobody waits on that within a frame. A tile put one-sided leaves as such a header:
-    // polling every 50 us for it (until the output rank's agent matched it) woke the sender's
-    // agent ~2700 times a second at np 2 here, each time taking the worker's core.
-    constexpr std::size_t kEager = 4096;
+    // A send well below every transport's eager limit (Open MPI's shared-memory BTL: 4 KiB;
+    // TCP 64 KiB) left with its bytes when it was posted; only its synchronous completion is
+    // pending, and nobody waits on that within a frame. A tile put one-sided leaves as such a
+    // header: polling every 50 us for it (until the output rank's agent matched it) woke the
+    // sender's agent ~2700 times a second at np 2 here, each time taking the worker's core. Below 1
+    // KiB: the limits count the BTL's own header too, and a message past them moves in rendezvous
+    // fragments that need the sender's calls.
+    constexpr std::size_t kEager = 1024;
     for (const InFlight& s : in_flight) {
         if (s.bytes.size() >= kEager) return true;
     }
@@ -490,6 +492,7 @@ void MpiTransport::Impl::run() {
             continue;
         }
         if (!outbox.empty()) continue;
+        const bool in_flight_any = !in_flight.empty() || !receiving.empty();
         const bool moving = moving_bytes();
         if (moving_large()) {
             // A message of megabytes arrives in thousands of fragments, each needing a call
@@ -501,7 +504,8 @@ void MpiTransport::Impl::run() {
             continue;
         }
         const auto start = std::chrono::steady_clock::now();
-        if (!moving && (active_frames == 0 || size == 1) && !stop && barrier == MPI_REQUEST_NULL) {
+        if (!in_flight_any && (active_frames == 0 || size == 1) && !stop &&
+            barrier == MPI_REQUEST_NULL) {
             // Between frames (or alone) with nothing in flight: nothing can be on its way that
             // this rank needs now, so block until there is work: a send, a frame, the stop. A
             // peer's message for a later frame waits in MPI until this rank begins that frame.
@@ -591,7 +595,12 @@ MpiTransport::~MpiTransport() {
     }
     impl_->wake.notify_all();
     impl_->progress.join();  // after the agent's shutdown barrier (see Impl::run)
-    if (failing) return;
+    if (failing) {
+        // Gathers still pending may write into their buffers until the abort: left allocated on
+        // purpose, as the agent leaves its sends'.
+        new std::map<int, Impl::Report>(std::move(impl_->reports));
+        return;
+    }
     // Reports posted and never taken (the last frames'): every rank posted them, so they
     // complete; their buffers must outlive them.
     for (auto& [frame, report] : impl_->reports) {

@@ -68,9 +68,13 @@ void register_temp_file(const std::string& path) {
         if (!s.state.compare_exchange_strong(free, 1, std::memory_order_acquire)) continue;
         std::memcpy(s.path, path.c_str(), path.size() + 1);
         s.state.store(3);  // the path is complete before it counts
-        // A handler that scanned this slot before the store is ending the process: creating
-        // the file now would leave it behind. Wait for the end.
-        while (g_ending.load()) ::pause();
+        if (g_ending.load()) {
+            // A handler is ending the process and may have scanned this slot before the store:
+            // creating the file now would leave it behind. Nothing will be created, so the
+            // handler need not wait for this slot; wait for the end.
+            s.state.store(1);
+            for (;;) ::pause();
+        }
         return;
     }
 }
@@ -79,6 +83,12 @@ void temp_file_created(const std::string& path) {
     for (Slot& s : g_slots) {
         if (s.state.load() != 3 || path != s.path) continue;
         s.state.store(2);
+        if (g_ending.load()) {
+            // The handler may have given up waiting for this slot (it waits ~100 ms) and
+            // removed the path before the file was made: remove it here, then wait for the end.
+            ::unlink(s.path);
+            for (;;) ::pause();
+        }
         return;
     }
 }

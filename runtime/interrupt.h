@@ -21,8 +21,9 @@ void install_interrupt_handlers();
 // Registers `path` (a temporary file this process is about to create) for removal on
 // interruption, until unregister_temp_file(path). Call it before creating the file and
 // temp_file_created(path) once the creation returned (made or failed): a handler that runs
-// meanwhile, on another thread, waits for it and then removes the file. If a handler is already
-// ending the process, it does not return. At most 64 at a time and 4095 bytes a path; beyond
+// meanwhile, on another thread, waits for it and then removes the file (and if it gave up
+// waiting, temp_file_created removes the file itself). If a handler is already ending the
+// process, neither returns. At most 64 at a time and 4095 bytes a path; beyond
 // that a path is not registered (and would be left behind).
 void register_temp_file(const std::string& path);
 void temp_file_created(const std::string& path);
