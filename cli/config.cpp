@@ -582,6 +582,7 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     }
     if (auto v = s.boolean("balance")) c.balance = *v;
     if (auto v = s.boolean("balance_feedback")) c.balance_feedback = *v;
+    if (auto v = s.boolean("node_shared_blocks")) c.node_shared_blocks = *v;
 }
 
 void read_render(Config& c, Reader& r, const toml::table& root) {
@@ -899,7 +900,8 @@ std::string to_json(const Config& c) {
           {"replication", c.replication == 0 ? json("auto") : json(c.replication)},
           {"replication_memory", c.replication_memory},
           {"balance", c.balance},
-          {"balance_feedback", c.balance_feedback}}},
+          {"balance_feedback", c.balance_feedback},
+          {"node_shared_blocks", c.node_shared_blocks}}},
         {"render",
          {{"step", c.step_voxels},
           {"termination_alpha", c.termination_alpha},

@@ -76,6 +76,9 @@ struct Config {
     std::int64_t replication_memory = std::int64_t(1) << 30;
     bool balance = true;
     bool balance_feedback = true;  // decomposition.balance_feedback
+    // decomposition.node_shared_blocks: in memory, a node's ranks keep one copy of the blocks
+    // they hold (composite/node_blocks.h).
+    bool node_shared_blocks = true;
 
     double step_voxels = 0.5;
     double termination_alpha = 0.99;

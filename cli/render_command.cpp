@@ -7,6 +7,7 @@
 #include "cli/time_series.h"
 #include "cli/trace_output.h"
 #include "composite/compositor.h"
+#include "composite/node_blocks.h"
 #include "composite/visibility.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
@@ -40,22 +41,6 @@ std::int64_t peak_rss_bytes() {
 }
 
 // Loads the blocks this rank holds in parallel on the scheduler.
-std::vector<render::BlockData> load_local_blocks(const render::VolumeSource& source,
-                                                 const render::BlockLayout& layout,
-                                                 const composite::Holdings& holdings, int rank,
-                                                 runtime::Scheduler& scheduler) {
-    const std::vector<std::int32_t> mine = holdings.held_by(rank);
-    std::vector<render::BlockData> blocks(mine.size());
-    runtime::TaskGroup group;
-    for (size_t i = 0; i < mine.size(); ++i) {
-        runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, mine[i], 0, false};
-        scheduler.spawn(group, info,
-                        [&, i] { blocks[i] = source.load_block(layout.extent(mine[i])); });
-    }
-    group.wait();
-    return blocks;
-}
-
 void check_output_path_json(const std::string& path, const std::string& flag) {
     std::filesystem::path dir = std::filesystem::path(path).parent_path();
     if (!dir.empty() && !std::filesystem::is_directory(dir)) {
@@ -217,6 +202,9 @@ class RenderRun {
     runtime::Scheduler scheduler_;
     composite::MpiTransport transport_;
     render::EmbreeDevice device_;
+    // The node's shared copy of replicated blocks (composite/node_blocks.h): the compositor's
+    // blocks view it, so it goes after the compositor (collectively, as the ranks build them).
+    std::unique_ptr<composite::NodeMemory> node_memory_;
     std::unique_ptr<composite::Compositor> compositor_;
 
     RankStats totals_;
@@ -283,6 +271,7 @@ void RenderRun::open_step(int f) {
     PrefetchingSource* previous = prefetching();
     if (previous) last_step_blocks_ = previous->loaded_ids();
     compositor_.reset();  // the previous step's blocks go before the next step's come
+    node_memory_.reset();
     if (previous) previous->wait();
     if (next_source_) {
         source_ = std::move(next_source_);
@@ -398,9 +387,19 @@ void RenderRun::open_compositor(int first_frame) {
         compositor_ = composite::make_offline_compositor(std::move(parts), *source_,
                                                          config_.max_block_memory);
     } else {
-        compositor_ = composite::make_compositor(
-            config_.scheme, std::move(parts),
-            load_local_blocks(*source_, layout_, holdings, rank_, scheduler_));
+        // Each block read once per node, whatever the replication.
+        composite::NodeBlocks loaded = composite::load_node_blocks(
+            transport_, *source_, layout_, holdings, scheduler_, config_.node_shared_blocks);
+        if (first_frame == 0 && loaded.shared_blocks > 0) {
+            log->debug(
+                "rank {}: {} of its {} blocks in memory shared by {} ranks of its node; {} "
+                "read here ({} MiB of the node's copy)",
+                rank_, loaded.shared_blocks, loaded.blocks.size(), transport_.node_ranks().size(),
+                loaded.blocks_read, loaded.shared_bytes >> 20);
+        }
+        node_memory_ = std::move(loaded.memory);
+        compositor_ =
+            composite::make_compositor(config_.scheme, std::move(parts), std::move(loaded.blocks));
     }
     if (first_frame == 0) totals_.load_seconds = seconds_since(start);
 }

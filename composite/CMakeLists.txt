@@ -13,6 +13,7 @@ add_library(tessera_composite STATIC
   frame_renderer.cpp
   frame_renderer_setup.cpp
   in_process_transport.cpp
+  node_blocks.cpp
   message.cpp
   opacity_culling.cpp
   output_frame.cpp

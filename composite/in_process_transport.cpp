@@ -4,6 +4,9 @@
 
 #include "runtime/check.h"
 
+#include <cstdlib>
+#include <cstring>
+#include <new>
 #include <stdexcept>
 
 namespace tessera::composite {
@@ -18,6 +21,8 @@ struct InProcessHub::Shared {
     int arrived = 0;
     std::int64_t generation = 0;
     std::vector<std::vector<std::byte>> last_result;
+    // Every part of node memory allocated (also held by each rank's NodeMemory).
+    std::vector<std::shared_ptr<std::byte>> node_parts;  // guarded by mutex
 };
 
 class InProcessHub::Endpoint : public Transport {
@@ -60,6 +65,15 @@ class InProcessHub::Endpoint : public Transport {
         return s.last_result;
     }
 
+    // One process is one node: every simulated rank shares memory with every other.
+    std::vector<int> node_ranks() const override {
+        std::vector<int> all(static_cast<size_t>(num_ranks()));
+        for (int r = 0; r < num_ranks(); ++r) all[static_cast<size_t>(r)] = r;
+        return all;
+    }
+
+    std::unique_ptr<NodeMemory> allocate_node_memory(std::size_t bytes) override;
+
     // Delivery is synchronous: a barrier is all it takes.
     void drain() override { all_gather({}); }
 
@@ -88,6 +102,49 @@ class InProcessHub::Endpoint : public Transport {
     std::atomic<std::int64_t> bytes_sent_{0}, bytes_received_{0}, messages_sent_{0},
         messages_received_{0};
 };
+
+// Parts allocated by each simulated rank and exchanged by address; each NodeMemory holds every
+// part, so the memory lives while any rank's does. publish() is a rendezvous (its mutex orders
+// the writes before it against the reads after it).
+class InProcessNodeMemory : public NodeMemory {
+  public:
+    InProcessNodeMemory(Transport& endpoint, std::vector<std::shared_ptr<std::byte>> parts)
+        : endpoint_(endpoint), parts_(std::move(parts)) {}
+    std::byte* part(int index) const override {
+        return parts_.at(static_cast<size_t>(index)).get();
+    }
+    void publish() override { endpoint_.all_gather({}); }
+
+  private:
+    Transport& endpoint_;
+    std::vector<std::shared_ptr<std::byte>> parts_;
+};
+
+std::unique_ptr<NodeMemory> InProcessHub::Endpoint::allocate_node_memory(std::size_t bytes) {
+    if (num_ranks() < 2) return nullptr;
+    constexpr std::size_t kPage = 4096;
+    std::shared_ptr<std::byte> part(
+        static_cast<std::byte*>(std::aligned_alloc(kPage, (bytes + kPage) / kPage * kPage)),
+        [](std::byte* p) { std::free(p); });
+    if (!part) throw std::bad_alloc();
+    {
+        std::lock_guard lock(hub_.shared_->mutex);
+        hub_.shared_->node_parts.push_back(part);
+    }
+    std::vector<std::byte> address(sizeof(std::byte*));
+    std::byte* mine = part.get();
+    std::memcpy(address.data(), &mine, sizeof mine);
+    std::vector<std::shared_ptr<std::byte>> parts;
+    for (const std::vector<std::byte>& a : all_gather(address)) {
+        std::byte* p = nullptr;
+        std::memcpy(&p, a.data(), sizeof p);
+        std::lock_guard lock(hub_.shared_->mutex);
+        for (const std::shared_ptr<std::byte>& q : hub_.shared_->node_parts) {
+            if (q.get() == p) parts.push_back(q);
+        }
+    }
+    return std::make_unique<InProcessNodeMemory>(*this, std::move(parts));
+}
 
 InProcessHub::InProcessHub(int num_ranks) : shared_(std::make_unique<Shared>()) {
     TESSERA_CHECK_GE(num_ranks, 1);

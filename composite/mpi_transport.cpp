@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <condition_variable>
 #include <cstring>
@@ -19,6 +20,8 @@
 #include <mutex>
 #include <stdexcept>
 #include <thread>
+
+#include <sys/mman.h>
 
 namespace tessera::composite {
 namespace {
@@ -155,9 +158,100 @@ void MpiSession::barrier() {
     wait_without_spinning(request, "MPI_Ibarrier", rank_);
 }
 
+namespace {
+
+// Maps the pages of [p, p + bytes) with one madvise (MADV_POPULATE_READ or _WRITE) rather than
+// a fault per 4 KiB page: shared memory gets no huge pages here, and each fault traps into this
+// VM's hypervisor. False if the kernel refused (before 5.14); the pages then fault in on use.
+bool populate_pages(void* p, std::size_t bytes, int advice) {
+    constexpr std::uintptr_t kPage = 4096;
+    const auto begin = reinterpret_cast<std::uintptr_t>(p);
+    const std::uintptr_t first = (begin + kPage - 1) / kPage * kPage;
+    const std::uintptr_t last = (begin + bytes) / kPage * kPage;
+    if (last <= first) return true;
+    return ::madvise(reinterpret_cast<void*>(first), last - first, advice) == 0;
+}
+
+// A shared-memory window over one node's ranks, locked (MPI_MODE_NOCHECK) for its lifetime so
+// that MPI_Win_sync orders each rank's plain loads and stores around the node's barrier.
+class MpiNodeMemory : public NodeMemory {
+  public:
+    MpiNodeMemory(MPI_Comm node_comm, std::size_t bytes, int rank) : rank_(rank) {
+        // MPI_Win_allocate_shared busy-polls until the node's last rank arrives: wait for it
+        // asleep first.
+        MPI_Request arrived;
+        check_mpi(MPI_Ibarrier(node_comm, &arrived), "MPI_Ibarrier", rank, -1);
+        wait_without_spinning(arrived, "MPI_Ibarrier", rank);
+        MPI_Info info;
+        check_mpi(MPI_Info_create(&info), "MPI_Info_create", rank, -1);
+        // Each part on pages of its own, first touched by the rank that fills it.
+        MPI_Info_set(info, "alloc_shared_noncontig", "true");
+        void* base = nullptr;
+        const int code = MPI_Win_allocate_shared(static_cast<MPI_Aint>(bytes), 1, info, node_comm,
+                                                 &base, &window_);
+        MPI_Info_free(&info);
+        check_mpi(code, "MPI_Win_allocate_shared", rank, -1);
+        check_mpi(MPI_Win_set_errhandler(window_, MPI_ERRORS_RETURN), "MPI_Win_set_errhandler",
+                  rank, -1);
+        check_mpi(MPI_Win_lock_all(MPI_MODE_NOCHECK, window_), "MPI_Win_lock_all", rank, -1);
+        int size = 0;
+        check_mpi(MPI_Comm_size(node_comm, &size), "MPI_Comm_size", rank, -1);
+        for (int i = 0; i < size; ++i) {
+            MPI_Aint part_bytes = 0;
+            int unit = 0;
+            void* p = nullptr;
+            check_mpi(MPI_Win_shared_query(window_, i, &part_bytes, &unit, &p),
+                      "MPI_Win_shared_query", rank, -1);
+            parts_.push_back(static_cast<std::byte*>(p));
+            sizes_.push_back(static_cast<std::size_t>(part_bytes));
+        }
+        node_comm_ = node_comm;
+        int me = 0;
+        check_mpi(MPI_Comm_rank(node_comm, &me), "MPI_Comm_rank", rank, -1);
+        // Its pages now: a node whose shared memory (/dev/shm) is too small fails here, where the
+        // node can still fall back, instead of with SIGBUS on a first touch.
+        errno = 0;
+        ready_ = populate_pages(parts_[size_t(me)], sizes_[size_t(me)], MADV_POPULATE_WRITE) ||
+                 errno == EINVAL;  // a kernel before 5.14: unknown, the pages fault in on use
+    }
+    // False if this rank's part could not be mapped.
+    bool ready() const { return ready_; }
+    ~MpiNodeMemory() override {
+        if (std::uncaught_exceptions() > 0) return;  // no collective while failing: see NodeMemory
+        report_mpi(MPI_Win_unlock_all(window_), "MPI_Win_unlock_all", rank_);
+        report_mpi(MPI_Win_free(&window_), "MPI_Win_free", rank_);
+    }
+    std::byte* part(int index) const override { return parts_.at(static_cast<size_t>(index)); }
+    void publish() override {
+        check_mpi(MPI_Win_sync(window_), "MPI_Win_sync", rank_, -1);
+        MPI_Request request;
+        check_mpi(MPI_Ibarrier(node_comm_, &request), "MPI_Ibarrier", rank_, -1);
+        wait_without_spinning(request, "MPI_Ibarrier", rank_);
+        check_mpi(MPI_Win_sync(window_), "MPI_Win_sync", rank_, -1);
+        int me = 0;
+        check_mpi(MPI_Comm_rank(node_comm_, &me), "MPI_Comm_rank", rank_, -1);
+        for (int i = 0; i < static_cast<int>(parts_.size()); ++i) {
+            if (i != me) populate_pages(parts_[size_t(i)], sizes_[size_t(i)], MADV_POPULATE_READ);
+        }
+    }
+
+  private:
+    MPI_Win window_ = MPI_WIN_NULL;
+    MPI_Comm node_comm_ = MPI_COMM_NULL;
+    int rank_;
+    std::vector<std::byte*> parts_;
+    std::vector<std::size_t> sizes_;
+    bool ready_ = false;
+};
+
+}  // namespace
+
 struct MpiTransport::Impl {
     MPI_Comm comm = MPI_COMM_NULL;
     int rank = 0, size = 1;
+    // The ranks of this rank's node (MPI_COMM_TYPE_SHARED), and their transport ranks.
+    MPI_Comm node_comm = MPI_COMM_NULL;
+    std::vector<int> node_ranks;
     // Frame reports: MPI_Iallgather on a communicator of their own (the agent's shutdown
     // barrier on `comm` cannot interleave with them), posted and taken by the rendering thread.
     MPI_Comm report_comm = MPI_COMM_NULL;
@@ -547,6 +641,15 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
     check_mpi(MPI_Comm_dup(impl_->comm, &impl_->report_comm), "MPI_Comm_dup", impl_->rank, -1);
     check_mpi(MPI_Comm_set_errhandler(impl_->report_comm, MPI_ERRORS_RETURN),
               "MPI_Comm_set_errhandler", impl_->rank, -1);
+    check_mpi(MPI_Comm_split_type(impl_->comm, MPI_COMM_TYPE_SHARED, impl_->rank, MPI_INFO_NULL,
+                                  &impl_->node_comm),
+              "MPI_Comm_split_type", impl_->rank, -1);
+    int node_size = 1;
+    check_mpi(MPI_Comm_size(impl_->node_comm, &node_size), "MPI_Comm_size", impl_->rank, -1);
+    impl_->node_ranks.assign(static_cast<size_t>(node_size), -1);
+    check_mpi(MPI_Allgather(&impl_->rank, 1, MPI_INT, impl_->node_ranks.data(), 1, MPI_INT,
+                            impl_->node_comm),
+              "MPI_Allgather", impl_->rank, -1);
     impl_->output_rank = output_rank;
     if (window_floats > 0 && impl_->size > 1) {
         impl_->window_floats = window_floats;
@@ -565,9 +668,14 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
             header[1] = 0;
             impl_->window_base =
                 reinterpret_cast<float*>(static_cast<std::byte*>(base_ptr) + Impl::kHeaderBytes);
-            // Touch every page now (set-up), not in the first frame: first-touch faults of the
-            // shared-memory window cost ~0.15 s for a 1080p frame here.
-            std::memset(impl_->window_base, 0, window_floats * sizeof(float));
+            // Map every page now (set-up), not in the first frame: first-touch faults of the
+            // shared-memory window cost ~0.15 s for a 1080p frame here. One madvise call maps
+            // them in a fifth of the time the faults of a memset take; a kernel before 5.14
+            // refuses it, and the memset faults them in then. (open_frame_buffer zeroes.)
+            if (!populate_pages(impl_->window_base, window_floats * sizeof(float),
+                                MADV_POPULATE_WRITE)) {
+                std::memset(impl_->window_base, 0, window_floats * sizeof(float));
+            }
         }
     }
     impl_->progress = std::thread([impl = impl_.get()] {
@@ -615,7 +723,30 @@ MpiTransport::~MpiTransport() {
     if (impl_->window != MPI_WIN_NULL) {
         report_mpi(MPI_Win_free(&impl_->window), "MPI_Win_free", impl_->rank);
     }
+    report_mpi(MPI_Comm_free(&impl_->node_comm), "MPI_Comm_free", impl_->rank);
     report_mpi(MPI_Comm_free(&impl_->comm), "MPI_Comm_free", impl_->rank);
+}
+
+std::vector<int> MpiTransport::node_ranks() const { return impl_->node_ranks; }
+
+std::unique_ptr<NodeMemory> MpiTransport::allocate_node_memory(std::size_t bytes) {
+    if (impl_->node_ranks.size() < 2) return nullptr;
+    auto memory = std::make_unique<MpiNodeMemory>(impl_->node_comm, bytes, impl_->rank);
+    // All of the node's ranks share, or none does.
+    int ready = memory->ready() ? 1 : 0, all = 0;
+    MPI_Request request;
+    check_mpi(MPI_Iallreduce(&ready, &all, 1, MPI_INT, MPI_MIN, impl_->node_comm, &request),
+              "MPI_Iallreduce", impl_->rank, -1);
+    wait_without_spinning(request, "MPI_Iallreduce", impl_->rank);
+    if (all == 0) {
+        logger("composite")
+            ->warn(
+                "rank {}: {} MiB of shared memory for its node's blocks could not be mapped{}; "
+                "each rank of the node keeps its own copy",
+                impl_->rank, bytes >> 20, ready ? " on another rank" : "");
+        return nullptr;  // freed together by the node's ranks
+    }
+    return memory;
 }
 
 void MpiTransport::clear_handler() { impl_->handler.clear(); }

@@ -72,6 +72,9 @@ class MpiTransport : public Transport {
     void clear_handler() override;
     void send(int dest, Message&& message) override;
     std::vector<std::vector<std::byte>> all_gather(const std::vector<std::byte>& mine) override;
+    // The node's ranks share an MPI_Win_allocate_shared window (MPI_COMM_TYPE_SHARED).
+    std::vector<int> node_ranks() const override;
+    std::unique_ptr<NodeMemory> allocate_node_memory(std::size_t bytes) override;
     void abort_job(const std::string& message, int exit_code) override;
     bool job_failed() const override { return false; }  // MPI_Abort ends every rank
     TransportStats stats() const override;

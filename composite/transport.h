@@ -12,8 +12,10 @@
 #include "runtime/task.h"
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -26,6 +28,19 @@ struct TransportStats {
     std::int64_t messages_received = 0;
     // Times a progress agent woke from a sleep or wait (transports without one: 0).
     std::int64_t progress_wakeups = 0;
+};
+
+// A node's shared memory (Transport::allocate_node_memory): one part per rank of the node.
+class NodeMemory {
+  public:
+    // Frees the memory. Collective over the node's ranks, except while an exception unwinds
+    // (the job is then aborted): after it, no rank of the node may read any part.
+    virtual ~NodeMemory() = default;
+    // The part of node_ranks()[index]: its own bytes, page aligned. Any thread.
+    virtual std::byte* part(int index) const = 0;
+    // Collective over the node's ranks, without spinning: returns once every rank of the node
+    // called it, with all writes made to any part before the call visible to the caller.
+    virtual void publish() = 0;
 };
 
 class Transport {
@@ -63,6 +78,15 @@ class Transport {
     // ranks balance on estimates alone. The thread that renders frames calls both.
     virtual void post_frame_report(int frame, std::vector<double> values) {}
     virtual std::vector<std::vector<double>> take_frame_reports(int frame) { return {}; }
+
+    // Memory shared by the ranks of one node (set-up only, never in a frame). node_ranks(): the
+    // transport ranks on this rank's node, ascending, this rank among them; a transport that
+    // cannot share gives just this rank. allocate_node_memory(): collective over all ranks (each
+    // node's ranks allocate together); `bytes` is this rank's own part, which it alone writes.
+    // Returns nullptr where node_ranks() is this rank alone, and on every rank of a node where
+    // any rank could not have its part (the system's shared memory is full or too small).
+    virtual std::vector<int> node_ranks() const { return {rank()}; }
+    virtual std::unique_ptr<NodeMemory> allocate_node_memory(std::size_t bytes) { return nullptr; }
 
     // Ends the job because of an error on this rank: `message` is logged by the caller already.
     // MPI: MPI_Abort. In-process: marks every simulated rank failed so their waits return.

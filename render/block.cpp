@@ -1,5 +1,7 @@
 #include "render/block.h"
 
+#include "runtime/check.h"
+
 #include <algorithm>
 #include <cstdint>
 #include <cstdlib>
@@ -59,7 +61,11 @@ VoxelStorage::VoxelStorage(std::size_t bytes, bool zero) : size_(bytes) {
     if (allocated_ >= kHuge) ::madvise(data_, allocated_ / kHuge * kHuge, MADV_HUGEPAGE);
 }
 
+VoxelStorage::VoxelStorage(std::byte* memory, std::size_t bytes)
+    : data_(memory), size_(bytes), allocated_(bytes + kSimdPaddingBytes), owned_(false) {}
+
 VoxelStorage::~VoxelStorage() {
+    if (!owned_) return;
     if (mapped_) {
         ::munmap(data_, allocated_);
     } else {
@@ -67,13 +73,39 @@ VoxelStorage::~VoxelStorage() {
     }
 }
 
+namespace {
+thread_local ScopedBlockPlacement* t_placement = nullptr;
+}  // namespace
+
+ScopedBlockPlacement::ScopedBlockPlacement(std::int32_t id, std::size_t bytes, std::byte* memory)
+    : id_(id), bytes_(bytes), memory_(memory) {
+    TESSERA_CHECK(t_placement == nullptr, "a block placement is already active on this thread");
+    t_placement = this;
+}
+
+ScopedBlockPlacement::~ScopedBlockPlacement() { t_placement = nullptr; }
+
+struct BlockPlacementAccess {
+    // The placed storage for (id, bytes) if the thread's placement is for it and unused.
+    static std::shared_ptr<VoxelStorage> take(std::int32_t id, std::size_t bytes, bool zero) {
+        ScopedBlockPlacement* p = t_placement;
+        if (!p || p->taken_ || p->id_ != id || p->bytes_ != bytes) return nullptr;
+        p->taken_ = true;
+        // As the owned storage: voxels zeroed unless the reader fills them all, padding zeroed.
+        std::memset(p->memory_ + (zero ? 0 : bytes), 0,
+                    zero ? bytes + kSimdPaddingBytes : kSimdPaddingBytes);
+        return std::make_shared<VoxelStorage>(p->memory_, bytes);
+    }
+};
+
 BlockData allocate_block(const BlockExtent& extent, ScalarType type, bool zero) {
     BlockData block;
     block.extent = extent;
     block.type = type;
     Index3 d = extent.voxel_dims();
     auto bytes = static_cast<size_t>(d[0] * d[1] * d[2]) * scalar_size(type);
-    block.storage = std::make_shared<VoxelStorage>(bytes, zero);
+    block.storage = BlockPlacementAccess::take(extent.id, bytes, zero);
+    if (!block.storage) block.storage = std::make_shared<VoxelStorage>(bytes, zero);
     block.data = block.storage->data();
     block.padded = true;
     return block;

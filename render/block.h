@@ -25,6 +25,10 @@ inline constexpr std::int64_t kMacroCellSize = 8;
 class VoxelStorage {
   public:
     explicit VoxelStorage(std::size_t bytes, bool zero = true);
+    // `bytes` of voxels at `memory`, which the caller keeps alive, followed by kSimdPaddingBytes
+    // it keeps readable (memory shared by a node's ranks: composite/node_blocks.h). Neither
+    // written nor freed here.
+    VoxelStorage(std::byte* memory, std::size_t bytes);
     ~VoxelStorage();
     VoxelStorage(const VoxelStorage&) = delete;
     VoxelStorage& operator=(const VoxelStorage&) = delete;
@@ -37,6 +41,28 @@ class VoxelStorage {
     std::size_t size_ = 0;
     std::size_t allocated_ = 0;
     bool mapped_ = false;  // its own mmap (large blocks) rather than the heap
+    bool owned_ = true;  // false: placed in memory the caller manages
+};
+
+// While alive, the next allocate_block() on the calling thread for block `id` with `bytes` of
+// voxels takes `memory` (VoxelStorage's placed form) instead of allocating; any other
+// allocation, and any after that one, allocates as usual. Lets a loader put a source's block
+// straight into memory it manages without a copy, whatever the source. One per thread at a time.
+class ScopedBlockPlacement {
+  public:
+    ScopedBlockPlacement(std::int32_t id, std::size_t bytes, std::byte* memory);
+    ~ScopedBlockPlacement();
+    ScopedBlockPlacement(const ScopedBlockPlacement&) = delete;
+    ScopedBlockPlacement& operator=(const ScopedBlockPlacement&) = delete;
+    // True once allocate_block took the memory.
+    bool taken() const { return taken_; }
+
+  private:
+    friend struct BlockPlacementAccess;
+    std::int32_t id_;
+    std::size_t bytes_;
+    std::byte* memory_;
+    bool taken_ = false;
 };
 
 struct ValueRange {

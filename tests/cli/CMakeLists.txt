@@ -85,6 +85,12 @@ add_test(NAME mpi.two_sided_tile_transfer_same_image
   COMMAND bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/mpi_two_sided 1 1x1 2x1 4x1
   -- --set composite.tile_transfer="two-sided")
 set_tests_properties(mpi.two_sided_tile_transfer_same_image PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
+# Replicas in the node's shared memory: the same frames as private copies, one copy per node.
+foreach(_np 2 3)
+  add_test(NAME mpi.node_shared_blocks_np${_np}
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/node_shared.sh ${_bin} ${_cfg}/mpi_brain.toml ${_work}/node_shared_np${_np} ${_np})
+  set_tests_properties(mpi.node_shared_blocks_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+endforeach()
 
 # Every optimization on (np 1 and 3) against all off, rays stopping at the same alpha: 1 level.
 add_test(NAME mpi.optimizations_keep_the_picture_jet

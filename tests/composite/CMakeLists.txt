@@ -6,6 +6,7 @@ add_executable(test_composite
   frame_renderer_test.cpp
   local_cluster.cpp
   message_test.cpp
+  node_blocks_test.cpp
   offline_frame_test.cpp
   plan_test.cpp
   visibility_test.cpp

@@ -1,6 +1,7 @@
 #include "local_cluster.h"
 
 #include "composite/blend.h"
+#include "composite/node_blocks.h"
 #include "render/embree_block_accel.h"
 #include "runtime/scheduler.h"
 
@@ -41,16 +42,18 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                 runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
                 composite::CompositorParts parts{layout,    holdings, hub.endpoint(r),
                                                  scheduler, device,   0};
+                std::unique_ptr<composite::NodeMemory> node_memory;  // outlives the compositor
                 std::unique_ptr<composite::Compositor> compositor;
                 if (cluster.offline) {
                     compositor = composite::make_offline_compositor(std::move(parts), source,
                                                                     cluster.max_block_memory);
                 } else {
-                    std::vector<render::BlockData> blocks;
-                    for (std::int32_t id : holdings.held_by(r))
-                        blocks.push_back(source.load_block(layout.extent(id)));
+                    // As the CLI loads them: replicas once per node (one process is one node).
+                    composite::NodeBlocks loaded = composite::load_node_blocks(
+                        hub.endpoint(r), source, layout, holdings, scheduler);
+                    node_memory = std::move(loaded.memory);
                     compositor = composite::make_compositor(cluster.scheme, std::move(parts),
-                                                            std::move(blocks));
+                                                            std::move(loaded.blocks));
                 }
                 for (size_t f = 0; f < frames.size(); ++f) {
                     const composite::FrameSettings* next =
