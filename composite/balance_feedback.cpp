@@ -62,6 +62,22 @@ void BalanceFeedback::post_report(Transport& transport, int frame, RankReport mi
     transport.post_frame_report(frame, {mine.seconds, mine.cost});
 }
 
+const std::vector<double>* RendererFeedback::shares_for(Transport& transport, int frame,
+                                                        const FrameSettings& settings,
+                                                        const Holdings& holdings) {
+    if (!uses_feedback(settings, holdings, transport.num_ranks())) return nullptr;
+    if (!feedback_) feedback_.emplace(transport.num_ranks());
+    feedback_->take_reports(transport, frame);
+    return &feedback_->shares();
+}
+
+void RendererFeedback::report(Transport& transport, int frame, double seconds_per_worker,
+                              double cost) {
+    const bool warm = frames_reported_++ > 0;
+    BalanceFeedback::post_report(transport, frame,
+                                 warm ? RankReport{seconds_per_worker, cost} : RankReport{});
+}
+
 bool uses_feedback(const FrameSettings& settings, const Holdings& holdings, int num_ranks) {
     return settings.balance && settings.balance_feedback && holdings.can_balance() && num_ranks > 1;
 }

@@ -14,6 +14,7 @@
 #include "composite/transport.h"
 #include "composite/work_assignment.h"
 
+#include <optional>
 #include <vector>
 
 namespace tessera::composite {
@@ -55,6 +56,29 @@ class BalanceFeedback {
   private:
     std::vector<double> seconds_, cost_;  // decayed sums per rank
     std::vector<double> shares_;
+};
+
+// One renderer's side of the exchange, the same for every scheme: the shares a frame is cut by,
+// and the report posted when it is done. A renderer's first report is zeros: its first frame
+// faults in pages and warms the caches, which later frames do not pay. Rendering thread only.
+class RendererFeedback {
+  public:
+    // The shares for `frame` (folding in frame - 2's reports), or nullptr when frames under
+    // `settings` are not cut by measured shares (uses_feedback). Once per frame, in order.
+    const std::vector<double>* shares_for(Transport& transport, int frame,
+                                          const FrameSettings& settings, const Holdings& holdings);
+    // Posts this rank's report of `frame`: its workers' seconds in the frame's render work, per
+    // worker, and the estimate it was given. Only for a frame shares_for gave shares.
+    void report(Transport& transport, int frame, double seconds_per_worker, double cost);
+    // The shares of the last shares_for, or nullptr before the first (a guess for the next
+    // frame, e.g. which blocks to read ahead).
+    const std::vector<double>* current() const {
+        return feedback_ ? &feedback_->shares() : nullptr;
+    }
+
+  private:
+    std::optional<BalanceFeedback> feedback_;  // made at first use
+    int frames_reported_ = 0;
 };
 
 // True if frames under `settings` are cut by measured shares: balance and balance_feedback on,

@@ -422,13 +422,8 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     const FramePlan plan(layout_, ranges_, table_.lut(), fs);
     // The task scheme's assignment for the same frame: the baselines balance alike, measured
     // shares included.
-    const bool feedback = uses_feedback(fs, holdings_, transport_.num_ranks());
-    if (feedback) {
-        if (!feedback_) feedback_.emplace(transport_.num_ranks());
-        feedback_->take_reports(transport_, frame);
-    }
-    assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs,
-                               feedback ? &feedback_->shares() : nullptr);
+    const std::vector<double>* shares = feedback_.shares_for(transport_, frame, fs, holdings_);
+    assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs, shares);
     const bool output = transport_.rank() == output_rank_;
     if (output) output_.open(transport_, frame, fs.width, fs.height);
     Counters counts;
@@ -454,13 +449,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     result.stats.composite_steps = counts.steps.load();
     plan.count(result.stats);
     result.stats.estimated_cost = assignment_.cost[static_cast<size_t>(transport_.rank())];
-    if (feedback) {
-        // As the task scheme: nothing from the first frame (a cold one).
-        const bool warm = frames_reported_++ > 0;
-        BalanceFeedback::post_report(
-            transport_, frame,
-            warm ? RankReport{render_seconds, result.stats.estimated_cost} : RankReport{});
-    }
+    if (shares) feedback_.report(transport_, frame, render_seconds, result.stats.estimated_cost);
     result.stats.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

@@ -122,8 +122,7 @@ class BspRenderer : public Compositor {
     std::vector<render::ValueRange> ranges_;
     std::optional<CostModel> costs_;
     Assignment assignment_;  // the current frame's (set before its tasks, read by them)
-    std::optional<BalanceFeedback> feedback_;  // the task scheme's measured shares, alike
-    int frames_reported_ = 0;
+    RendererFeedback feedback_;  // the task scheme's measured shares, alike
     std::map<std::int32_t, render::BlockData> local_;
     std::map<std::int32_t, std::unique_ptr<render::BlockAccel>> accels_;
     Transport& transport_;

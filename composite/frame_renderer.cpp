@@ -259,14 +259,10 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     st.estimated_cost = s.assignment.cost[static_cast<size_t>(transport_.rank())];
     if (uses_feedback(s.settings, holdings_, transport_.num_ranks())) {
         // What the frame two frames on learns from (take_shares): per worker, as a rank with
-        // more workers does more in the same time. The renderer's first frame reports nothing
-        // (zeros): its tasks fault in pages and warm the caches, which later frames do not pay.
-        const bool warm = frames_reported_++ > 0;
-        BalanceFeedback::post_report(
-            transport_, s.frame,
-            warm ? RankReport{double(s.render_ns.load()) * 1e-9 / scheduler_.num_workers(),
-                              st.estimated_cost}
-                 : RankReport{});
+        // more workers does more in the same time.
+        feedback_.report(transport_, s.frame,
+                         double(s.render_ns.load()) * 1e-9 / scheduler_.num_workers(),
+                         st.estimated_cost);
     }
     s.plan->count(st);
     erase();

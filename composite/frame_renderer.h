@@ -165,8 +165,7 @@ class FrameRenderer : public Compositor {
     // The output rank's frame buffer (reused from frame to frame).
     OutputFrame output_;
     TransferTable table_;
-    std::optional<BalanceFeedback> feedback_;  // the rendering thread's; made at first use
-    int frames_reported_ = 0;  // frames whose report this renderer posted
+    RendererFeedback feedback_;  // the rendering thread's
 
     // Prefetch of a frame's and the next frame's blocks (offline): queued at the start of a
     // frame, stopped at the start of the next render_frame.

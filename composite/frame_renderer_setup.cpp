@@ -142,7 +142,7 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
             mark_assigned(next_plan,
                           assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next,
-                                       feedback_ ? &feedback_->shares() : nullptr),
+                                       feedback_.current()),
                           next_blocks);
         } else {
             // Another transfer function: its plan is not known yet; this rank's own visible
@@ -204,10 +204,9 @@ void FrameRenderer::stop_prefetch() {
 }
 
 std::vector<double> FrameRenderer::take_shares(int frame, const FrameSettings& settings) {
-    if (!uses_feedback(settings, holdings_, transport_.num_ranks())) return {};
-    if (!feedback_) feedback_.emplace(transport_.num_ranks());
-    feedback_->take_reports(transport_, frame);
-    return feedback_->shares();
+    const std::vector<double>* shares =
+        feedback_.shares_for(transport_, frame, settings, holdings_);
+    return shares ? *shares : std::vector<double>{};
 }
 
 }  // namespace tessera::composite

@@ -12,6 +12,7 @@
 #include <cerrno>
 #include <chrono>
 #include <condition_variable>
+#include <cstdlib>
 #include <cstring>
 #include <deque>
 #include <exception>
@@ -22,6 +23,15 @@
 #include <thread>
 
 #include <sys/mman.h>
+#include <sys/statvfs.h>
+
+// glibc before 2.35 does not name them; kernels before 5.14 refuse them (populate_pages).
+#ifndef MADV_POPULATE_READ
+#define MADV_POPULATE_READ 22
+#endif
+#ifndef MADV_POPULATE_WRITE
+#define MADV_POPULATE_WRITE 23
+#endif
 
 namespace tessera::composite {
 namespace {
@@ -218,6 +228,15 @@ class MpiNodeMemory : public NodeMemory {
     bool ready() const { return ready_; }
     ~MpiNodeMemory() override {
         if (std::uncaught_exceptions() > 0) return;  // no collective while failing: see NodeMemory
+        // MPI_Win_free busy-polls in a barrier: ranks done early (rank 0 may still write its
+        // last frame) wait for the node asleep first.
+        try {
+            MPI_Request arrived;
+            check_mpi(MPI_Ibarrier(node_comm_, &arrived), "MPI_Ibarrier", rank_, -1);
+            wait_without_spinning(arrived, "MPI_Ibarrier", rank_);
+        } catch (const std::exception& e) {
+            logger("composite")->error("{}", e.what());
+        }
         report_mpi(MPI_Win_unlock_all(window_), "MPI_Win_unlock_all", rank_);
         report_mpi(MPI_Win_free(&window_), "MPI_Win_free", rank_);
     }
@@ -731,14 +750,40 @@ std::vector<int> MpiTransport::node_ranks() const { return impl_->node_ranks; }
 
 std::unique_ptr<NodeMemory> MpiTransport::allocate_node_memory(std::size_t bytes) {
     if (impl_->node_ranks.size() < 2) return nullptr;
+    auto all_ranks = [&](int mine, MPI_Op op) {  // a sleeping allreduce over the node
+        int all = 0;
+        MPI_Request request;
+        check_mpi(MPI_Iallreduce(&mine, &all, 1, MPI_INT, op, impl_->node_comm, &request),
+                  "MPI_Iallreduce", impl_->rank, -1);
+        wait_without_spinning(request, "MPI_Iallreduce", impl_->rank);
+        return all;
+    };
+    // Open MPI's node leader creates the whole window as one file in its backing directory, and
+    // fails (ending the job) if it does not fit: check the room first, the node together.
+    unsigned long long total = bytes, node_total = 0;
+    MPI_Request sum;
+    check_mpi(MPI_Iallreduce(&total, &node_total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM,
+                             impl_->node_comm, &sum),
+              "MPI_Iallreduce", impl_->rank, -1);
+    wait_without_spinning(sum, "MPI_Iallreduce", impl_->rank);
+    const char* dir = std::getenv("OMPI_MCA_osc_sm_backing_directory");
+    const std::string backing = dir && *dir ? dir : "/dev/shm";
+    struct statvfs fs {};
+    const bool room =
+        ::statvfs(backing.c_str(), &fs) != 0 ||  // not there: MPI's own choice
+        double(fs.f_bavail) * double(fs.f_frsize) >= double(node_total) * 1.05 + double(64 << 20);
+    if (all_ranks(room ? 1 : 0, MPI_MIN) == 0) {
+        logger("composite")
+            ->warn(
+                "rank {}: {} has no room for the {} MiB of its node's shared blocks; each rank "
+                "of the node keeps its own copy",
+                impl_->rank, backing, node_total >> 20);
+        return nullptr;
+    }
     auto memory = std::make_unique<MpiNodeMemory>(impl_->node_comm, bytes, impl_->rank);
     // All of the node's ranks share, or none does.
-    int ready = memory->ready() ? 1 : 0, all = 0;
-    MPI_Request request;
-    check_mpi(MPI_Iallreduce(&ready, &all, 1, MPI_INT, MPI_MIN, impl_->node_comm, &request),
-              "MPI_Iallreduce", impl_->rank, -1);
-    wait_without_spinning(request, "MPI_Iallreduce", impl_->rank);
-    if (all == 0) {
+    const int ready = memory->ready() ? 1 : 0;
+    if (all_ranks(ready, MPI_MIN) == 0) {
         logger("composite")
             ->warn(
                 "rank {}: {} MiB of shared memory for its node's blocks could not be mapped{}; "

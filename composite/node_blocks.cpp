@@ -9,12 +9,12 @@
 namespace tessera::composite {
 namespace {
 
-constexpr std::size_t kPage = 4096;
+constexpr std::size_t kAlign = 64;  // a block's start in its part: the SIMD kernels' alignment
 
 std::size_t round_up(std::size_t v, std::size_t to) { return (v + to - 1) / to * to; }
 
 // Where a shared block lives in its reader's part: the voxels (with their SIMD padding), then
-// the block's value range and its macro-cell ranges; the next block starts on a fresh page.
+// the block's value range and its macro-cell ranges; the next block starts 64-byte aligned.
 struct Region {
     std::size_t offset = 0;  // in the reader's part
     std::size_t voxel_bytes = 0;
@@ -23,7 +23,7 @@ struct Region {
         return round_up(voxel_bytes + render::kSimdPaddingBytes, alignof(render::ValueRange));
     }
     std::size_t bytes() const {
-        return round_up(ranges_offset() + (1 + macro_cells) * sizeof(render::ValueRange), kPage);
+        return round_up(ranges_offset() + (1 + macro_cells) * sizeof(render::ValueRange), kAlign);
     }
 };
 
@@ -45,9 +45,11 @@ void read_into(const render::VolumeSource& source, const render::BlockExtent& e,
         render::ScopedBlockPlacement place(e.id, region.voxel_bytes, at);
         block = source.load_block(e);
         if (!place.taken() || block.data != at) {
-            TESSERA_CHECK(block.storage && block.storage->size() == region.voxel_bytes,
+            // A source's own memory (or a view of memory it keeps): as many voxels, copied.
+            TESSERA_CHECK(!block.storage || block.storage->size() == region.voxel_bytes,
                           "block {}: {} voxel bytes loaded, {} expected", e.id,
                           block.storage ? block.storage->size() : 0, region.voxel_bytes);
+            TESSERA_CHECK(block.data != nullptr, "block {}: no voxels loaded", e.id);
             std::memcpy(at, block.data, region.voxel_bytes);
             std::memset(at + region.voxel_bytes, 0, render::kSimdPaddingBytes);
         }
@@ -133,8 +135,8 @@ NodeBlocks load_node_blocks(Transport& transport, const render::VolumeSource& so
     }
     for (size_t id = 0; id < n; ++id) {
         if (reader[id] != static_cast<int>(me)) continue;
-        runtime::TaskInfo info{runtime::TaskKind::Load, -1, -1, static_cast<std::int32_t>(id), 0,
-                               false};
+        runtime::TaskInfo info{runtime::TaskKind::Load,       -1, -1,
+                               static_cast<std::int32_t>(id), 0,  false};
         std::byte* at = out.memory->part(static_cast<int>(me)) + regions[id].offset;
         scheduler.spawn(group, info, [&, id, at] {
             read_into(source, layout.extent(static_cast<std::int32_t>(id)), regions[id], at);

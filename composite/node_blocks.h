@@ -25,8 +25,8 @@ struct NodeBlocks {
     // The node's copy of the shared blocks, or null if none: must outlive `blocks`, and its
     // release is collective over the node's ranks (see NodeMemory).
     std::unique_ptr<NodeMemory> memory;
-    int blocks_read = 0;     // blocks this rank read from the source
-    int shared_blocks = 0;   // blocks of `blocks` in the node's memory
+    int blocks_read = 0;  // blocks this rank read from the source
+    int shared_blocks = 0;  // blocks of `blocks` in the node's memory
     std::int64_t shared_bytes = 0;  // this rank's part of the node's memory
 };
 

@@ -36,7 +36,8 @@ class NodeMemory {
     // Frees the memory. Collective over the node's ranks, except while an exception unwinds
     // (the job is then aborted): after it, no rank of the node may read any part.
     virtual ~NodeMemory() = default;
-    // The part of node_ranks()[index]: its own bytes, page aligned. Any thread.
+    // The part of node_ranks()[index]: its own bytes, at least 64-byte aligned (parts may
+    // share a page at their ends). Any thread.
     virtual std::byte* part(int index) const = 0;
     // Collective over the node's ranks, without spinning: returns once every rank of the node
     // called it, with all writes made to any part before the call visible to the caller.

@@ -17,18 +17,15 @@ using namespace tessera;
 
 namespace {
 
-// Hands out a copy of each block in memory of its own, as a source that does not allocate with
-// allocate_block would: the loader must then copy it into place.
-class CopyingSource : public render::ForwardingSource {
+// Loads each block on a thread of its own, as a source that does not allocate with
+// allocate_block on the calling thread would: the loader must then copy it into place.
+class ElsewhereSource : public render::ForwardingSource {
   public:
     using ForwardingSource::ForwardingSource;
     render::BlockData load_block(const render::BlockExtent& extent) const override {
-        render::BlockData inner_block = inner().load_block(extent);
-        render::BlockData copy = inner_block;
-        copy.storage = std::make_shared<render::VoxelStorage>(inner_block.storage->size());
-        std::memcpy(copy.storage->data(), inner_block.data, inner_block.storage->size());
-        copy.data = copy.storage->data();
-        return copy;
+        render::BlockData block;
+        std::thread([&] { block = inner().load_block(extent); }).join();
+        return block;
     }
 };
 
@@ -69,7 +66,8 @@ void require_same(const render::VolumeSource& source, const render::BlockData& b
     REQUIRE(b.type == want.type);
     REQUIRE(b.padded);
     REQUIRE(std::memcmp(b.data, want.data, bytes) == 0);
-    for (std::size_t i = 0; i < render::kSimdPaddingBytes; ++i) REQUIRE(b.data[bytes + i] == std::byte{0});
+    for (std::size_t i = 0; i < render::kSimdPaddingBytes; ++i)
+        REQUIRE(b.data[bytes + i] == std::byte{0});
     REQUIRE(b.range.min == want.range.min);
     REQUIRE(b.range.max == want.range.max);
     REQUIRE(b.macro_grid == want.macro_grid);
@@ -87,11 +85,11 @@ TEST_CASE("replicas are read once per node and are the source's blocks",
     const auto type = GENERATE(render::ScalarType::UInt8, render::ScalarType::UInt16,
                                render::ScalarType::Float32);
     const bool copying = GENERATE(false, true);
-    auto procedural =
-        std::make_shared<render::ProceduralVolume>(render::VolumeDesc{{45, 38, 29}, {1, 1, 1}, type});
-    CopyingSource copy_source(procedural);
+    auto procedural = std::make_shared<render::ProceduralVolume>(
+        render::VolumeDesc{{45, 38, 29}, {1, 1, 1}, type});
+    ElsewhereSource elsewhere(procedural);
     const render::VolumeSource& source =
-        copying ? static_cast<const render::VolumeSource&>(copy_source) : *procedural;
+        copying ? static_cast<const render::VolumeSource&>(elsewhere) : *procedural;
     render::BlockLayout layout(source.desc(), {16, 16, 16});  // 3 x 3 x 2, edge blocks smaller
     const int num_ranks = 3;
     const int replication = GENERATE(2, 3);
@@ -122,7 +120,7 @@ TEST_CASE("replicas are read once per node and are the source's blocks",
     REQUIRE(read == layout.num_blocks());
     for (int n : readers) REQUIRE(n == 1);
     // The reads are spread: no rank's part exceeds another's by more than the largest block.
-    REQUIRE(most - least <= 16 * 16 * 16 * 4 + 8192);
+    REQUIRE(most - least <= 17 * 17 * 17 * 4 + 4096);
     REQUIRE(least > 0);
 }
 
