@@ -10,13 +10,15 @@ namespace {
 
 // Pixels per estimation ray along each axis (at least one ray per tile).
 constexpr int kRaySpacing = 20;
-// Costs in samples (fitted to render task times here: a sample takes ~4 ns, a pixel of a
-// (tile, block) rectangle ~50-60 ns): a live ray entering a block, each pixel of a (tile,
-// block) rectangle (ray set-up, the copy of the rays between blocks), and each pixel of a
-// finished tile's rectangle for the rank that delivers it (its crop and transfer).
+// Costs in samples: a live ray entering a block, each pixel of a (tile, block) rectangle (ray
+// set-up, the copy of the rays between blocks), and each pixel of a finished tile's rectangle
+// for the rank that delivers it (its crop and transfer). Chosen so that the ranks' costs as
+// their render tasks take them (task times regressed on samples, live rays and rectangle
+// pixels) come out nearest equal over np 2 orbits of brain, brain_opaque and default.toml
+// (docs/compositing.md, "The estimate").
 constexpr double kEntryCost = 4;
-constexpr double kPixelCost = 12;
-constexpr double kDeliverCost = 6;
+constexpr double kPixelCost = 3;
+constexpr double kDeliverCost = 2;
 
 // ln(x) for x in (0, 1] with plain arithmetic (deterministic, unlike std::log): x = m 2^e with
 // m in [0.5, 1), ln m = 2 atanh((m - 1) / (m + 1)) by its series (|z| <= 1/3: 12 terms give

@@ -121,6 +121,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
     visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);
+    visit("rank_samples", TESSERA_STAT(samples), Reduction::PerRank);  // samples, per rank
     visit("resident_bytes", TESSERA_STAT(cache.resident_bytes), Reduction::Rank);
     visit("peak_resident_bytes", TESSERA_STAT(cache.peak_resident_bytes), Reduction::Rank);
 }

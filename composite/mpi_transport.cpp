@@ -74,6 +74,13 @@ void wait_without_spinning(MPI_Request& request, const char* call, int rank) {
     }
 }
 
+// A barrier over `comm` that waits asleep (see wait_without_spinning).
+void barrier_without_spinning(MPI_Comm comm, int rank) {
+    MPI_Request request;
+    check_mpi(MPI_Ibarrier(comm, &request), "MPI_Ibarrier", rank, -1);
+    wait_without_spinning(request, "MPI_Ibarrier", rank);
+}
+
 // `bytes` bytes as an MPI (count, datatype) pair whatever their number: MPI counts are int, so
 // past INT_MAX bytes the buffer is described as one element of a derived type (blocks of
 // kLargeChunk bytes and the remainder) instead of a count that would wrap. The type is freed by
@@ -162,11 +169,7 @@ void MpiSession::abort(int exit_code) {
     std::abort();
 }
 bool MpiSession::is_active() { return g_session_active.load(); }
-void MpiSession::barrier() {
-    MPI_Request request;
-    check_mpi(MPI_Ibarrier(MPI_COMM_WORLD, &request), "MPI_Ibarrier", rank_, -1);
-    wait_without_spinning(request, "MPI_Ibarrier", rank_);
-}
+void MpiSession::barrier() { barrier_without_spinning(MPI_COMM_WORLD, rank_); }
 
 namespace {
 
@@ -189,9 +192,7 @@ class MpiNodeMemory : public NodeMemory {
     MpiNodeMemory(MPI_Comm node_comm, std::size_t bytes, int rank) : rank_(rank) {
         // MPI_Win_allocate_shared busy-polls until the node's last rank arrives: wait for it
         // asleep first.
-        MPI_Request arrived;
-        check_mpi(MPI_Ibarrier(node_comm, &arrived), "MPI_Ibarrier", rank, -1);
-        wait_without_spinning(arrived, "MPI_Ibarrier", rank);
+        barrier_without_spinning(node_comm, rank);
         MPI_Info info;
         check_mpi(MPI_Info_create(&info), "MPI_Info_create", rank, -1);
         // Each part on pages of its own, first touched by the rank that fills it.
@@ -231,9 +232,7 @@ class MpiNodeMemory : public NodeMemory {
         // MPI_Win_free busy-polls in a barrier: ranks done early (rank 0 may still write its
         // last frame) wait for the node asleep first.
         try {
-            MPI_Request arrived;
-            check_mpi(MPI_Ibarrier(node_comm_, &arrived), "MPI_Ibarrier", rank_, -1);
-            wait_without_spinning(arrived, "MPI_Ibarrier", rank_);
+            barrier_without_spinning(node_comm_, rank_);
         } catch (const std::exception& e) {
             logger("composite")->error("{}", e.what());
         }
@@ -243,9 +242,7 @@ class MpiNodeMemory : public NodeMemory {
     std::byte* part(int index) const override { return parts_.at(static_cast<size_t>(index)); }
     void publish() override {
         check_mpi(MPI_Win_sync(window_), "MPI_Win_sync", rank_, -1);
-        MPI_Request request;
-        check_mpi(MPI_Ibarrier(node_comm_, &request), "MPI_Ibarrier", rank_, -1);
-        wait_without_spinning(request, "MPI_Ibarrier", rank_);
+        barrier_without_spinning(node_comm_, rank_);
         check_mpi(MPI_Win_sync(window_), "MPI_Win_sync", rank_, -1);
         int me = 0;
         check_mpi(MPI_Comm_rank(node_comm_, &me), "MPI_Comm_rank", rank_, -1);
@@ -750,22 +747,18 @@ std::vector<int> MpiTransport::node_ranks() const { return impl_->node_ranks; }
 
 std::unique_ptr<NodeMemory> MpiTransport::allocate_node_memory(std::size_t bytes) {
     if (impl_->node_ranks.size() < 2) return nullptr;
-    auto all_ranks = [&](int mine, MPI_Op op) {  // a sleeping allreduce over the node
-        int all = 0;
+    auto all_ranks = [&](unsigned long long mine, MPI_Op op) {  // a sleeping node allreduce
+        unsigned long long all = 0;
         MPI_Request request;
-        check_mpi(MPI_Iallreduce(&mine, &all, 1, MPI_INT, op, impl_->node_comm, &request),
-                  "MPI_Iallreduce", impl_->rank, -1);
+        check_mpi(
+            MPI_Iallreduce(&mine, &all, 1, MPI_UNSIGNED_LONG_LONG, op, impl_->node_comm, &request),
+            "MPI_Iallreduce", impl_->rank, -1);
         wait_without_spinning(request, "MPI_Iallreduce", impl_->rank);
         return all;
     };
     // Open MPI's node leader creates the whole window as one file in its backing directory, and
     // fails (ending the job) if it does not fit: check the room first, the node together.
-    unsigned long long total = bytes, node_total = 0;
-    MPI_Request sum;
-    check_mpi(MPI_Iallreduce(&total, &node_total, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM,
-                             impl_->node_comm, &sum),
-              "MPI_Iallreduce", impl_->rank, -1);
-    wait_without_spinning(sum, "MPI_Iallreduce", impl_->rank);
+    const unsigned long long node_total = all_ranks(bytes, MPI_SUM);
     const char* dir = std::getenv("OMPI_MCA_osc_sm_backing_directory");
     const std::string backing = dir && *dir ? dir : "/dev/shm";
     struct statvfs fs {};
@@ -782,7 +775,7 @@ std::unique_ptr<NodeMemory> MpiTransport::allocate_node_memory(std::size_t bytes
     }
     auto memory = std::make_unique<MpiNodeMemory>(impl_->node_comm, bytes, impl_->rank);
     // All of the node's ranks share, or none does.
-    const int ready = memory->ready() ? 1 : 0;
+    const unsigned long long ready = memory->ready() ? 1 : 0;
     if (all_ranks(ready, MPI_MIN) == 0) {
         logger("composite")
             ->warn(
@@ -893,9 +886,7 @@ void MpiTransport::drain() {
         std::unique_lock lock(impl_->mutex);
         impl_->drained.wait(lock, [&] { return impl_->unfinished_sends == 0; });
     }
-    MPI_Request request;
-    check_mpi(MPI_Ibarrier(impl_->comm, &request), "MPI_Ibarrier", impl_->rank, -1);
-    wait_without_spinning(request, "MPI_Ibarrier", impl_->rank);
+    barrier_without_spinning(impl_->comm, impl_->rank);
 }
 
 std::vector<std::vector<std::byte>> MpiTransport::all_gather(const std::vector<std::byte>& mine) {
