@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <functional>
 #include <stdexcept>
 
 namespace tessera::composite {
@@ -116,11 +117,19 @@ void FrameRenderer::plan_frame(FrameState& s) {
                                 s.shares.empty() ? nullptr : &s.shares);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
     const int rank = transport_.rank();
+    const auto tiles = static_cast<std::int64_t>(s.plan->tiles.size());
     s.chains.resize(s.plan->tiles.size());
     for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
         const auto& order = s.plan->orders[t];
         Chain& c = s.chains[t];
-        c.priority = schedule[t];
+        // Chains that pass from rank to rank come first (in the schedule's order among them): a
+        // peer waits for their rays. With every block on every rank these are only the tiles a
+        // cut falls in, which otherwise often came late and left the next rank idle at the end
+        // of its frame.
+        const std::vector<std::int32_t>& who = s.assignment.rank[t];
+        const bool crosses =
+            std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end();
+        c.priority = schedule[t] - (crosses ? tiles : 0);
         c.rect = footprint_of_positions(order, s.plan->footprints, 0,
                                         static_cast<int>(order.size()), s.plan->tiles[t]);
         c.status.assign(order.size(), Chain::Status::Remote);
