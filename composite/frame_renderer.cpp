@@ -11,7 +11,6 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
-#include <functional>
 #include <stdexcept>
 
 namespace tessera::composite {
@@ -89,25 +88,6 @@ int FrameRenderer::owner(const FrameState& s, int tile, int position) const {
     return s.assignment.rank[static_cast<size_t>(tile)][static_cast<size_t>(position)];
 }
 
-namespace {
-
-// The order in which the ranks finish tiles: the tiles with the most blocks first (their chains
-// are the longest), ties by index. Every rank computes the same schedule from the plan, so a
-// rank finishes its part of tiles in the order its peers continue them.
-std::vector<std::int64_t> tile_schedule(const FramePlan& plan) {
-    std::vector<int> tiles(plan.tiles.size());
-    for (size_t t = 0; t < tiles.size(); ++t) tiles[t] = static_cast<int>(t);
-    std::stable_sort(tiles.begin(), tiles.end(), [&](int a, int b) {
-        return plan.orders[size_t(a)].size() > plan.orders[size_t(b)].size();
-    });
-    std::vector<std::int64_t> place(tiles.size());
-    for (size_t i = 0; i < tiles.size(); ++i)
-        place[size_t(tiles[i])] = static_cast<std::int64_t>(i);
-    return place;
-}
-
-}  // namespace
-
 void FrameRenderer::plan_frame(FrameState& s) {
     const FrameSettings& fs = s.settings;
     s.plan.emplace(layout_, ranges_, table_.lut(), fs);
@@ -115,21 +95,13 @@ void FrameRenderer::plan_frame(FrameState& s) {
     s.shading = render::make_shading(fs.shading, s.plan->view.forward());
     s.assignment = assign_frame(*s.plan, holdings_, transport_.num_ranks(), *costs_, fs,
                                 s.shares.empty() ? nullptr : &s.shares);
-    const std::vector<std::int64_t> schedule = tile_schedule(*s.plan);
+    const std::vector<std::int64_t> schedule = tile_schedule(*s.plan, s.assignment);
     const int rank = transport_.rank();
-    const auto tiles = static_cast<std::int64_t>(s.plan->tiles.size());
     s.chains.resize(s.plan->tiles.size());
     for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
         const auto& order = s.plan->orders[t];
         Chain& c = s.chains[t];
-        // Chains that pass from rank to rank come first (in the schedule's order among them): a
-        // peer waits for their rays. With every block on every rank these are only the tiles a
-        // cut falls in, which otherwise often came late and left the next rank idle at the end
-        // of its frame.
-        const std::vector<std::int32_t>& who = s.assignment.rank[t];
-        const bool crosses =
-            std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end();
-        c.priority = schedule[t] - (crosses ? tiles : 0);
+        c.priority = schedule[t];
         c.rect = footprint_of_positions(order, s.plan->footprints, 0,
                                         static_cast<int>(order.size()), s.plan->tiles[t]);
         c.status.assign(order.size(), Chain::Status::Remote);

@@ -4,6 +4,7 @@
 #include "runtime/check.h"
 
 #include <algorithm>
+#include <functional>
 
 namespace tessera::composite {
 
@@ -69,6 +70,25 @@ FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {
         s.tile_height = h;
     }
     return s;
+}
+
+std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment& assignment) {
+    TESSERA_CHECK_EQ(assignment.rank.size(), plan.orders.size(), "tiles of the assignment");
+    std::vector<bool> crosses(plan.orders.size(), false);
+    for (size_t t = 0; t < crosses.size(); ++t) {
+        const std::vector<std::int32_t>& who = assignment.rank[t];
+        crosses[t] = std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end();
+    }
+    std::vector<int> tiles(plan.tiles.size());
+    for (size_t t = 0; t < tiles.size(); ++t) tiles[t] = static_cast<int>(t);
+    std::stable_sort(tiles.begin(), tiles.end(), [&](int a, int b) {
+        if (crosses[size_t(a)] != crosses[size_t(b)]) return bool(crosses[size_t(a)]);
+        return plan.orders[size_t(a)].size() > plan.orders[size_t(b)].size();
+    });
+    std::vector<std::int64_t> place(tiles.size());
+    for (size_t i = 0; i < tiles.size(); ++i)
+        place[size_t(tiles[i])] = static_cast<std::int64_t>(i);
+    return place;
 }
 
 namespace {

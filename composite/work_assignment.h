@@ -80,6 +80,14 @@ Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num
                         const CostModel& costs, const FrameSettings& settings,
                         const std::vector<double>* shares = nullptr);
 
+// The order in which the ranks work on a frame's tiles, as each tile's place in it (the render
+// tasks' priority key, lower first): the tiles whose chains pass from rank to rank under
+// `assignment` first, since a peer waits for their rays (with every block on every rank only the
+// tiles a cut falls in), then the others; within each, the tiles with the most blocks first
+// (their chains are the longest), ties by index. The same on every rank, so a rank finishes its
+// part of tiles in the order its peers continue them.
+std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment& assignment);
+
 // Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance).
 constexpr int kMinTilesPerRank = 32;
 

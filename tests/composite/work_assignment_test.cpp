@@ -127,6 +127,55 @@ TEST_CASE("every position goes to a rank that holds its block, the same on every
     }
 }
 
+TEST_CASE("the schedule puts the chains that cross ranks first, then the longest, ties by index",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    int crossing_seen = 0, local_seen = 0;
+    for (int ranks : {1, 2, 3, 5}) {
+        for (int replication : {1, ranks}) {
+            const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
+            for (double angle : {0.3, 2.0, 4.4}) {
+                const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 16, jet_tf());
+                render::TransferLut lut(s.transfer_function, s.step_world);
+                costs.set_table(lut);
+                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+                const std::vector<std::int64_t> place = tile_schedule(plan, a);
+                CAPTURE(ranks, replication, angle);
+                REQUIRE(place.size() == plan.tiles.size());
+                // A permutation of the tiles.
+                std::vector<std::int64_t> sorted = place;
+                std::sort(sorted.begin(), sorted.end());
+                for (size_t i = 0; i < sorted.size(); ++i)
+                    CHECK(sorted[i] == static_cast<std::int64_t>(i));
+                auto crosses = [&](size_t t) {
+                    for (size_t p = 1; p < a.rank[t].size(); ++p)
+                        if (a.rank[t][p] != a.rank[t][p - 1]) return true;
+                    return false;
+                };
+                for (size_t t = 0; t < place.size(); ++t) {
+                    (crosses(t) ? crossing_seen : local_seen) += 1;
+                    for (size_t u = 0; u < place.size(); ++u) {
+                        if (u == t) continue;
+                        const bool first = crosses(t) != crosses(u) ? crosses(t)
+                                           : plan.orders[t].size() != plan.orders[u].size()
+                                               ? plan.orders[t].size() > plan.orders[u].size()
+                                               : t < u;
+                        CHECK((place[t] < place[u]) == first);
+                    }
+                }
+                if (ranks == 1) CHECK(tile_schedule(plan, a) == place);
+            }
+        }
+    }
+    // Both kinds occurred, so both branches of the order were checked.
+    CHECK(crossing_seen > 0);
+    CHECK(local_seen > 0);
+}
+
 TEST_CASE("measured shares move the cut: each rank's estimated cost follows its share",
           "[composite][work_assignment]") {
     render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
