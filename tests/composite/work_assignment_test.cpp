@@ -132,7 +132,7 @@ TEST_CASE("the schedule puts the chains that cross ranks first, then the longest
     render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
     const Model model(volume, {16, 16, 16});
     CostModel costs(model.layout, model.summaries, model.group);
-    int crossing_seen = 0, local_seen = 0;
+    int telling = 0;  // frames where longest-first alone would put a local tile first
     for (int ranks : {1, 2, 3, 5}) {
         for (int replication : {1, ranks}) {
             const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
@@ -156,24 +156,25 @@ TEST_CASE("the schedule puts the chains that cross ranks first, then the longest
                         if (a.rank[t][p] != a.rank[t][p - 1]) return true;
                     return false;
                 };
+                bool tells = false;
                 for (size_t t = 0; t < place.size(); ++t) {
-                    (crosses(t) ? crossing_seen : local_seen) += 1;
                     for (size_t u = 0; u < place.size(); ++u) {
                         if (u == t) continue;
-                        const bool first = crosses(t) != crosses(u) ? crosses(t)
-                                           : plan.orders[t].size() != plan.orders[u].size()
-                                               ? plan.orders[t].size() > plan.orders[u].size()
-                                               : t < u;
+                        const bool longer = plan.orders[t].size() != plan.orders[u].size()
+                                                ? plan.orders[t].size() > plan.orders[u].size()
+                                                : t < u;
+                        const bool first = crosses(t) != crosses(u) ? crosses(t) : longer;
                         CHECK((place[t] < place[u]) == first);
+                        tells = tells || (!crosses(t) && crosses(u) && longer);
                     }
                 }
-                if (ranks == 1) CHECK(tile_schedule(plan, a) == place);
+                telling += tells;
+                CHECK(tile_schedule(plan, a) == place);
             }
         }
     }
-    // Both kinds occurred, so both branches of the order were checked.
-    CHECK(crossing_seen > 0);
-    CHECK(local_seen > 0);
+    // Some frames tell the two orders apart: the old longest-first schedule fails this test.
+    CHECK(telling > 0);
 }
 
 TEST_CASE("measured shares move the cut: each rank's estimated cost follows its share",
