@@ -15,7 +15,15 @@ add_executable(test_composite
 target_link_libraries(test_composite PRIVATE tessera_composite Catch2::Catch2WithMain tessera_warnings)
 target_compile_definitions(test_composite PRIVATE
   TESSERA_BRAIN_RAW="${PROJECT_SOURCE_DIR}/data/ch2better_301x370x316_uint8.raw")
-catch_discover_tests(test_composite PROPERTIES TIMEOUT 300)
+# The seam tests render many frames of the brain: under the sanitizers (-O1, ASan + UBSan) on a
+# slow 2-core host one took more than 300 s (CI on a 2.0 GHz Xeon), so they get three times as
+# long there.
+if(TESSERA_SANITIZE)
+  set(_composite_timeout 900)
+else()
+  set(_composite_timeout 300)
+endif()
+catch_discover_tests(test_composite PROPERTIES TIMEOUT ${_composite_timeout})
 
 # The in-situ API under mpirun (its own main initializes MPI).
 add_executable(test_in_situ in_situ_test.cpp mpi_catch_main.cpp)
