@@ -64,6 +64,19 @@ struct Model {
     }
 };
 
+// One frame of `model` under `s`: its plan and estimate (`costs`' table set for `s`).
+struct EstimatedFrame {
+    FramePlan plan;
+    FrameCosts costs;
+};
+EstimatedFrame estimate_frame(const Model& model, CostModel& costs, const FrameSettings& s) {
+    render::TransferLut lut(s.transfer_function, s.step_world);
+    costs.set_table(lut);
+    FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
+    FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+    return {std::move(plan), std::move(c)};
+}
+
 double max_over_mean(const std::vector<double>& costs) {
     const double mean = std::accumulate(costs.begin(), costs.end(), 0.0) / double(costs.size());
     return *std::max_element(costs.begin(), costs.end()) / mean;
@@ -97,10 +110,7 @@ TEST_CASE("every position goes to a rank that holds its block, the same on every
                 CHECK(holdings.holds(owners[size_t(id)], id));
             for (double angle : {0.3, 2.0, 4.4}) {
                 const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 16, jet_tf());
-                render::TransferLut lut(s.transfer_function, s.step_world);
-                costs.set_table(lut);
-                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
-                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const auto [plan, c] = estimate_frame(model, costs, s);
                 const Assignment a = assign_work(plan, holdings, ranks, &c, true);
                 const Assignment again = assign_work(plan, holdings, ranks, &c, true);
                 CAPTURE(ranks, replication, angle);
@@ -138,10 +148,7 @@ TEST_CASE("the schedule puts the chains that cross ranks first, then the longest
             const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
             for (double angle : {0.3, 2.0, 4.4}) {
                 const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 16, jet_tf());
-                render::TransferLut lut(s.transfer_function, s.step_world);
-                costs.set_table(lut);
-                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
-                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const auto [plan, c] = estimate_frame(model, costs, s);
                 const Assignment a = assign_work(plan, holdings, ranks, &c, true);
                 const std::vector<std::int64_t> place = tile_schedule(plan, a);
                 CAPTURE(ranks, replication, angle);
@@ -183,10 +190,7 @@ TEST_CASE("measured shares move the cut: each rank's estimated cost follows its 
     const Model model(volume, {16, 16, 16});
     CostModel costs(model.layout, model.summaries, model.group);
     const FrameSettings s = orbit_frame(volume.desc(), 1.1, 160, 120, 16, jet_tf());
-    render::TransferLut lut(s.transfer_function, s.step_world);
-    costs.set_table(lut);
-    const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
-    const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+    const auto [plan, c] = estimate_frame(model, costs, s);
     double largest = 0;  // a cut lands on an item boundary: each run is off by at most one item
     for (const auto& tile : c.cost)
         for (double v : tile) largest = std::max(largest, v);
@@ -223,10 +227,7 @@ TEST_CASE("transparent cells cost no samples, faint ones all of theirs, opaque o
     s.skip_empty_blocks = false;  // every block in the plan, even the transparent ones
     auto total = [&](const render::TransferFunction& tf) {
         s.transfer_function = tf;
-        render::TransferLut lut(tf, s.step_world);
-        costs.set_table(lut);
-        const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
-        return costs.estimate(plan, s, stop_alpha(s)).total;
+        return estimate_frame(model, costs, s).costs.total;
     };
     render::TransferFunction clear;
     clear.color = {{0, 1, 1, 1}, {255, 1, 1, 1}};
@@ -276,10 +277,7 @@ TEST_CASE("with every block on every rank the largest estimated share is at most
                     tiles_for_balance(orbit_frame(scene.source->desc(), 2 * 3.14159265 * f / 6, 480,
                                                   270, 64, scene.tf),
                                       ranks);
-                render::TransferLut lut(s.transfer_function, s.step_world);
-                costs.set_table(lut);
-                const FramePlan plan(model.layout, ranges_of(model.summaries), lut, s);
-                const FrameCosts c = costs.estimate(plan, s, stop_alpha(s));
+                const auto [plan, c] = estimate_frame(model, costs, s);
                 const Assignment a = assign_work(plan, holdings, ranks, &c, true);
                 CAPTURE(scene.name, ranks, f);
                 CHECK(max_over_mean(a.cost) <= 1.15);
