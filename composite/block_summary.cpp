@@ -4,11 +4,22 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 
 namespace tessera::composite {
 namespace {
 
 constexpr std::int64_t kMaxCoarseCells = std::int64_t(1) << 18;
+
+// The histogram bin of `v` within `r` (a value in the range): in double, and bin 0 unless the
+// width is finite and positive (an infinite voxel or a range past the float range gives inf / inf).
+int bin_of(float v, const render::ValueRange& r) {
+    const double width = double(r.max) - double(r.min);
+    const double at = (double(v) - double(r.min)) / width * kHistogramBins;
+    return width > 0 && std::isfinite(width) && std::isfinite(at)
+               ? static_cast<int>(std::min(at, double(kHistogramBins - 1)))
+               : 0;
+}
 
 template <typename T>
 void fill_histograms(const render::BlockData& block, int group, const render::Index3& c,
@@ -17,6 +28,25 @@ void fill_histograms(const render::BlockData& block, int group, const render::In
     const render::Index3 d = e.voxel_dims();
     const T* voxels = reinterpret_cast<const T*>(block.data);
     const std::int64_t edge = std::int64_t(group) * render::kMacroCellSize;
+    const std::int64_t nx = e.cell_hi[0] - e.cell_lo[0];
+    // Integer voxels: per coarse cell whose range is whole numbers with at most as many values
+    // as the cell has voxels, the bin of every value in it (bin_of once per value, not per voxel);
+    // -1 for the others, which take bin_of per voxel.
+    std::vector<std::int64_t> table_at(s.coarse.size(), -1);
+    std::vector<std::uint8_t> table;
+    if constexpr (std::is_integral_v<T>) {
+        for (size_t cell = 0; cell < s.coarse.size(); ++cell) {
+            const render::ValueRange& r = s.coarse[cell];
+            const bool whole = r.min == std::floor(r.min) && r.max == std::floor(r.max);
+            if (!whole || !(r.min <= r.max) ||
+                double(r.max) - double(r.min) + 1 > double(edge * edge * edge))
+                continue;
+            table_at[cell] = static_cast<std::int64_t>(table.size());
+            for (auto v = static_cast<std::int64_t>(r.min); v <= static_cast<std::int64_t>(r.max);
+                 ++v)
+                table.push_back(static_cast<std::uint8_t>(bin_of(static_cast<float>(v), r)));
+        }
+    }
     std::vector<std::uint64_t> counts(s.histogram.size(), 0);
     for (std::int64_t k = e.cell_lo[2]; k < e.cell_hi[2]; ++k) {
         const std::int64_t ck = (k - e.cell_lo[2]) / edge;
@@ -24,19 +54,27 @@ void fill_histograms(const render::BlockData& block, int group, const render::In
             const std::int64_t cj = (j - e.cell_lo[1]) / edge;
             const T* row = voxels + (e.cell_lo[0] - e.voxel_lo[0]) +
                            d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]));
-            for (std::int64_t i = 0; i < e.cell_hi[0] - e.cell_lo[0]; ++i) {
-                const std::int64_t cell = i / edge + c[0] * (cj + c[1] * ck);
-                const render::ValueRange& r = s.coarse[static_cast<size_t>(cell)];
-                const float v = static_cast<float>(row[i]);
-                if (!(v >= r.min && v <= r.max)) continue;  // NaN
-                // In double, and bin 0 unless the width is finite and positive: an infinite
-                // voxel or a range past the float range gives inf / inf.
-                const double width = double(r.max) - double(r.min);
-                const double at = (double(v) - double(r.min)) / width * kHistogramBins;
-                int bin = width > 0 && std::isfinite(width) && std::isfinite(at)
-                              ? static_cast<int>(std::min(at, double(kHistogramBins - 1)))
-                              : 0;
-                ++counts[static_cast<size_t>(cell * kHistogramBins + bin)];
+            // One coarse cell's stretch of the row at a time.
+            for (std::int64_t i0 = 0, ci = 0; i0 < nx; i0 += edge, ++ci) {
+                const std::int64_t i1 = std::min(i0 + edge, nx);
+                const auto cell = static_cast<size_t>(ci + c[0] * (cj + c[1] * ck));
+                const render::ValueRange r = s.coarse[cell];
+                std::uint64_t* bins = counts.data() + cell * kHistogramBins;
+                if (table_at[cell] >= 0) {
+                    const std::uint8_t* t = table.data() + table_at[cell];
+                    const auto lo = static_cast<std::int64_t>(r.min);
+                    const auto hi = static_cast<std::int64_t>(r.max);
+                    for (std::int64_t i = i0; i < i1; ++i) {
+                        const auto v = static_cast<std::int64_t>(row[i]);
+                        if (v >= lo && v <= hi) ++bins[t[v - lo]];
+                    }
+                    continue;
+                }
+                for (std::int64_t i = i0; i < i1; ++i) {
+                    const auto v = static_cast<float>(row[i]);
+                    if (!(v >= r.min && v <= r.max)) continue;  // NaN
+                    ++bins[bin_of(v, r)];
+                }
             }
         }
     }

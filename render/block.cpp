@@ -118,41 +118,47 @@ void compute_ranges(BlockData& block) {
     const BlockExtent& e = block.extent;
     Index3 d = e.voxel_dims();
     const T* voxels = reinterpret_cast<const T*>(block.data);
-    auto at = [&](std::int64_t i, std::int64_t j, std::int64_t k) {
-        return static_cast<float>(
-            voxels[(i - e.voxel_lo[0]) +
-                   d[0] * ((j - e.voxel_lo[1]) + d[1] * (k - e.voxel_lo[2]))]);
-    };
     Index3 cells{e.cell_hi[0] - e.cell_lo[0], e.cell_hi[1] - e.cell_lo[1],
                  e.cell_hi[2] - e.cell_lo[2]};
     for (int a = 0; a < 3; ++a)
         block.macro_grid[a] = (cells[a] + kMacroCellSize - 1) / kMacroCellSize;
+    const Index3 g = block.macro_grid;
     const float inf = std::numeric_limits<float>::infinity();
-    block.macro_ranges.assign(
-        static_cast<size_t>(block.macro_grid[0] * block.macro_grid[1] * block.macro_grid[2]),
-        ValueRange{inf, -inf});
-    // A voxel on a macro-cell face belongs to both neighbours' ranges (both interpolate from it).
-    for (std::int64_t k = e.cell_lo[2]; k <= e.cell_hi[2]; ++k) {
-        std::int64_t mk0 = std::max<std::int64_t>((k - e.cell_lo[2] - 1) / kMacroCellSize, 0);
-        std::int64_t mk1 = std::min((k - e.cell_lo[2]) / kMacroCellSize, block.macro_grid[2] - 1);
-        for (std::int64_t j = e.cell_lo[1]; j <= e.cell_hi[1]; ++j) {
-            std::int64_t mj0 = std::max<std::int64_t>((j - e.cell_lo[1] - 1) / kMacroCellSize, 0);
-            std::int64_t mj1 =
-                std::min((j - e.cell_lo[1]) / kMacroCellSize, block.macro_grid[1] - 1);
-            for (std::int64_t i = e.cell_lo[0]; i <= e.cell_hi[0]; ++i) {
-                std::int64_t mi0 =
-                    std::max<std::int64_t>((i - e.cell_lo[0] - 1) / kMacroCellSize, 0);
-                std::int64_t mi1 =
-                    std::min((i - e.cell_lo[0]) / kMacroCellSize, block.macro_grid[0] - 1);
-                float v = at(i, j, k);
-                for (std::int64_t mk = mk0; mk <= mk1; ++mk) {
-                    for (std::int64_t mj = mj0; mj <= mj1; ++mj) {
-                        for (std::int64_t mi = mi0; mi <= mi1; ++mi) {
-                            ValueRange& r = block.macro_ranges[static_cast<size_t>(
-                                mi + block.macro_grid[0] * (mj + block.macro_grid[1] * mk))];
-                            r.min = std::min(r.min, v);
-                            r.max = std::max(r.max, v);
-                        }
+    block.macro_ranges.assign(static_cast<size_t>(g[0] * g[1] * g[2]), ValueRange{inf, -inf});
+    // A voxel on a macro-cell face belongs to both neighbours' ranges (both interpolate from it):
+    // macro-cell m reads the voxels [m * kMacroCellSize, m * kMacroCellSize + kMacroCellSize] of
+    // each axis (cell units from cell_lo), clipped to the block's cells. Row by row: each row's
+    // range per macro-cell segment, then folded into the macro-cells whose faces hold the row.
+    // The values reach every range in the same order as voxel by voxel, so even the sign of a
+    // zero bound is the same (std::min keeps the first of equal values).
+    std::vector<ValueRange> row_ranges(static_cast<size_t>(g[0]));
+    for (std::int64_t k = 0; k <= cells[2]; ++k) {
+        const std::int64_t mk0 = std::max<std::int64_t>((k - 1) / kMacroCellSize, 0);
+        const std::int64_t mk1 = std::min(k / kMacroCellSize, g[2] - 1);
+        for (std::int64_t j = 0; j <= cells[1]; ++j) {
+            const std::int64_t mj0 = std::max<std::int64_t>((j - 1) / kMacroCellSize, 0);
+            const std::int64_t mj1 = std::min(j / kMacroCellSize, g[1] - 1);
+            const T* row = voxels + (e.cell_lo[0] - e.voxel_lo[0]) +
+                           d[0] * ((e.cell_lo[1] + j - e.voxel_lo[1]) +
+                                   d[1] * (e.cell_lo[2] + k - e.voxel_lo[2]));
+            for (std::int64_t mi = 0; mi < g[0]; ++mi) {
+                const std::int64_t i1 = std::min(mi * kMacroCellSize + kMacroCellSize, cells[0]);
+                float lo = inf, hi = -inf;
+                for (std::int64_t i = mi * kMacroCellSize; i <= i1; ++i) {
+                    const auto v = static_cast<float>(row[i]);
+                    lo = std::min(lo, v);
+                    hi = std::max(hi, v);
+                }
+                row_ranges[static_cast<size_t>(mi)] = {lo, hi};
+            }
+            for (std::int64_t mk = mk0; mk <= mk1; ++mk) {
+                for (std::int64_t mj = mj0; mj <= mj1; ++mj) {
+                    ValueRange* to =
+                        block.macro_ranges.data() + static_cast<size_t>(g[0] * (mj + g[1] * mk));
+                    for (std::int64_t mi = 0; mi < g[0]; ++mi) {
+                        const ValueRange& r = row_ranges[static_cast<size_t>(mi)];
+                        to[mi].min = std::min(to[mi].min, r.min);
+                        to[mi].max = std::max(to[mi].max, r.max);
                     }
                 }
             }

@@ -84,6 +84,79 @@ double max_over_mean(const std::vector<double>& costs) {
 
 }  // namespace
 
+TEST_CASE("a summary's histograms count every voxel of its coarse cells in equal bins",
+          "[composite][work_assignment]") {
+    for (render::ScalarType type :
+         {render::ScalarType::UInt8, render::ScalarType::UInt16, render::ScalarType::Float32}) {
+        render::ProceduralVolume volume({{45, 37, 29}, {1, 1, 1}, type});
+        const render::BlockLayout layout(volume.desc(), {24, 24, 24});
+        for (int group : {1, 2}) {
+            const std::int64_t edge = group * render::kMacroCellSize;
+            for (const render::BlockExtent& e : layout.extents()) {
+                const render::BlockData b = volume.load_block(e);
+                const BlockSummary s = summarize(b, group);
+                CAPTURE(render::to_string(type), group, e.id);
+                const render::Index3 c = coarse_grid_of(e, group);
+                REQUIRE(s.coarse.size() == size_t(c[0] * c[1] * c[2]));
+                REQUIRE(s.histogram.size() == s.coarse.size() * kHistogramBins);
+                // The coarse ranges: the union of their macro-cells'.
+                const render::Index3 m = b.macro_grid;
+                for (std::int64_t k = 0; k < m[2]; ++k)
+                    for (std::int64_t j = 0; j < m[1]; ++j)
+                        for (std::int64_t i = 0; i < m[0]; ++i) {
+                            const render::ValueRange& r =
+                                b.macro_ranges[size_t(i + m[0] * (j + m[1] * k))];
+                            const render::ValueRange& to = s.coarse[size_t(
+                                i / group + c[0] * (j / group + c[1] * (k / group)))];
+                            CHECK(to.min <= r.min);
+                            CHECK(to.max >= r.max);
+                        }
+                // Each voxel of cells [cell_lo, cell_hi) in its coarse cell's bin, bin b of 16
+                // holding the values min + [b, b + 1) / 16 of the range (the maximum in bin 15).
+                std::vector<std::uint64_t> counts(s.histogram.size(), 0);
+                const render::Index3 d = e.voxel_dims();
+                for (std::int64_t z = e.cell_lo[2]; z < e.cell_hi[2]; ++z)
+                    for (std::int64_t y = e.cell_lo[1]; y < e.cell_hi[1]; ++y)
+                        for (std::int64_t x = e.cell_lo[0]; x < e.cell_hi[0]; ++x) {
+                            const auto at =
+                                size_t((x - e.voxel_lo[0]) +
+                                       d[0] * ((y - e.voxel_lo[1]) + d[1] * (z - e.voxel_lo[2])));
+                            float v = 0;
+                            if (type == render::ScalarType::UInt8)
+                                v = float(reinterpret_cast<const std::uint8_t*>(b.data)[at]);
+                            else if (type == render::ScalarType::UInt16)
+                                v = float(reinterpret_cast<const std::uint16_t*>(b.data)[at]);
+                            else
+                                v = reinterpret_cast<const float*>(b.data)[at];
+                            const auto cell = size_t((x - e.cell_lo[0]) / edge +
+                                                     c[0] * ((y - e.cell_lo[1]) / edge +
+                                                             c[1] * ((z - e.cell_lo[2]) / edge)));
+                            const render::ValueRange& r = s.coarse[cell];
+                            REQUIRE(v >= r.min);
+                            REQUIRE(v <= r.max);
+                            const double width = double(r.max) - double(r.min);
+                            const int bin =
+                                width > 0 ? std::min(int((double(v) - r.min) / width * 16), 15) : 0;
+                            ++counts[cell * kHistogramBins + size_t(bin)];
+                        }
+                for (size_t cell = 0; cell < s.coarse.size(); ++cell) {
+                    std::uint64_t total = 0;
+                    for (int bin = 0; bin < kHistogramBins; ++bin)
+                        total += counts[cell * kHistogramBins + size_t(bin)];
+                    for (int bin = 0; bin < kHistogramBins; ++bin) {
+                        const size_t at = cell * kHistogramBins + size_t(bin);
+                        const std::uint64_t want = total == 0
+                                                       ? 255 / kHistogramBins
+                                                       : (counts[at] * 255 + total / 2) / total;
+                        CAPTURE(cell, bin, total);
+                        CHECK(s.histogram[at] == want);
+                    }
+                }
+            }
+        }
+    }
+}
+
 TEST_CASE("every position goes to a rank that holds its block, the same on every call",
           "[composite][work_assignment]") {
     render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});

@@ -1,5 +1,6 @@
 add_executable(test_render
   block_layout_test.cpp
+  block_test.cpp
   block_renderer_test.cpp
   bricked_volume_test.cpp
   camera_test.cpp
