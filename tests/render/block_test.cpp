@@ -17,8 +17,8 @@ namespace {
 
 // A value per global voxel from a hash; floats also get signed zeros, NaN and infinities.
 double voxel_value(std::int64_t x, std::int64_t y, std::int64_t z, ScalarType type) {
-    std::uint64_t h = std::uint64_t(x) * 73856093u ^ std::uint64_t(y) * 19349663u ^
-                      std::uint64_t(z) * 83492791u;
+    std::uint64_t h =
+        std::uint64_t(x) * 73856093u ^ std::uint64_t(y) * 19349663u ^ std::uint64_t(z) * 83492791u;
     h ^= h >> 13;
     h *= 0x9E3779B97F4A7C15ull;
     h ^= h >> 29;
@@ -91,8 +91,7 @@ bool same_bits(float a, float b) { return std::memcmp(&a, &b, sizeof(float)) == 
 
 }  // namespace
 
-TEST_CASE("a macro-cell's range is its voxels' up to its +1 faces, to the bit",
-          "[render][block]") {
+TEST_CASE("a macro-cell's range is its voxels' up to its +1 faces, to the bit", "[render][block]") {
     for (ScalarType type : {ScalarType::UInt8, ScalarType::UInt16, ScalarType::Float32}) {
         // Blocks of 16 and 20 with partial edge blocks: macro-cells cut short at the block's end.
         const VolumeDesc desc{{37, 29, 23}, {1, 1, 1}, type};
