@@ -582,6 +582,7 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     }
     if (auto v = s.boolean("balance")) c.balance = *v;
     if (auto v = s.boolean("balance_feedback")) c.balance_feedback = *v;
+    if (auto v = s.boolean("tile_stealing")) c.tile_stealing = *v;
     if (auto v = s.boolean("node_shared_blocks")) c.node_shared_blocks = *v;
 }
 
@@ -901,6 +902,7 @@ std::string to_json(const Config& c) {
           {"replication_memory", c.replication_memory},
           {"balance", c.balance},
           {"balance_feedback", c.balance_feedback},
+          {"tile_stealing", c.tile_stealing},
           {"node_shared_blocks", c.node_shared_blocks}}},
         {"render",
          {{"step", c.step_voxels},
@@ -952,6 +954,7 @@ composite::FrameSettings frame_settings(const Config& config) {
     s.opacity_threshold = static_cast<float>(config.opacity_threshold);
     s.balance = config.balance;
     s.balance_feedback = config.balance_feedback;
+    s.tile_stealing = config.tile_stealing;
     s.shading = config.shading;
     return s;
 }

@@ -76,6 +76,7 @@ struct Config {
     std::int64_t replication_memory = std::int64_t(1) << 30;
     bool balance = true;
     bool balance_feedback = true;  // decomposition.balance_feedback
+    bool tile_stealing = true;  // decomposition.tile_stealing
     // decomposition.node_shared_blocks: in memory, a node's ranks keep one copy of the blocks
     // they hold (composite/node_blocks.h).
     bool node_shared_blocks = true;

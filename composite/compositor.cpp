@@ -44,10 +44,14 @@ std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
                                            p.output_rank, p.first_frame);
 }
 
-WaitWiring::WaitWiring(Transport& transport, runtime::Scheduler& scheduler)
+WaitWiring::WaitWiring(Transport& transport, runtime::Scheduler& scheduler,
+                       std::function<void()> on_idle)
     : transport_(transport), scheduler_(scheduler) {
     transport_.set_waiting_probe([this] { return scheduler_.sleeping_workers() > 0; });
-    scheduler_.set_idle_hook([this] { transport_.poke(); });
+    scheduler_.set_idle_hook([this, on_idle = std::move(on_idle)] {
+        transport_.poke();
+        if (on_idle) on_idle();
+    });
 }
 
 WaitWiring::~WaitWiring() {

@@ -17,6 +17,7 @@
 #include "runtime/scheduler.h"
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string_view>
@@ -60,10 +61,12 @@ class Compositor {
 // While it lives: the transport learns when this rank's workers wait for work (its progress
 // agent then polls for messages instead of backing off), and each render_frame is bracketed by
 // frame_begun()/frame_ended() (FrameScope). One per compositor; the transport and scheduler must
-// outlive it.
+// outlive it. `on_idle`, if given, is also called each time a worker is about to sleep for lack
+// of work (on that worker's thread; it must not block).
 class WaitWiring {
   public:
-    WaitWiring(Transport& transport, runtime::Scheduler& scheduler);
+    WaitWiring(Transport& transport, runtime::Scheduler& scheduler,
+               std::function<void()> on_idle = {});
     ~WaitWiring();
     WaitWiring(const WaitWiring&) = delete;
     WaitWiring& operator=(const WaitWiring&) = delete;

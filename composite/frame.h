@@ -44,6 +44,9 @@ struct FrameSettings {
     // With balance: the ranks' measured time per unit of the estimate (balance_feedback.h)
     // sets their shares of the next frames' estimated cost. Off: equal shares.
     bool balance_feedback = true;
+    // Task scheme: a rank whose workers run out of work takes whole tiles that another rank was
+    // assigned and has not started (frame_renderer.h). Off: every rank renders its assignment.
+    bool tile_stealing = true;
 };
 
 // The alpha at which a ray stops: early termination, and with opacity culling the saturation
@@ -77,9 +80,12 @@ struct FrameStats {
     // Compute workers' time in this frame's tasks on this rank (set by the caller, which reads
     // the scheduler's trace; 0 if it does not).
     double busy_seconds = 0;
-    // This rank's share of the frame's estimated cost (work_assignment.h), in samples; 0 with
+    // The estimated cost (work_assignment.h, in samples) of what this rank rendered: its share
+    // of the frame's, plus the tiles it took from other ranks, less those taken from it; 0 with
     // one rank.
     double estimated_cost = 0;
+    // Tiles this rank rendered in place of the rank they were assigned to (tile stealing).
+    std::int64_t tiles_stolen = 0;
     // A time series offline (set by the caller): blocks of this frame's step that were read
     // ahead while the previous step rendered, and taken from memory by this frame's loads.
     std::int64_t blocks_read_ahead = 0;
@@ -119,6 +125,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("evictions", TESSERA_STAT(cache.evictions), Reduction::Sum);
     visit("bytes_read", TESSERA_STAT(cache.bytes_read), Reduction::Sum);
     visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
+    visit("tiles_stolen", TESSERA_STAT(tiles_stolen), Reduction::Sum);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
     visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);
     visit("rank_samples", TESSERA_STAT(samples), Reduction::PerRank);  // samples, per rank

@@ -35,6 +35,12 @@ struct FrameRenderer::Chain {
     std::vector<Status> status;
     std::int64_t priority = 0;  // the tile's place in the frame's schedule (same on every rank)
     render::Rect rect;  // the footprints of all positions within the tile: where the rays are
+    // Tile stealing (read-only after planning, except `stolen`): every position is this rank's
+    // and another rank may take the tile, so its first render claims it first.
+    bool claims = false;
+    // This rank took the tile from the rank it was assigned to: every position is now this
+    // rank's. Set, under the state's mutex, before the chain starts here.
+    bool stolen = false;
 };
 
 struct FrameRenderer::FrameState {
@@ -62,14 +68,37 @@ struct FrameRenderer::FrameState {
     std::int64_t tiles_left = 0;  // output rank: tiles not yet in the frame
     std::atomic<std::int64_t> samples{0}, render_tasks{0}, positions_skipped{0};
     std::atomic<std::int64_t> render_ns{0};  // this rank's workers' time in its render tasks
+    // Tile stealing (guarded by `mutex`): whether this frame steals (the same on every rank);
+    // the tiles other ranks were assigned whole whose blocks this rank holds, the last in the
+    // frame's schedule first, and the next to try; per rank, whether a claim found a tile of
+    // it taken by itself (its renders have come this far: stop taking its tiles); stolen
+    // chains not delivered yet; a worker went idle (render_frame's thread should steal).
+    bool steal = false;
+    std::vector<int> candidates;
+    size_t next_candidate = 0;
+    std::vector<bool> reached;
+    int stolen_in_flight = 0;
+    bool idle = false;
+    std::int64_t tiles_stolen = 0;
+    double cost_taken = 0, cost_lost = 0;  // estimated cost of the tiles stolen here / from here
 
     const std::vector<std::int32_t>& order(int tile) const {
         return plan->orders[static_cast<size_t>(tile)];
     }
     // Wakes render_frame's wait once nothing is left (the caller holds `mutex`). Not at every
     // count: a wake-up per finished task (~400 a second at np 2) took the worker's core each time.
+    // (A tile being claimed for this rank counts as left: its claim may win.)
+    bool done() const { return positions_left == 0 && tiles_left == 0 && stolen_in_flight == 0; }
     void notify_if_done() {
-        if (positions_left == 0 && tiles_left == 0) cv.notify_all();
+        if (done()) cv.notify_all();
+    }
+    // A candidate is left to try (the caller holds `mutex`); skips those of reached ranks.
+    bool can_steal(const Assignment& a) {
+        if (!steal || closed) return false;
+        while (next_candidate < candidates.size() &&
+               reached[size_t(a.rank[size_t(candidates[next_candidate])][0])])
+            ++next_candidate;
+        return next_candidate < candidates.size();
     }
 };
 
@@ -85,6 +114,7 @@ std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame)
 }
 
 int FrameRenderer::owner(const FrameState& s, int tile, int position) const {
+    if (s.chains[static_cast<size_t>(tile)].stolen) return transport_.rank();
     return s.assignment.rank[static_cast<size_t>(tile)][static_cast<size_t>(position)];
 }
 
@@ -97,6 +127,12 @@ void FrameRenderer::plan_frame(FrameState& s) {
                                 s.shares.empty() ? nullptr : &s.shares);
     const std::vector<std::int64_t> schedule = tile_schedule(*s.plan, s.assignment);
     const int rank = transport_.rank();
+    // Tile stealing: whole tiles move, so chains (and pixels) stay as they are; the same
+    // decision on every rank, so that a tile another rank may take is claimed by its own.
+    s.steal = fs.tile_stealing && fs.balance && holdings_.can_balance() &&
+              transport_.num_ranks() > 1 && transport_.claim_slots() > 0 &&
+              !s.assignment.tile_cost.empty();
+    s.reached.assign(size_t(transport_.num_ranks()), false);
     s.chains.resize(s.plan->tiles.size());
     for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
         const auto& order = s.plan->orders[t];
@@ -111,7 +147,21 @@ void FrameRenderer::plan_frame(FrameState& s) {
             c.status[p] = Chain::Status::Pending;
             ++s.positions_left;
         }
+        if (!s.steal || order.empty() || t >= size_t(transport_.claim_slots())) continue;
+        const std::vector<std::int32_t>& ranks = s.assignment.rank[t];
+        const std::int32_t assigned = ranks[0];
+        if (std::any_of(ranks.begin(), ranks.end(), [&](std::int32_t r) { return r != assigned; }))
+            continue;  // a tile a cut falls in stays where it is
+        if (assigned == rank) {
+            c.claims = true;
+        } else if (std::all_of(order.begin(), order.end(),
+                               [&](std::int32_t b) { return holdings_.holds(rank, b); })) {
+            s.candidates.push_back(static_cast<int>(t));
+        }
     }
+    std::sort(s.candidates.begin(), s.candidates.end(), [&](int a, int b) {
+        return s.chains[size_t(a)].priority > s.chains[size_t(b)].priority;
+    });
     if (rank == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height);
     s.planned = true;
 }
@@ -148,9 +198,17 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         // this frame's first renders.
         start_chains(*state, early);
         prefetch_frame(*state->plan, state->assignment, state->settings);
+        {
+            std::lock_guard lock(active_mutex_);
+            active_ = state.get();
+        }
         wait_for_frame(*state);
     } catch (...) {
         state->group.fail(std::current_exception());
+    }
+    {
+        std::lock_guard lock(active_mutex_);
+        active_ = nullptr;
     }
     return finish_frame(*state, start);
 }
@@ -189,14 +247,85 @@ void FrameRenderer::start_chains(FrameState& s, std::vector<Message>& early) {
 
 void FrameRenderer::wait_for_frame(FrameState& s) {
     std::unique_lock lock(s.mutex);
-    while (!(s.positions_left == 0 && s.tiles_left == 0)) {
+    for (;;) {
         if (s.group.has_failed()) return;
         if (transport_.job_failed()) {
             s.group.fail(
                 std::make_exception_ptr(std::runtime_error("the job failed on another rank")));
             return;
         }
+        // A worker went idle, or this rank's own part is done: take a tile from another rank
+        // (later ones are taken by the worker that delivers it, try_steal).
+        if ((s.idle || s.positions_left == 0) && s.can_steal(s.assignment) &&
+            s.stolen_in_flight < scheduler_.num_workers()) {
+            s.idle = false;
+            lock.unlock();
+            try_steal(s);
+            lock.lock();
+            continue;
+        }
+        s.idle = false;
+        if (s.done()) return;
         s.cv.wait_for(lock, std::chrono::milliseconds(50));
+    }
+}
+
+void FrameRenderer::on_idle() {
+    std::lock_guard active(active_mutex_);
+    if (active_ == nullptr) return;
+    FrameState& s = *active_;
+    std::lock_guard lock(s.mutex);
+    if (!s.can_steal(s.assignment) || s.stolen_in_flight >= scheduler_.num_workers()) return;
+    s.idle = true;
+    s.cv.notify_all();
+}
+
+bool FrameRenderer::try_steal(FrameState& s) {
+    for (;;) {
+        int tile = -1;
+        {
+            std::lock_guard lock(s.mutex);
+            if (s.group.has_failed() || !s.can_steal(s.assignment) ||
+                s.stolen_in_flight >= scheduler_.num_workers())
+                return false;
+            tile = s.candidates[s.next_candidate++];
+            ++s.stolen_in_flight;
+        }
+        const int victim = s.assignment.rank[size_t(tile)][0];
+        // Offline, only tiles whose blocks are here already: a stolen tile must not read blocks
+        // (and evict the ones this rank's own next frames need) to save the time it takes.
+        const auto& order = s.order(tile);
+        if (cache_->offline() && !std::all_of(order.begin(), order.end(), [&](std::int32_t b) {
+                return cache_->is_resident(b);
+            })) {
+            std::lock_guard lock(s.mutex);
+            --s.stolen_in_flight;
+            s.notify_if_done();
+            continue;
+        }
+        const Transport::Claim claim = transport_.claim(victim, tile, s.frame);
+        Rect rect;
+        {
+            std::lock_guard lock(s.mutex);
+            if (claim != Transport::Claim::Won || s.closed) {  // closed: the frame failed
+                --s.stolen_in_flight;
+                if (claim == Transport::Claim::ByHolder) s.reached[size_t(victim)] = true;
+                s.notify_if_done();
+                if (s.closed) return false;
+                continue;
+            }
+            Chain& c = s.chains[size_t(tile)];
+            c.stolen = true;
+            for (Chain::Status& status : c.status) status = Chain::Status::Pending;
+            s.positions_left += static_cast<std::int64_t>(c.status.size());
+            ++s.tiles_stolen;
+            s.cost_taken += s.assignment.tile_cost[size_t(tile)];
+            rect = c.rect;
+        }
+        PartialImage fresh;
+        fresh.rect = rect;
+        advance(s, tile, 0, std::move(fresh));
+        return true;
     }
 }
 
@@ -237,7 +366,11 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     st.render_tasks = s.render_tasks.load();
     st.render_tasks_cancelled = s.positions_skipped.load();
     st.cache = cache_->take_stats();
-    st.estimated_cost = s.assignment.cost[static_cast<size_t>(transport_.rank())];
+    // What this rank rendered. A rank whose tiles were all taken subtracts from its share the
+    // same terms that added up to it, in another order: the difference may round below 0.
+    st.estimated_cost = std::max(0.0, s.assignment.cost[static_cast<size_t>(transport_.rank())] +
+                                          s.cost_taken - s.cost_lost);
+    st.tiles_stolen = s.tiles_stolen;
     if (uses_feedback(s.settings, holdings_, transport_.num_ranks())) {
         // What the frame two frames on learns from (take_shares): per worker, as a rank with
         // more workers does more in the same time.
@@ -377,6 +510,12 @@ void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, Part
 }
 
 void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
+    if (run.first == 0 && s.chains[static_cast<size_t>(tile)].claims &&
+        !s.chains[static_cast<size_t>(tile)].stolen &&
+        transport_.claim(transport_.rank(), tile, s.frame) != Transport::Claim::Won) {
+        give_up(s, tile, run);
+        return;
+    }
     struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
         std::atomic<std::int64_t>& total;
         std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
@@ -436,17 +575,38 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
     advance(s, tile, run.last, std::move(rays));
 }
 
+void FrameRenderer::give_up(FrameState& s, int tile, PositionSpan run) {
+    const auto& order = s.order(tile);
+    for (int p = run.first; p < run.last; ++p) cache_->end_use(order[static_cast<size_t>(p)]);
+    std::lock_guard lock(s.mutex);
+    Chain& c = s.chains[static_cast<size_t>(tile)];
+    for (Chain::Status& status : c.status) {
+        if (status == Chain::Status::Remote || status == Chain::Status::Done) continue;
+        status = Chain::Status::Done;
+        --s.positions_left;
+    }
+    s.cost_lost += s.assignment.tile_cost[static_cast<size_t>(tile)];
+    s.notify_if_done();
+}
+
 void FrameRenderer::deliver_tile(FrameState& s, int tile, PartialImage&& rays) {
     Message m = Message::tile_image(s.frame, tile, std::move(rays));
     if (output_rank_ == transport_.rank()) {
         m.source_rank = transport_.rank();
         add_tile(s, std::move(m));
-        return;
+    } else {
+        // Only the non-transparent part travels: the output rank's frame buffer is zeroed every
+        // frame, so the dropped pixels are exactly what it holds.
+        m.image = crop_to_content(std::move(m.image));
+        transport_.send(output_rank_, std::move(m));
     }
-    // Only the non-transparent part travels: the output rank's frame buffer is zeroed every
-    // frame, so the dropped pixels are exactly what it holds.
-    m.image = crop_to_content(std::move(m.image));
-    transport_.send(output_rank_, std::move(m));
+    if (!s.chains[static_cast<size_t>(tile)].stolen) return;
+    {
+        std::lock_guard lock(s.mutex);
+        --s.stolen_in_flight;
+        s.notify_if_done();
+    }
+    try_steal(s);  // the next one, on this worker: no wake-up of render_frame's thread
 }
 
 void FrameRenderer::add_tile(FrameState& s, Message&& m) {

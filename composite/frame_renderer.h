@@ -12,6 +12,12 @@
 // tile's place in a schedule the same on every rank as priority, so a rank finishes tiles in
 // the order its peers will continue them, and chains of many tiles pipeline across ranks.
 //
+// Tile stealing (settings.tile_stealing): a rank whose workers run out of work claims whole
+// tiles that another rank was assigned and has not started (Transport::claim on that rank's
+// slot, the last tiles of the schedule first) and renders their chains itself; the assigned
+// rank claims each such tile before its first render and drops it if it was taken. A tile is
+// rendered whole by one rank either way, so the frame does not depend on who took it.
+//
 // Messages may arrive before this rank has started the frame: they are kept and replayed once
 // the frame is planned. Every position of a tile is rendered or skipped exactly once, by the one
 // rank its chain reaches, so frames are bit-identical run to run whatever the arrival order.
@@ -140,6 +146,14 @@ class FrameRenderer : public Compositor {
     // owns one of them.
     void skip_positions(FrameState& state, int tile, PositionSpan span);
     void deliver_tile(FrameState& state, int tile, render::PartialImage&& rays);
+    // Tile stealing. try_steal: claims the next candidate tile of another rank (until one is won
+    // or none is left) and starts its chain here; false if it started none. Any thread, no lock
+    // held. give_up: this rank's render of `run` (the first of a tile another rank has claimed)
+    // ends the blocks' uses and drops the tile's positions. on_idle: the scheduler's idle hook
+    // (a worker is about to sleep): wakes render_frame's thread if there is a tile to take.
+    bool try_steal(FrameState& state);
+    void give_up(FrameState& state, int tile, PositionSpan run);
+    void on_idle();
     // A Continue message: its (cropped) rays widened to the chain's rectangle, then advance.
     void continue_chain(FrameState& state, Message&& message);
     void add_tile(FrameState& state, Message&& message);
@@ -180,7 +194,10 @@ class FrameRenderer : public Compositor {
     int finished_below_ = 0;  // frames < this are done; guarded by frames_mutex_
     // A frame failed here: messages for it that still arrive are dropped.
     std::atomic<bool> failed_{false};
-    WaitWiring wiring_{transport_, scheduler_};  // last: gone first
+    // The frame render_frame is waiting for (for on_idle), or null.
+    std::mutex active_mutex_;
+    FrameState* active_ = nullptr;  // guarded by active_mutex_
+    WaitWiring wiring_{transport_, scheduler_, [this] { on_idle(); }};  // last: gone first
 };
 
 }  // namespace tessera::composite

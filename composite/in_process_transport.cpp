@@ -23,7 +23,13 @@ struct InProcessHub::Shared {
     std::vector<std::vector<std::byte>> last_result;
     // Every part of node memory allocated (also held by each rank's NodeMemory).
     std::vector<std::shared_ptr<std::byte>> node_parts;  // guarded by mutex
+    // Tile claims: kClaimSlots per rank, rank r's from r * kClaimSlots.
+    std::unique_ptr<std::atomic<std::int64_t>[]> claims;
 };
+
+namespace {
+constexpr int kClaimSlots = 8192;
+}  // namespace
 
 class InProcessHub::Endpoint : public Transport {
   public:
@@ -89,6 +95,19 @@ class InProcessHub::Endpoint : public Transport {
                 messages_received_.load()};
     }
 
+    int claim_slots() const override { return kClaimSlots; }
+    Claim claim(int holder, int slot, int frame) override {
+        TESSERA_CHECK(holder >= 0 && holder < num_ranks() && slot >= 0 && slot < kClaimSlots,
+                      "claim of slot {} of rank {}", slot, holder);
+        std::atomic<std::int64_t>& word =
+            hub_.shared_->claims[size_t(holder) * kClaimSlots + size_t(slot)];
+        const std::int64_t mine = claim_value(frame, holder == rank_);
+        std::int64_t before = word.load();
+        while (before < mine && !word.compare_exchange_weak(before, mine)) {
+        }
+        return claim_outcome(before, frame);
+    }
+
     void deliver(Message&& message, std::int64_t bytes) {
         bytes_received_ += bytes;
         ++messages_received_;
@@ -149,6 +168,9 @@ std::unique_ptr<NodeMemory> InProcessHub::Endpoint::allocate_node_memory(std::si
 InProcessHub::InProcessHub(int num_ranks) : shared_(std::make_unique<Shared>()) {
     TESSERA_CHECK_GE(num_ranks, 1);
     shared_->num_ranks = num_ranks;
+    const size_t slots = size_t(num_ranks) * kClaimSlots;
+    shared_->claims = std::make_unique<std::atomic<std::int64_t>[]>(slots);
+    for (size_t i = 0; i < slots; ++i) shared_->claims[i].store(-1, std::memory_order_relaxed);
     for (int r = 0; r < num_ranks; ++r) endpoints_.push_back(std::make_unique<Endpoint>(*this, r));
 }
 

@@ -330,6 +330,11 @@ struct MpiTransport::Impl {
     void record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer,
                 std::int64_t bytes);
 
+    // Tile claims (Transport::claim): kClaimSlots int64 per rank, locked for the window's
+    // lifetime (null with one rank).
+    static constexpr int kClaimSlots = 8192;
+    MPI_Win claim_window = MPI_WIN_NULL;
+
     // One-sided tile window (null when two-sided).
     MPI_Win window = MPI_WIN_NULL;
     int output_rank = 0;
@@ -694,6 +699,22 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
             }
         }
     }
+    if (impl_->size > 1) {
+        void* base_ptr = nullptr;
+        check_mpi(MPI_Win_allocate(Impl::kClaimSlots * MPI_Aint{sizeof(std::int64_t)},
+                                   sizeof(std::int64_t), MPI_INFO_NULL, impl_->comm, &base_ptr,
+                                   &impl_->claim_window),
+                  "MPI_Win_allocate", impl_->rank, -1);
+        check_mpi(MPI_Win_set_errhandler(impl_->claim_window, MPI_ERRORS_RETURN),
+                  "MPI_Win_set_errhandler", impl_->rank, -1);
+        std::fill_n(static_cast<std::int64_t*>(base_ptr), Impl::kClaimSlots, std::int64_t{-1});
+        // One passive epoch on every rank for the window's lifetime: a claim is an atomic
+        // operation and a flush. The barrier: no peer claims before every slot is initialised.
+        check_mpi(MPI_Win_lock_all(MPI_MODE_NOCHECK, impl_->claim_window), "MPI_Win_lock_all",
+                  impl_->rank, -1);
+        check_mpi(MPI_Win_sync(impl_->claim_window), "MPI_Win_sync", impl_->rank, -1);
+        check_mpi(MPI_Barrier(impl_->comm), "MPI_Barrier", impl_->rank, -1);
+    }
     impl_->progress = std::thread([impl = impl_.get()] {
         try {
             impl->run();
@@ -738,6 +759,10 @@ MpiTransport::~MpiTransport() {
     report_mpi(MPI_Comm_free(&impl_->report_comm), "MPI_Comm_free", impl_->rank);
     if (impl_->window != MPI_WIN_NULL) {
         report_mpi(MPI_Win_free(&impl_->window), "MPI_Win_free", impl_->rank);
+    }
+    if (impl_->claim_window != MPI_WIN_NULL) {
+        report_mpi(MPI_Win_unlock_all(impl_->claim_window), "MPI_Win_unlock_all", impl_->rank);
+        report_mpi(MPI_Win_free(&impl_->claim_window), "MPI_Win_free", impl_->rank);
     }
     report_mpi(MPI_Comm_free(&impl_->node_comm), "MPI_Comm_free", impl_->rank);
     report_mpi(MPI_Comm_free(&impl_->comm), "MPI_Comm_free", impl_->rank);
@@ -976,6 +1001,22 @@ void MpiTransport::close_frame_buffer(int frame) {
     header[0] = -1;
     check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
               impl_->rank);
+}
+
+int MpiTransport::claim_slots() const {
+    return impl_->claim_window == MPI_WIN_NULL ? 0 : Impl::kClaimSlots;
+}
+
+Transport::Claim MpiTransport::claim(int holder, int slot, int frame) {
+    TESSERA_CHECK(holder >= 0 && holder < impl_->size && slot >= 0 && slot < claim_slots(),
+                  "claim of slot {} of rank {}", slot, holder);
+    const std::int64_t mine = claim_value(frame, holder == impl_->rank);
+    std::int64_t before = 0;
+    check_mpi(
+        MPI_Fetch_and_op(&mine, &before, MPI_INT64_T, holder, slot, MPI_MAX, impl_->claim_window),
+        "MPI_Fetch_and_op", impl_->rank, holder);
+    check_mpi(MPI_Win_flush(holder, impl_->claim_window), "MPI_Win_flush", impl_->rank, holder);
+    return claim_outcome(before, frame);
 }
 
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }

@@ -125,6 +125,30 @@ class Transport {
     virtual void enable_trace() {}
     virtual std::vector<runtime::TraceEvent> take_trace() { return {}; }
 
+    // Tile claims (optional; the task scheme's tile stealing, frame_renderer.h). Every rank has
+    // claim_slots() slots, one per tile of a frame (tiles past them cannot be claimed). claim()
+    // marks slot `slot` of rank `holder` claimed for `frame`: Won if no claim of that frame came
+    // before it; otherwise ByHolder if the holder itself has claimed it in the frame (first or
+    // not: its work has come this far), else ByOther. One
+    // atomic operation (MPI: MPI_Fetch_and_op with MPI_MAX on the holder's window), never a
+    // message to wait for; frames must not decrease from call to call on a slot (a slot claimed
+    // in an earlier frame is free in a later one). Any thread. A transport without slots
+    // (claim_slots() == 0) is never asked.
+    enum class Claim : std::uint8_t { Won, ByHolder, ByOther };
+    virtual int claim_slots() const { return 0; }
+    virtual Claim claim(int holder, int slot, int frame) { return Claim::Won; }
+
+    // What a slot holds: the last claim's frame and whether its holder made it, ordered so that
+    // MPI_MAX keeps the frame's first claim's outcome readable by the claims after it.
+    static constexpr std::int64_t claim_value(int frame, bool by_holder) {
+        return 2 * std::int64_t{frame} + (by_holder ? 1 : 0);
+    }
+    // A claim of `frame` that found `before` in the slot.
+    static constexpr Claim claim_outcome(std::int64_t before, int frame) {
+        if (before < claim_value(frame, false)) return Claim::Won;
+        return before == claim_value(frame, true) ? Claim::ByHolder : Claim::ByOther;
+    }
+
     // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame
     // buffer that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this
     // transport has none (then tiles come as Tile messages). Peers then deliver TilePlaced

@@ -113,13 +113,17 @@ Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_
     Assignment a;
     a.cost.assign(size_t(ranks), 0.0);
     a.rank.resize(plan.orders.size());
+    if (costs) a.tile_cost.assign(plan.orders.size(), 0.0);
     for (size_t t = 0; t < plan.orders.size(); ++t) {
         const auto& order = plan.orders[t];
         a.rank[t].resize(order.size());
         for (size_t p = 0; p < order.size(); ++p) {
             const std::int32_t o = holdings.owners()[size_t(order[p])];
             a.rank[t][p] = o;
-            if (costs) a.cost[size_t(o)] += costs->cost[t][p];
+            if (costs) {
+                a.cost[size_t(o)] += costs->cost[t][p];
+                a.tile_cost[t] += costs->cost[t][p];
+            }
         }
     }
     if (!costs || !balance || !holdings.can_balance()) return a;

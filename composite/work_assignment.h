@@ -71,6 +71,8 @@ struct Assignment {
     std::vector<std::vector<std::int32_t>> rank;
     // Per rank: its estimated cost (cost_estimate.h units: samples), 0 without an estimate.
     std::vector<double> cost;
+    // Per tile: the estimated cost of all its positions (empty without an estimate).
+    std::vector<double> tile_cost;
 };
 
 // The frame's assignment as both compositing schemes make it: with one rank nothing is estimated

@@ -9,6 +9,7 @@ add_executable(test_composite
   node_blocks_test.cpp
   offline_frame_test.cpp
   plan_test.cpp
+  tile_stealing_test.cpp
   visibility_test.cpp
   work_assignment_test.cpp
 )

@@ -5,6 +5,8 @@
 #include "render/embree_block_accel.h"
 #include "runtime/scheduler.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <exception>
 #include <memory>
@@ -38,10 +40,12 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
     std::vector<std::thread> ranks;
     for (int r = 0; r < cluster.num_ranks; ++r) {
         ranks.emplace_back([&, r] {
+            std::unique_ptr<composite::Transport> wrapped;
+            if (cluster.transport) wrapped = cluster.transport(r, hub.endpoint(r));
+            composite::Transport& transport = wrapped ? *wrapped : hub.endpoint(r);
             try {
                 runtime::Scheduler scheduler({cluster.threads, true, cluster.io_threads});
-                composite::CompositorParts parts{layout,    holdings, hub.endpoint(r),
-                                                 scheduler, device,   0};
+                composite::CompositorParts parts{layout, holdings, transport, scheduler, device, 0};
                 std::unique_ptr<composite::NodeMemory> node_memory;  // outlives the compositor
                 std::unique_ptr<composite::Compositor> compositor;
                 if (cluster.offline) {
@@ -49,8 +53,8 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                                                                     cluster.max_block_memory);
                 } else {
                     // As the CLI loads them: replicas once per node (one process is one node).
-                    composite::NodeBlocks loaded = composite::load_node_blocks(
-                        hub.endpoint(r), source, layout, holdings, scheduler);
+                    composite::NodeBlocks loaded =
+                        composite::load_node_blocks(transport, source, layout, holdings, scheduler);
                     node_memory = std::move(loaded.memory);
                     compositor = composite::make_compositor(cluster.scheme, std::move(parts),
                                                             std::move(loaded.blocks));
@@ -84,6 +88,24 @@ render::TransferFunction jet_tf() {
         {0, 0.1, 0.2, 0.9}, {60, 0.2, 0.7, 0.9}, {140, 1.0, 0.8, 0.2}, {255, 1.0, 0.2, 0.1}};
     tf.opacity = {{0, 0}, {12, 0}, {60, 0.05}, {140, 0.3}, {255, 0.9}};
     return tf;
+}
+
+composite::FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle, int width,
+                                     int height, int tile, render::TransferFunction tf) {
+    using render::Vec3;
+    composite::FrameSettings s;
+    const Vec3 centre = desc.world_extent() * 0.5;
+    const double radius = render::length(desc.world_extent()) * 0.5;
+    const Vec3 dir{std::cos(angle), std::sin(angle), 0.4};
+    s.camera = {centre + render::normalize(dir) * (radius * 2.6), centre, {0, 0, 1}, 30};
+    s.width = width;
+    s.height = height;
+    s.tile_width = tile;
+    s.tile_height = tile;
+    s.transfer_function = std::move(tf);
+    s.step_world = 0.5 * std::min({desc.spacing.x, desc.spacing.y, desc.spacing.z});
+    s.termination_alpha = 0.99f;
+    return s;
 }
 
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba) {

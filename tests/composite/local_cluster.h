@@ -8,6 +8,8 @@
 #include "render/volume_source.h"
 
 #include <cstdint>
+#include <functional>
+#include <memory>
 #include <vector>
 
 namespace tessera::test {
@@ -33,6 +35,10 @@ struct ClusterConfig {
     // Ranks that hold each block (composite/work_assignment.h; contiguous distribution only):
     // 1 is the owner map, num_ranks every block everywhere (what offline runs of the CLI use).
     int replication = 1;
+    // If set: the transport rank r uses, made from its in-process endpoint (a test's wrapper;
+    // it must outlive nothing but the rank's run).
+    std::function<std::unique_ptr<composite::Transport>(int rank, composite::Transport& endpoint)>
+        transport = nullptr;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.
@@ -46,6 +52,10 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
 
 // The procedural jet's transfer function the tests share (uint8 values, unit distance 1).
 render::TransferFunction jet_tf();
+// A frame of an orbit around the volume: the camera at `angle` (radians) about the vertical
+// axis, a little above, 2.6 half-diagonals from the centre; steps of half the finest spacing.
+composite::FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle, int width,
+                                     int height, int tile, render::TransferFunction tf);
 
 // 8-bit RGB of a premultiplied frame over a black background (what the PNG output holds).
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba);

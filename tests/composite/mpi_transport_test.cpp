@@ -9,6 +9,7 @@
 #include <atomic>
 #include <chrono>
 #include <thread>
+#include <vector>
 
 using namespace tessera;
 using namespace tessera::composite;
@@ -258,4 +259,43 @@ TEST_CASE("frame reports reach every rank, by rank, without a barrier",
         CHECK(transport.take_frame_reports(f - 2).empty());  // taken once
     }
     // Frames kFrames - 2 and kFrames - 1 stay posted: the destructor completes them.
+}
+
+// Tile stealing's claims (Transport::claim): every rank claims every slot of every rank, two
+// threads each, in orders of their own; per frame each slot has exactly one winner, and a
+// claim that lost to the holder says so.
+TEST_CASE("claims: one winner per slot and frame, from any thread of any rank",
+          "[composite][mpi_transport]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    REQUIRE(size >= 2);
+    REQUIRE(transport.claim_slots() >= 64);
+    constexpr int kSlots = 64, kFrames = 5, kThreads = 2;
+    const int all = size * kSlots;
+    std::vector<int> wins(size_t(all) * kFrames, 0);
+    std::atomic<int> wrong{0};
+    for (int f = 0; f < kFrames; ++f) {
+        std::vector<std::thread> threads;
+        for (int t = 0; t < kThreads; ++t) {
+            threads.emplace_back([&, t] {
+                for (int i = t; i < all; i += kThreads) {
+                    const int k = (i + rank * 29 + f * 7) % all;
+                    const int holder = k / kSlots;
+                    const Transport::Claim c = transport.claim(holder, k % kSlots, f);
+                    if (c == Transport::Claim::Won) ++wins[size_t(f) * all + size_t(k)];
+                    // The holder never learns that it claimed before itself.
+                    if (holder == rank && c == Transport::Claim::ByHolder) ++wrong;
+                }
+            });
+        }
+        for (std::thread& th : threads) th.join();
+        MPI_Barrier(MPI_COMM_WORLD);  // every claim of frame f before any of f + 1
+    }
+    CHECK(wrong == 0);
+    std::vector<int> total(wins.size(), 0);
+    MPI_Allreduce(wins.data(), total.data(), int(wins.size()), MPI_INT, MPI_SUM, MPI_COMM_WORLD);
+    for (size_t i = 0; i < total.size(); ++i) {
+        CAPTURE(i);
+        REQUIRE(total[i] == 1);
+    }
 }

@@ -26,6 +26,7 @@ namespace {
 using render::Vec3;
 
 using test::jet_tf;
+using test::orbit_frame;
 
 // A brain-like transfer function: faint cortex, opaque white matter.
 render::TransferFunction brain_tf() {
@@ -33,23 +34,6 @@ render::TransferFunction brain_tf() {
     tf.color = {{0, 0, 0, 0}, {60, 0.9, 0.6, 0.5}, {110, 1, 0.9, 0.8}, {255, 1, 1, 1}};
     tf.opacity = {{0, 0}, {40, 0}, {70, 0.02}, {100, 0.4}, {255, 0.9}};
     return tf;
-}
-
-FrameSettings orbit_frame(const render::VolumeDesc& desc, double angle, int width, int height,
-                          int tile, render::TransferFunction tf) {
-    FrameSettings s;
-    const Vec3 centre = desc.world_extent() * 0.5;
-    const double radius = render::length(desc.world_extent()) * 0.5;
-    const Vec3 dir{std::cos(angle), std::sin(angle), 0.4};
-    s.camera = {centre + render::normalize(dir) * (radius * 2.6), centre, {0, 0, 1}, 30};
-    s.width = width;
-    s.height = height;
-    s.tile_width = tile;
-    s.tile_height = tile;
-    s.transfer_function = std::move(tf);
-    s.step_world = 0.5 * std::min({desc.spacing.x, desc.spacing.y, desc.spacing.z});
-    s.termination_alpha = 0.99f;
-    return s;
 }
 
 // Every block's summary, as the ranks exchange them.
@@ -389,8 +373,10 @@ TEST_CASE("with every block on every rank the ranks take near-equal numbers of s
     render::ProceduralVolume volume({{96, 96, 96}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{32, 32, 32};
     std::vector<FrameSettings> frames;
-    for (int f = 0; f < 4; ++f)
+    for (int f = 0; f < 4; ++f) {
         frames.push_back(orbit_frame(volume.desc(), 1.5 * f, 256, 192, 16, jet_tf()));
+        frames.back().tile_stealing = false;  // which tiles are stolen depends on timing
+    }
     for (int ranks : {2, 4}) {
         test::ClusterConfig c{ranks, 1, bs};
         c.replication = ranks;
