@@ -28,7 +28,7 @@ struct InProcessHub::Shared {
 };
 
 namespace {
-constexpr int kClaimSlots = 8192;
+constexpr int kClaimSlots = 32768;
 }  // namespace
 
 class InProcessHub::Endpoint : public Transport {

@@ -332,7 +332,7 @@ struct MpiTransport::Impl {
 
     // Tile claims (Transport::claim): kClaimSlots int64 per rank, locked for the window's
     // lifetime (null with one rank).
-    static constexpr int kClaimSlots = 8192;
+    static constexpr int kClaimSlots = 32768;
     MPI_Win claim_window = MPI_WIN_NULL;
 
     // One-sided tile window (null when two-sided).

@@ -21,7 +21,7 @@
 // exclusive lock when it starts a frame, after the previous frame was copied out, so a put can
 // never land in a frame that is still being read.
 //
-// Tile claims (Transport::claim): every rank exposes 8192 int64 slots in a window of their own,
+// Tile claims (Transport::claim): every rank exposes 32768 int64 slots in a window of their own,
 // under one MPI_Win_lock_all for the transport's life; a claim is MPI_Fetch_and_op (MPI_MAX)
 // and MPI_Win_flush, from whichever thread asks (MPI_THREAD_MULTIPLE).
 
@@ -88,7 +88,7 @@ class MpiTransport : public Transport {
     // MPI_Iallgather on a duplicate of the private communicator; take waits with sleeping tests.
     void post_frame_report(int frame, std::vector<double> values) override;
     std::vector<std::vector<double>> take_frame_reports(int frame) override;
-    // A window of 8192 slots per rank, under one MPI_Win_lock_all for the transport's life.
+    // A window of 32768 slots per rank, under one MPI_Win_lock_all for the transport's life.
     int claim_slots() const override;
     Claim claim(int holder, int slot, int frame) override;
     float* open_frame_buffer(int frame, int width, int height) override;

@@ -90,8 +90,11 @@ Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num
 // part of tiles in the order its peers continue them.
 std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment& assignment);
 
-// Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance).
-constexpr int kMinTilesPerRank = 32;
+// Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance). Tile
+// stealing evens the ranks' busy times to about one tile's time, and only a part of the tiles
+// show any block (default.toml at np 2: 43 of 135 tiles of 128 pixels, each ~10 ms, busy times
+// within 1.13-1.21 in the worst frame; split to 64 pixels, 138 tiles, within 1.07-1.10).
+constexpr int kMinTilesPerRank = 96;
 
 // `settings` with its tiles split evenly (each into k x k, k as small as gives at least
 // kMinTilesPerRank tiles per rank, tiles no smaller than 8 pixels) when balancing spreads a frame
