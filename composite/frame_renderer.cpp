@@ -79,6 +79,9 @@ struct FrameRenderer::FrameState {
     std::vector<bool> reached;
     int stolen_in_flight = 0;
     bool idle = false;
+    // A claim found its holder a frame behind: try again (`retry`) from `steal_after` on.
+    bool retry = false;
+    std::chrono::steady_clock::time_point steal_after{};
     std::int64_t tiles_stolen = 0;
     double cost_taken = 0, cost_lost = 0;  // estimated cost of the tiles stolen here / from here
 
@@ -133,6 +136,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
               transport_.num_ranks() > 1 && transport_.claim_slots() > 0 &&
               !s.assignment.tile_cost.empty();
     s.reached.assign(size_t(transport_.num_ranks()), false);
+    if (s.steal) transport_.begin_claims(s.frame);
     s.chains.resize(s.plan->tiles.size());
     for (size_t t = 0; t < s.plan->tiles.size(); ++t) {
         const auto& order = s.plan->orders[t];
@@ -256,9 +260,11 @@ void FrameRenderer::wait_for_frame(FrameState& s) {
         }
         // A worker went idle, or this rank's own part is done: take a tile from another rank
         // (later ones are taken by the worker that delivers it, try_steal).
-        if ((s.idle || s.positions_left == 0) && s.can_steal(s.assignment) &&
-            s.stolen_in_flight < scheduler_.num_workers()) {
+        const auto now = std::chrono::steady_clock::now();
+        const bool can = s.can_steal(s.assignment) && s.stolen_in_flight < scheduler_.num_workers();
+        if ((s.idle || s.retry || s.positions_left == 0) && can && now >= s.steal_after) {
             s.idle = false;
+            s.retry = false;
             lock.unlock();
             try_steal(s);
             lock.lock();
@@ -266,7 +272,11 @@ void FrameRenderer::wait_for_frame(FrameState& s) {
         }
         s.idle = false;
         if (s.done()) return;
-        s.cv.wait_for(lock, std::chrono::milliseconds(50));
+        if (can && now < s.steal_after) {
+            s.cv.wait_until(lock, s.steal_after);
+        } else {
+            s.cv.wait_for(lock, std::chrono::milliseconds(50));
+        }
     }
 }
 
@@ -307,6 +317,16 @@ bool FrameRenderer::try_steal(FrameState& s) {
         Rect rect;
         {
             std::lock_guard lock(s.mutex);
+            if (claim == Transport::Claim::NotYet && !s.closed) {
+                // The holder is a frame behind: the tile goes back (every candidate before
+                // next_candidate is taken, so its place is free), tried again shortly.
+                --s.stolen_in_flight;
+                s.candidates[--s.next_candidate] = tile;
+                s.retry = true;
+                s.steal_after = std::chrono::steady_clock::now() + std::chrono::microseconds(200);
+                s.cv.notify_all();
+                return false;
+            }
             if (claim != Transport::Claim::Won || s.closed) {  // closed: the frame failed
                 --s.stolen_in_flight;
                 if (claim == Transport::Claim::ByHolder) s.reached[size_t(victim)] = true;

@@ -23,8 +23,10 @@ struct InProcessHub::Shared {
     std::vector<std::vector<std::byte>> last_result;
     // Every part of node memory allocated (also held by each rank's NodeMemory).
     std::vector<std::shared_ptr<std::byte>> node_parts;  // guarded by mutex
-    // Tile claims: kClaimSlots per rank, rank r's from r * kClaimSlots.
+    // Tile claims: kClaimSlots per rank, rank r's from r * kClaimSlots; per rank the frame it
+    // has begun.
     std::unique_ptr<std::atomic<std::int64_t>[]> claims;
+    std::unique_ptr<std::atomic<std::int64_t>[]> begun;
 };
 
 namespace {
@@ -96,9 +98,13 @@ class InProcessHub::Endpoint : public Transport {
     }
 
     int claim_slots() const override { return kClaimSlots; }
+    void begin_claims(int frame) override { hub_.shared_->begun[size_t(rank_)].store(frame); }
     Claim claim(int holder, int slot, int frame) override {
         TESSERA_CHECK(holder >= 0 && holder < num_ranks() && slot >= 0 && slot < kClaimSlots,
                       "claim of slot {} of rank {}", slot, holder);
+        if (holder != rank_ && hub_.shared_->begun[size_t(holder)].load() < frame) {
+            return Claim::NotYet;
+        }
         std::atomic<std::int64_t>& word =
             hub_.shared_->claims[size_t(holder) * kClaimSlots + size_t(slot)];
         const std::int64_t mine = claim_value(frame, holder == rank_);
@@ -171,6 +177,8 @@ InProcessHub::InProcessHub(int num_ranks) : shared_(std::make_unique<Shared>()) 
     const size_t slots = size_t(num_ranks) * kClaimSlots;
     shared_->claims = std::make_unique<std::atomic<std::int64_t>[]>(slots);
     for (size_t i = 0; i < slots; ++i) shared_->claims[i].store(-1, std::memory_order_relaxed);
+    shared_->begun = std::make_unique<std::atomic<std::int64_t>[]>(size_t(num_ranks));
+    for (int r = 0; r < num_ranks; ++r) shared_->begun[size_t(r)].store(-1);
     for (int r = 0; r < num_ranks; ++r) endpoints_.push_back(std::make_unique<Endpoint>(*this, r));
 }
 

@@ -330,8 +330,8 @@ struct MpiTransport::Impl {
     void record(runtime::TaskKind kind, std::int64_t start_ns, int frame, int tile, int peer,
                 std::int64_t bytes);
 
-    // Tile claims (Transport::claim): kClaimSlots int64 per rank, locked for the window's
-    // lifetime (null with one rank).
+    // Tile claims (Transport::claim): kClaimSlots int64 per rank and, after them, the frame the
+    // rank has begun; locked for the window's lifetime (null with one rank).
     static constexpr int kClaimSlots = 32768;
     MPI_Win claim_window = MPI_WIN_NULL;
 
@@ -701,13 +701,13 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
     }
     if (impl_->size > 1) {
         void* base_ptr = nullptr;
-        check_mpi(MPI_Win_allocate(Impl::kClaimSlots * MPI_Aint{sizeof(std::int64_t)},
+        check_mpi(MPI_Win_allocate((Impl::kClaimSlots + 1) * MPI_Aint{sizeof(std::int64_t)},
                                    sizeof(std::int64_t), MPI_INFO_NULL, impl_->comm, &base_ptr,
                                    &impl_->claim_window),
                   "MPI_Win_allocate", impl_->rank, -1);
         check_mpi(MPI_Win_set_errhandler(impl_->claim_window, MPI_ERRORS_RETURN),
                   "MPI_Win_set_errhandler", impl_->rank, -1);
-        std::fill_n(static_cast<std::int64_t*>(base_ptr), Impl::kClaimSlots, std::int64_t{-1});
+        std::fill_n(static_cast<std::int64_t*>(base_ptr), Impl::kClaimSlots + 1, std::int64_t{-1});
         // One passive epoch on every rank for the window's lifetime: a claim is an atomic
         // operation and a flush. The barrier: no peer claims before every slot is initialised.
         check_mpi(MPI_Win_lock_all(MPI_MODE_NOCHECK, impl_->claim_window), "MPI_Win_lock_all",
@@ -1007,9 +1007,29 @@ int MpiTransport::claim_slots() const {
     return impl_->claim_window == MPI_WIN_NULL ? 0 : Impl::kClaimSlots;
 }
 
+void MpiTransport::begin_claims(int frame) {
+    if (impl_->claim_window == MPI_WIN_NULL) return;
+    const std::int64_t value = frame;
+    std::int64_t before = 0;
+    check_mpi(MPI_Fetch_and_op(&value, &before, MPI_INT64_T, impl_->rank, Impl::kClaimSlots,
+                               MPI_REPLACE, impl_->claim_window),
+              "MPI_Fetch_and_op", impl_->rank, impl_->rank);
+    check_mpi(MPI_Win_flush(impl_->rank, impl_->claim_window), "MPI_Win_flush", impl_->rank,
+              impl_->rank);
+}
+
 Transport::Claim MpiTransport::claim(int holder, int slot, int frame) {
     TESSERA_CHECK(holder >= 0 && holder < impl_->size && slot >= 0 && slot < claim_slots(),
                   "claim of slot {} of rank {}", slot, holder);
+    if (holder != impl_->rank) {
+        std::int64_t begun = 0;
+        const std::int64_t unused = 0;
+        check_mpi(MPI_Fetch_and_op(&unused, &begun, MPI_INT64_T, holder, Impl::kClaimSlots,
+                                   MPI_NO_OP, impl_->claim_window),
+                  "MPI_Fetch_and_op", impl_->rank, holder);
+        check_mpi(MPI_Win_flush(holder, impl_->claim_window), "MPI_Win_flush", impl_->rank, holder);
+        if (begun < frame) return Claim::NotYet;
+    }
     const std::int64_t mine = claim_value(frame, holder == impl_->rank);
     std::int64_t before = 0;
     check_mpi(

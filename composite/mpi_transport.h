@@ -21,9 +21,10 @@
 // exclusive lock when it starts a frame, after the previous frame was copied out, so a put can
 // never land in a frame that is still being read.
 //
-// Tile claims (Transport::claim): every rank exposes 32768 int64 slots in a window of their own,
-// under one MPI_Win_lock_all for the transport's life; a claim is MPI_Fetch_and_op (MPI_MAX)
-// and MPI_Win_flush, from whichever thread asks (MPI_THREAD_MULTIPLE).
+// Tile claims (Transport::claim): every rank exposes 32768 int64 slots and the frame it has begun
+// in a window of their own, under one MPI_Win_lock_all for the transport's life; a claim is
+// MPI_Fetch_and_op (MPI_NO_OP on the holder's frame, then MPI_MAX on the slot) and
+// MPI_Win_flush, from whichever thread asks (MPI_THREAD_MULTIPLE).
 
 #include "composite/transport.h"
 
@@ -90,6 +91,7 @@ class MpiTransport : public Transport {
     std::vector<std::vector<double>> take_frame_reports(int frame) override;
     // A window of 32768 slots per rank, under one MPI_Win_lock_all for the transport's life.
     int claim_slots() const override;
+    void begin_claims(int frame) override;
     Claim claim(int holder, int slot, int frame) override;
     float* open_frame_buffer(int frame, int width, int height) override;
     void close_frame_buffer(int frame) override;

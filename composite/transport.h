@@ -129,13 +129,18 @@ class Transport {
     // claim_slots() slots, one per tile of a frame (tiles past them cannot be claimed). claim()
     // marks slot `slot` of rank `holder` claimed for `frame`: Won if no claim of that frame came
     // before it; otherwise ByHolder if the holder itself has claimed it in the frame (first or
-    // not: its work has come this far), else ByOther. One
-    // atomic operation (MPI: MPI_Fetch_and_op with MPI_MAX on the holder's window), never a
-    // message to wait for; frames must not decrease from call to call on a slot (a slot claimed
-    // in an earlier frame is free in a later one). Any thread. A transport without slots
-    // (claim_slots() == 0) is never asked.
-    enum class Claim : std::uint8_t { Won, ByHolder, ByOther };
+    // not: its work has come this far), else ByOther. A claim by another rank of a frame the
+    // holder has not begun (begin_claims) changes nothing and returns NotYet: a slot keeps only
+    // its latest frame's claim, so a rank a frame ahead must not take the holder's tiles of that
+    // frame before the holder's claims of the frame before are all made (a rank begins a frame
+    // only after its previous one is done, and with it all its claims). Atomic operations only
+    // (MPI: MPI_Fetch_and_op on the holder's window, MPI_MAX for the slot), never a message to
+    // wait for. Any thread. A transport without slots (claim_slots() == 0) is never asked.
+    // begin_claims(frame): this rank has begun `frame` (frames increase); call before its own
+    // first claim of the frame.
+    enum class Claim : std::uint8_t { Won, ByHolder, ByOther, NotYet };
     virtual int claim_slots() const { return 0; }
+    virtual void begin_claims(int frame) {}
     virtual Claim claim(int holder, int slot, int frame) { return Claim::Won; }
 
     // What a slot holds: the last claim's frame and whether its holder made it, ordered so that

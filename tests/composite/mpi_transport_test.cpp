@@ -275,6 +275,8 @@ TEST_CASE("claims: one winner per slot and frame, from any thread of any rank",
     std::vector<int> wins(size_t(all) * kFrames, 0);
     std::atomic<int> wrong{0};
     for (int f = 0; f < kFrames; ++f) {
+        transport.begin_claims(f);
+        MPI_Barrier(MPI_COMM_WORLD);  // every rank has begun frame f
         std::vector<std::thread> threads;
         for (int t = 0; t < kThreads; ++t) {
             threads.emplace_back([&, t] {
@@ -282,6 +284,7 @@ TEST_CASE("claims: one winner per slot and frame, from any thread of any rank",
                     const int k = (i + rank * 29 + f * 7) % all;
                     const int holder = k / kSlots;
                     const Transport::Claim c = transport.claim(holder, k % kSlots, f);
+                    if (c == Transport::Claim::NotYet) ++wrong;
                     if (c == Transport::Claim::Won) ++wins[size_t(f) * all + size_t(k)];
                     // The holder never learns that it claimed before itself.
                     if (holder == rank && c == Transport::Claim::ByHolder) ++wrong;

@@ -45,6 +45,7 @@ class ForwardingTransport : public Transport {
     TransportStats stats() const override { return inner_.stats(); }
     void drain() override { inner_.drain(); }
     int claim_slots() const override { return inner_.claim_slots(); }
+    void begin_claims(int frame) override { inner_.begin_claims(frame); }
     Claim claim(int holder, int slot, int frame) override {
         return inner_.claim(holder, slot, frame);
     }
@@ -91,6 +92,9 @@ TEST_CASE("a slot is won by its frame's first claim; later ones learn if its hol
     Transport& r1 = hub.endpoint(1);
     Transport& r2 = hub.endpoint(2);
     REQUIRE(r0.claim_slots() > 0);
+    // Not before the holder has begun the frame.
+    CHECK(r1.claim(0, 5, 0) == Claim::NotYet);
+    for (Transport* r : {&r0, &r1, &r2}) r->begin_claims(0);
     // Taken by another rank first.
     CHECK(r1.claim(0, 5, 0) == Claim::Won);
     CHECK(r2.claim(0, 5, 0) == Claim::ByOther);
@@ -105,6 +109,11 @@ TEST_CASE("a slot is won by its frame's first claim; later ones learn if its hol
     CHECK(r0.claim(1, 5, 0) == Claim::Won);
     // A later frame finds every slot free, and skipped frames change nothing.
     CHECK(r0.claim(0, 5, 1) == Claim::Won);
+    // A rank a frame ahead of the holder takes nothing of that frame: the holder's claims of
+    // the frame before (here slot 7 of frame 0, which it has not claimed) must still win.
+    CHECK(r2.claim(0, 7, 1) == Claim::NotYet);
+    CHECK(r0.claim(0, 7, 0) == Claim::Won);
+    r0.begin_claims(3);
     CHECK(r2.claim(0, 6, 3) == Claim::Won);
     CHECK(r0.claim(0, 6, 3) == Claim::ByOther);
     CHECK(r0.claim(0, 7, 3) == Claim::Won);
@@ -116,6 +125,7 @@ TEST_CASE("concurrent claims of a slot: exactly one wins each frame",
     InProcessHub hub(kRanks);
     std::vector<std::vector<int>> wins(kRanks, std::vector<int>(size_t(kRanks) * kSlots, 0));
     for (int f = 0; f < kFrames; ++f) {
+        for (int r = 0; r < kRanks; ++r) hub.endpoint(r).begin_claims(f);
         std::vector<std::thread> threads;
         for (int r = 0; r < kRanks; ++r) {
             threads.emplace_back([&, r] {
