@@ -22,8 +22,7 @@ using render::Rect;
 struct BspRenderer::Inbox {
     Images images;  // direct send: (tile, position) -> image, at the tile's compositor
     Pieces pieces;  // binary swap: (tile, participant, round) -> pieces
-    std::vector<Message> tiles;  // finished tiles (output rank)
-    std::int64_t placed = 0;  // TilePlaced notices (output rank)
+    std::vector<Message> tiles;  // finished tiles and TilePlaced notices (output rank)
 };
 
 namespace {
@@ -307,10 +306,8 @@ void BspRenderer::on_message(Message&& m) {
             box.images[{m.tile, m.block().position}] = std::move(m.image);
             break;
         case MessageKind::Tile:
+        case MessageKind::TilePlaced:  // the pixels are in the window
             box.tiles.push_back(std::move(m));
-            break;
-        case MessageKind::TilePlaced:
-            ++box.placed;
             break;
         default:
             TESSERA_CHECK(false, "rank {}: a {} message from rank {} for a bulk-synchronous scheme",
@@ -398,13 +395,26 @@ std::int64_t BspRenderer::direct_send(int frame, const FramePlan& plan, Images& 
     return pieces;
 }
 
-void BspRenderer::assemble(int frame, std::int64_t pieces) {
+void BspRenderer::assemble(int frame, const FramePlan& plan, std::int64_t pieces) {
+    // Binary swap's tiles arrive in pieces (each the part of one region with pixels): the tiles
+    // are zeroed first. Direct send's come whole.
+    const OutputFrame::Part part =
+        scheme_ == Scheme::BspBinarySwap ? OutputFrame::Part::Piece : OutputFrame::Part::Whole;
+    if (part == OutputFrame::Part::Piece) {
+        for (size_t t = 0; t < plan.tiles.size(); ++t) output_.clear(static_cast<int>(t));
+    }
     std::int64_t copied = 0;
     wait_for(frame, [&](Inbox& box) {
-        for (const Message& m : box.tiles) output_.copy(m.image);
+        for (const Message& m : box.tiles) {
+            if (m.kind == MessageKind::TilePlaced) {
+                output_.placed(m.tile, m.image.rect, part);
+            } else {
+                output_.copy(m.tile, m.image, part);
+            }
+        }
         copied += static_cast<std::int64_t>(box.tiles.size());
         box.tiles.clear();
-        return copied + box.placed >= pieces;
+        return copied >= pieces;
     });
 }
 
@@ -425,7 +435,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     const std::vector<double>* shares = feedback_.shares_for(transport_, frame, fs, holdings_);
     assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs, shares);
     const bool output = transport_.rank() == output_rank_;
-    if (output) output_.open(transport_, frame, fs.width, fs.height);
+    if (output) output_.open(transport_, frame, fs.width, fs.height, plan.tiles);
     Counters counts;
     const auto render_start = std::chrono::steady_clock::now();
     Images rendered = render_all(frame, plan, fs, counts);
@@ -437,7 +447,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
                                     : direct_send(frame, plan, rendered, counts);
     FrameResult result;
     if (output) {
-        assemble(frame, pieces);
+        assemble(frame, plan, pieces);
         result.rgba = output_.close();
     }
     {

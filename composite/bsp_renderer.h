@@ -111,7 +111,7 @@ class BspRenderer : public Compositor {
     void swap_round(int frame, int k, const FramePlan& plan, const std::vector<SwapSchedule>& plans,
                     Images& held, Counters& counts);
     // The output rank: waits for `pieces` tile pieces of the frame and copies them in.
-    void assemble(int frame, std::int64_t pieces);
+    void assemble(int frame, const FramePlan& plan, std::int64_t pieces);
     // Who renders `position` of `tile` in the current frame (the frame's assignment, the same
     // as the task scheme's for the same frame).
     int owner(const FramePlan& plan, size_t tile, int position) const;

@@ -95,11 +95,12 @@ struct FrameRenderer::FrameState {
     void notify_if_done() {
         if (done()) cv.notify_all();
     }
-    // A candidate is left to try (the caller holds `mutex`); skips those of reached ranks.
-    bool can_steal(const Assignment& a) {
-        if (!steal || closed) return false;
+    // A candidate is left to try and fewer than `workers` stolen tiles are in flight (the caller
+    // holds `mutex`); skips the candidates of reached ranks.
+    bool can_steal(int workers) {
+        if (!steal || closed || stolen_in_flight >= workers) return false;
         while (next_candidate < candidates.size() &&
-               reached[size_t(a.rank[size_t(candidates[next_candidate])][0])])
+               reached[size_t(assignment.rank[size_t(candidates[next_candidate])][0])])
             ++next_candidate;
         return next_candidate < candidates.size();
     }
@@ -166,7 +167,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
     std::sort(s.candidates.begin(), s.candidates.end(), [&](int a, int b) {
         return s.chains[size_t(a)].priority > s.chains[size_t(b)].priority;
     });
-    if (rank == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height);
+    if (rank == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height, s.plan->tiles);
     s.planned = true;
 }
 
@@ -233,6 +234,20 @@ void FrameRenderer::start_chains(FrameState& s, std::vector<Message>& early) {
         fresh.rect = s.chains[t].rect;
         advance(s, static_cast<int>(t), 0, std::move(fresh));
     }
+    if (transport_.rank() == output_rank_) {
+        // The tiles no block is seen in get no image: zeroed in a task of the frame, not by
+        // this thread at close().
+        std::vector<int> blank;
+        for (size_t t = 0; t < s.chains.size(); ++t) {
+            if (s.order(static_cast<int>(t)).empty()) blank.push_back(static_cast<int>(t));
+        }
+        if (!blank.empty()) {
+            TaskInfo info{TaskKind::Assemble, s.frame, -1, -1, 0, false};
+            scheduler_.spawn(s.group, info, [this, blank = std::move(blank)] {
+                for (int t : blank) output_.clear(t);
+            });
+        }
+    }
     for (Message& m : early) {
         switch (m.kind) {
             case MessageKind::Continue:
@@ -261,7 +276,7 @@ void FrameRenderer::wait_for_frame(FrameState& s) {
         // A worker went idle, or this rank's own part is done: take a tile from another rank
         // (later ones are taken by the worker that delivers it, try_steal).
         const auto now = std::chrono::steady_clock::now();
-        const bool can = s.can_steal(s.assignment) && s.stolen_in_flight < scheduler_.num_workers();
+        const bool can = s.can_steal(scheduler_.num_workers());
         if ((s.idle || s.retry || s.positions_left == 0) && can && now >= s.steal_after) {
             s.idle = false;
             s.retry = false;
@@ -285,7 +300,7 @@ void FrameRenderer::on_idle() {
     if (active_ == nullptr) return;
     FrameState& s = *active_;
     std::lock_guard lock(s.mutex);
-    if (!s.can_steal(s.assignment) || s.stolen_in_flight >= scheduler_.num_workers()) return;
+    if (!s.can_steal(scheduler_.num_workers())) return;
     s.idle = true;
     s.cv.notify_all();
 }
@@ -295,9 +310,7 @@ bool FrameRenderer::try_steal(FrameState& s) {
         int tile = -1;
         {
             std::lock_guard lock(s.mutex);
-            if (s.group.has_failed() || !s.can_steal(s.assignment) ||
-                s.stolen_in_flight >= scheduler_.num_workers())
-                return false;
+            if (s.group.has_failed() || !s.can_steal(scheduler_.num_workers())) return false;
             tile = s.candidates[s.next_candidate++];
             ++s.stolen_in_flight;
         }
@@ -615,8 +628,7 @@ void FrameRenderer::deliver_tile(FrameState& s, int tile, PartialImage&& rays) {
         m.source_rank = transport_.rank();
         add_tile(s, std::move(m));
     } else {
-        // Only the non-transparent part travels: the output rank's frame buffer is zeroed every
-        // frame, so the dropped pixels are exactly what it holds.
+        // Only the non-transparent part travels: the output rank zeroes the rest of the tile.
         m.image = crop_to_content(std::move(m.image));
         transport_.send(output_rank_, std::move(m));
     }
@@ -638,22 +650,20 @@ void FrameRenderer::add_tile(FrameState& s, Message&& m) {
         s.early.push_back(std::move(m));
         return;
     }
-    if (m.kind == MessageKind::TilePlaced) {
-        // The pixels are already in the window; only count the tile.
-        TESSERA_CHECK(output_.is_window(), "frame {}: tile {} placed by rank {} without a window",
-                      s.frame, m.tile, m.source_rank);
-        --s.tiles_left;
-        s.notify_if_done();
-        return;
-    }
-    // Spawned under the lock, so that it cannot race with render_frame closing the frame.
+    TESSERA_CHECK(m.kind == MessageKind::Tile || output_.is_window(),
+                  "frame {}: tile {} placed by rank {} without a window", s.frame, m.tile,
+                  m.source_rank);
+    // Spawned under the lock, so that it cannot race with render_frame closing the frame. The
+    // tile's pixels go into the frame here, in a task of the frame: a TilePlaced tile's from the
+    // window, where its peer put them.
     TaskInfo info{TaskKind::Assemble, s.frame, m.tile, -1, 0, false};
     auto message = std::make_shared<Message>(std::move(m));
     scheduler_.spawn(s.group, info, [this, &s, message] {
-        const Rect tile = s.plan->tiles.at(static_cast<size_t>(message->tile));
-        TESSERA_CHECK(render::contains(tile, message->image.rect) || message->image.rect.empty(),
-                      "tile {} image {} outside {}", message->tile, message->image.rect, tile);
-        output_.copy(message->image);
+        if (message->kind == MessageKind::TilePlaced) {
+            output_.placed(message->tile, message->image.rect);
+        } else {
+            output_.copy(message->tile, message->image);
+        }
         std::lock_guard lock(s.mutex);
         --s.tiles_left;
         s.notify_if_done();

@@ -340,6 +340,9 @@ struct MpiTransport::Impl {
     int output_rank = 0;
     std::size_t window_floats = 0;
     float* window_base = nullptr;  // local memory of the window (output rank)
+    // The output rank's epochs on its own window, one at a time (MPI allows one lock of a
+    // target per process).
+    std::mutex window_mutex;
     static constexpr std::size_t kHeaderBytes = 64;
 
     bool put_tile(const Message& m);
@@ -692,7 +695,7 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
             // Map every page now (set-up), not in the first frame: first-touch faults of the
             // shared-memory window cost ~0.15 s for a 1080p frame here. One madvise call maps
             // them in a fifth of the time the faults of a memset take; a kernel before 5.14
-            // refuses it, and the memset faults them in then. (open_frame_buffer zeroes.)
+            // refuses it, and the memset faults them in then.
             if (!populate_pages(impl_->window_base, window_floats * sizeof(float),
                                 MADV_POPULATE_WRITE)) {
                 std::memset(impl_->window_base, 0, window_floats * sizeof(float));
@@ -976,10 +979,12 @@ float* MpiTransport::open_frame_buffer(int frame, int width, int height) {
     const std::size_t floats =
         static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 4;
     if (impl_->window_base == nullptr || floats > impl_->window_floats) return nullptr;
-    // Exclusive: no peer's put can overlap the zeroing and the publication of the frame number.
+    // Exclusive: no peer's put can overlap the publication of the frame number. The pixels are
+    // not zeroed (a pass over the whole frame that delayed every frame's start on this rank):
+    // the output rank reads only the rectangles the frame's TilePlaced notices name.
+    std::lock_guard lock(impl_->window_mutex);
     check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
               impl_->rank, impl_->rank);
-    std::fill(impl_->window_base, impl_->window_base + floats, 0.0f);
     auto* header = reinterpret_cast<std::int64_t*>(
         reinterpret_cast<std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
     header[0] = frame;
@@ -989,18 +994,34 @@ float* MpiTransport::open_frame_buffer(int frame, int width, int height) {
     return impl_->window_base;
 }
 
-void MpiTransport::close_frame_buffer(int frame) {
+void MpiTransport::sync_frame_buffer(int frame) {
     if (impl_->window_base == nullptr) return;
     // Every peer unlocked (completing its puts) before its TilePlaced message was sent; this
-    // epoch makes those writes visible to our loads.
+    // epoch makes those writes visible to our loads. Shared: peers may be putting other tiles.
+    std::lock_guard lock(impl_->window_mutex);
+    check_mpi(MPI_Win_lock(MPI_LOCK_SHARED, impl_->rank, 0, impl_->window), "MPI_Win_lock",
+              impl_->rank, impl_->rank);
+    const auto* header = reinterpret_cast<const std::int64_t*>(
+        reinterpret_cast<const std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
+    const std::int64_t open = header[0];
+    check_mpi(MPI_Win_sync(impl_->window), "MPI_Win_sync", impl_->rank, impl_->rank);
+    check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
+              impl_->rank);
+    TESSERA_CHECK_EQ(open, frame, "the window's open frame against the frame synced");
+}
+
+void MpiTransport::close_frame_buffer(int frame) {
+    if (impl_->window_base == nullptr) return;
+    std::lock_guard lock(impl_->window_mutex);
     check_mpi(MPI_Win_lock(MPI_LOCK_EXCLUSIVE, impl_->rank, 0, impl_->window), "MPI_Win_lock",
               impl_->rank, impl_->rank);
     auto* header = reinterpret_cast<std::int64_t*>(
         reinterpret_cast<std::byte*>(impl_->window_base) - Impl::kHeaderBytes);
-    TESSERA_CHECK_EQ(header[0], frame, "the window's open frame against the frame closed");
+    const std::int64_t open = header[0];
     header[0] = -1;
     check_mpi(MPI_Win_unlock(impl_->rank, impl_->window), "MPI_Win_unlock", impl_->rank,
               impl_->rank);
+    TESSERA_CHECK_EQ(open, frame, "the window's open frame against the frame closed");
 }
 
 int MpiTransport::claim_slots() const {

@@ -93,7 +93,10 @@ class MpiTransport : public Transport {
     int claim_slots() const override;
     void begin_claims(int frame) override;
     Claim claim(int holder, int slot, int frame) override;
+    // The window's own epochs (a lock of the output rank's own window) are serialised: the
+    // frame's thread opens and closes it while workers sync it for the tiles they copy out.
     float* open_frame_buffer(int frame, int width, int height) override;
+    void sync_frame_buffer(int frame) override;
     void close_frame_buffer(int frame) override;
     // Between frames with nothing in flight the progress agent blocks; inside a frame it
     // polls every 100 us while a worker of this rank sleeps for lack of work (and right after a

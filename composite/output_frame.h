@@ -1,42 +1,67 @@
 #pragma once
-// The output rank's frame buffer, one frame at a time, for every compositing scheme: the
-// transport's one-sided window when it has one (peers put finished tiles straight into it and
-// send TilePlaced notices), otherwise a buffer of its own that is reused from frame to frame, so
-// that its pages are faulted in once.
+// The output rank's frame, one frame at a time, for every compositing scheme. The frame is cut
+// into tiles (the plan's), and each tile's pixels are written into the frame exactly once: when
+// its final image arrives (as a Tile message, copied; or as a TilePlaced notice, its pixels then
+// read from the transport's one-sided window, where the peer put them), by the task that
+// assembles it; zeroed if the tile has no image. Nothing is zeroed or copied as a whole at
+// open() or close(): those passes over a 1080p frame took 14 ms, in which this rank started
+// its next frame late and the other ranks idled for it.
 
 #include "composite/transport.h"
 #include "render/partial_image.h"
 
+#include <atomic>
+#include <cstdint>
+#include <memory>
 #include <vector>
 
 namespace tessera::composite {
 
 class OutputFrame {
   public:
-    // Opens frame `frame` of width x height pixels, zeroed. Call on the output rank, from the
-    // thread that renders frames, after the previous frame was closed.
-    void open(Transport& transport, int frame, int width, int height);
-    bool is_open() const { return pixels_ != nullptr; }
-    // True if the pixels are the transport's window: tiles may then arrive as TilePlaced.
-    bool is_window() const { return window_; }
-    // Copies `image` (inside the frame) into the frame. Calls for disjoint rectangles may run
-    // concurrently, between open() and close().
-    void copy(const render::PartialImage& image);
-    // Closes the frame (making the peers' puts visible) and returns its premultiplied pixels.
+    // Opens frame `frame` of width x height pixels, cut into `tiles` (disjoint rectangles that
+    // cover it). Call on the output rank, from the thread that renders frames, after the previous
+    // frame was closed.
+    void open(Transport& transport, int frame, int width, int height,
+              const std::vector<render::Rect>& tiles);
+    bool is_open() const { return frame_ >= 0; }
+    // True if the transport has a window: tiles may then arrive as TilePlaced.
+    bool is_window() const { return window_ != nullptr; }
+    // Whole: tile `tile`'s final pixels are `image` (inside the tile); the rest of the tile is
+    // zero. Piece: `image` is one of the tile's disjoint pieces, written over the tile after
+    // clear(tile) (a scheme whose tiles arrive in pieces).
+    enum class Part : std::uint8_t { Whole, Piece };
+    void copy(int tile, const render::PartialImage& image, Part part = Part::Whole);
+    // The same for pixels a peer put into the window at `rect` (a TilePlaced notice).
+    void placed(int tile, const render::Rect& rect, Part part = Part::Whole);
+    // Tile `tile` is zero (it has no image, or its pieces follow).
+    void clear(int tile);
+    // The calls above may run concurrently for different tiles, between open() and close(); a
+    // tile is written whole (or cleared) once a frame (checked), and its pieces after that, one
+    // at a time.
+    //
+    // Closes the frame and returns its premultiplied pixels; tiles not written are zero.
     std::vector<float> close();
-    // Hands back a frame close() returned, once the caller is done with it: the next close()
-    // then copies into the same pages instead of faulting in a fresh frame-sized buffer (on a VM
-    // that costs 50-130 ms for a 1280x720 frame, which delayed the output rank's next frame and
-    // so every rank's).
+    // Hands back a frame close() returned, once the caller is done with it: the next frame is
+    // then written into the same pages instead of faulting in a fresh frame-sized buffer (on a
+    // VM that costs 50-130 ms for a 1280x720 frame, which delayed the output rank's next frame
+    // and so every rank's).
     void recycle(std::vector<float>&& rgba);
 
   private:
+    // Writes tile `tile`: rows of `source` (`stride` floats apart, the first at rect's top-left
+    // pixel) over `rect`, and for Part::Whole zero over the rest of the tile, which it claims.
+    void write(int tile, const render::Rect& rect, const float* source, std::size_t stride,
+               Part part);
+
     Transport* transport_ = nullptr;
     int frame_ = -1, width_ = 0, height_ = 0;
-    float* pixels_ = nullptr;  // the window or own_.data() while open
-    bool window_ = false;
-    std::vector<float> own_;
-    std::vector<float> result_;  // the buffer the next close() returns, sized at open()
+    const float* window_ = nullptr;  // the transport's window while open, else null
+    std::vector<render::Rect> tiles_;
+    std::unique_ptr<std::atomic<bool>[]> written_;  // per tile, this frame
+    size_t written_size_ = 0;
+    std::vector<float> pixels_;  // the frame being written, sized at open()
+    std::vector<float> spare_;  // a recycled buffer for the next open()
 };
 
 }  // namespace tessera::composite

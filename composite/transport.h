@@ -155,12 +155,15 @@ class Transport {
     }
 
     // One-sided tile transfer (optional). On the output rank: a width x height RGBA float frame
-    // buffer that peers write finished tiles of `frame` into directly, zeroed, or nullptr if this
-    // transport has none (then tiles come as Tile messages). Peers then deliver TilePlaced
-    // messages after their writes completed. Valid until close_frame_buffer(frame).
+    // buffer that peers write finished tiles of `frame` into directly, or nullptr if this
+    // transport has none (then tiles come as Tile messages). Not zeroed: outside the rectangles
+    // this frame's TilePlaced notices name, it holds whatever earlier frames left. Peers deliver
+    // a TilePlaced message after their write completed. Valid until close_frame_buffer(frame).
     virtual float* open_frame_buffer(int frame, int width, int height) { return nullptr; }
-    // On the output rank, after the last tile of `frame` arrived: makes the peers' writes
-    // visible to the calling thread.
+    // On the output rank, while `frame` is open, from any thread: makes the peers' writes whose
+    // TilePlaced notices have arrived visible to the calling thread.
+    virtual void sync_frame_buffer(int frame) {}
+    // On the output rank, after the last tile of `frame` arrived.
     virtual void close_frame_buffer(int frame) {}
 };
 

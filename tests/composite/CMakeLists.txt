@@ -8,6 +8,7 @@ add_executable(test_composite
   message_test.cpp
   node_blocks_test.cpp
   offline_frame_test.cpp
+  output_frame_test.cpp
   plan_test.cpp
   tile_stealing_test.cpp
   visibility_test.cpp
