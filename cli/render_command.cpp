@@ -445,8 +445,8 @@ void RenderRun::render_frames() {
 
 void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
                              const composite::FrameSettings* next) {
-    // Frames written meanwhile give their buffers back: the frame then closes into pages
-    // already faulted in (composite/output_frame.h). The compositor keeps one; the others
+    // Frames written meanwhile give their buffers back: the next frame is then written into
+    // pages already faulted in (composite/output_frame.h). The compositor keeps one; the others
     // wait in spare_ (at most the writer's two ready-made buffers and its two frames).
     if (writer_) {
         for (std::vector<float>& rgba : writer_->take_written()) spare_.push_back(std::move(rgba));

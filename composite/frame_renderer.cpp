@@ -286,7 +286,14 @@ void FrameRenderer::wait_for_frame(FrameState& s) {
             continue;
         }
         s.idle = false;
-        if (s.done()) return;
+        if (s.done()) {
+            // Closed under the lock that saw the frame done: a worker about to steal (a thief
+            // that delivered a tile claims the next, deliver_tile) then finds it closed, instead
+            // of winning a claim after this check and dropping the tile at the frame's close,
+            // which its holder, having lost the claim, would not render either (a hang).
+            s.closed = true;
+            return;
+        }
         if (can && now < s.steal_after) {
             s.cv.wait_until(lock, s.steal_after);
         } else {
