@@ -77,11 +77,10 @@ set_tests_properties(mpi.jet_same_image_at_every_rank_count mpi.brain_same_image
 # Orbits: every frame, not only the first, within one level at every rank count, for the task
 # scheme (tiles one-sided and two-sided) and both baselines: frames are written tile by tile over
 # earlier frames' pages, and one-sided tiles come through a window that is never zeroed.
-set(_orbit ${CMAKE_CURRENT_SOURCE_DIR}/mpi_orbit.sh)
 add_test(NAME mpi.orbit_same_frames_at_every_rank_count
-  COMMAND bash -c "bash ${_orbit} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_task 5 1 1x1 2x1 3x1 && bash ${_orbit} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_two_sided 5 1 1x1 3x1 -- --set composite.tile_transfer=\\\"two-sided\\\"")
+  COMMAND bash -c "FRAMES=5 bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_task 1 1x1 2x1 3x1 && FRAMES=5 bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_two_sided 1 1x1 3x1 -- --set composite.tile_transfer=\\\"two-sided\\\"")
 add_test(NAME mpi.orbit_bsp_same_frames_at_every_rank_count
-  COMMAND bash -c "for s in direct-send binary-swap; do bash ${_orbit} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_bsp_$s 5 1 1x1 3x1 -- --set composite.scheme=\\\"bsp-$s\\\" --set optimize.opacity_culling=false --set render.termination_alpha=1.0 || exit 1; done")
+  COMMAND bash -c "for s in direct-send binary-swap; do FRAMES=5 bash ${_mpi} ${_bin} ${_cfg}/mpi_jet.toml ${_work}/orbit_bsp_$s 1 1x1 3x1 -- --set composite.scheme=\\\"bsp-$s\\\" --set optimize.opacity_culling=false --set render.termination_alpha=1.0 || exit 1; done")
 set_tests_properties(mpi.orbit_same_frames_at_every_rank_count
   mpi.orbit_bsp_same_frames_at_every_rank_count PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE)
 
