@@ -245,7 +245,8 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
                      : 0,
                  0) {
     if (!options_.trace.empty()) transport_.enable_trace();
-    // First, so that OpenImageIO loads while the blocks do.
+    // First, so that OpenImageIO loads while the blocks do; after device_, whose first scene
+    // commit (in its constructor) must not wait behind this thread's dlopen for the loader's lock.
     if (rank_ == 0 && !options_.output.empty())
         writer_ = std::make_unique<FrameWriter>(
             options_.output, static_cast<std::size_t>(config_.width) * config_.height * 4);

@@ -44,6 +44,34 @@ EmbreeDevice::EmbreeDevice() {
     }
     rtcSetDeviceErrorFunction(device, on_embree_error, nullptr);
     device_ = device;
+    // Embree's first scene commit initialises its task system, which loads a library (TBB's
+    // libirml) and so waits on the dynamic loader's lock. Made here, on the thread that sets up,
+    // that is not a render's: a first render whose commit waited behind the image writer's
+    // thread loading OpenImageIO (~260 libraries) took 0.55 s instead of 15 ms, and held back
+    // the output rank's first frame by as much (jet1024.toml offline at np 2; the other rank
+    // then ran a frame ahead for five frames).
+    RTCScene scene = rtcNewScene(device);
+    RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_QUAD);
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), 4));
+    auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(unsigned), 1));
+    if (vb && ib) {
+        const float corners[12] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
+        std::copy(corners, corners + 12, vb);
+        for (unsigned q = 0; q < 4; ++q) ib[q] = q;
+        rtcCommitGeometry(geometry);
+        rtcAttachGeometry(scene, geometry);
+    }
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(scene);
+    rtcReleaseScene(scene);
+    try {
+        check_device(device, "rtcCommitScene (warm-up)");
+    } catch (...) {
+        rtcReleaseDevice(device);
+        throw;
+    }
 }
 
 EmbreeDevice::~EmbreeDevice() { rtcReleaseDevice(static_cast<RTCDevice>(device_)); }
