@@ -18,6 +18,7 @@ struct BlockCache::Entry {
     int uses = 0;  // guarded by mutex_: render uses begun and not ended
     bool used_this_frame = false;  // guarded by mutex_: counted as a hit or a miss this frame
     bool load_pending = false;  // guarded by mutex_: a load() for it is queued or running
+    bool preparing = false;  // guarded by mutex_: a read's prepare() runs (not evictable)
     // Guarded by mutex_: called once the block is resident (or its read failed), outside it.
     std::vector<std::function<void()>> waiters;
     std::uint64_t last_used = 0;  // guarded by mutex_
@@ -169,7 +170,7 @@ bool BlockCache::begin_use(std::int32_t id, const std::function<void()>& ready, 
 bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out) {
     Entry* victim = nullptr;
     for (auto& [id, e] : entries_) {
-        if (e->permanent || !e->resident || e->uses > 0 || e->loading) continue;
+        if (e->permanent || !e->resident || e->uses > 0 || e->loading || e->preparing) continue;
         if (keep && (*keep)[static_cast<size_t>(id)]) continue;
         if (!victim || e->last_used < victim->last_used) victim = e.get();
     }
@@ -188,9 +189,11 @@ bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& 
     return true;
 }
 
-void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
+void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon,
+                      const std::function<void(std::int32_t)>& prepare) {
     std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
     std::vector<std::function<void()>> ready;
+    Entry* read = nullptr;
     {
         std::unique_lock lock(mutex_);
         Entry& e = entry(id);
@@ -215,8 +218,27 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon) {
         read_into(e, lock, ready);
         ++stats_.loads;
         ++stats_.misses;
+        read = &e;
     }
+    if (read) run_prepare(*read, prepare);
     for (auto& f : ready) f();
+}
+
+void BlockCache::run_prepare(Entry& e, const std::function<void(std::int32_t)>& prepare) {
+    if (!prepare) return;
+    {
+        std::lock_guard lock(mutex_);
+        if (!e.resident) return;
+        e.preparing = true;
+    }
+    try {
+        prepare(e.extent.id);
+    } catch (...) {
+        // Dropped: the render that needs what it makes meets the error again and reports it.
+    }
+    std::lock_guard lock(mutex_);
+    e.preparing = false;
+    room_cv_.notify_all();  // evictable again
 }
 
 void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock,
@@ -265,9 +287,11 @@ void BlockCache::end_frame() {
     room_cv_.notify_all();
 }
 
-bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
+bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
+                          const std::function<void(std::int32_t)>& prepare) {
     std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
     std::vector<std::function<void()>> ready;
+    Entry* read = nullptr;
     {
         std::unique_lock lock(mutex_);
         Entry& e = entry(id);
@@ -277,7 +301,9 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep) {
         }
         read_into(e, lock, ready);
         ++stats_.prefetches;
+        read = &e;
     }
+    run_prepare(*read, prepare);
     for (auto& f : ready) f();  // renders that pinned it meanwhile run now
     return true;
 }

@@ -90,14 +90,20 @@ class BlockCache {
     // Reads a block that is not resident, first making room, then calls the waiters of
     // begin_use. Skips the read if it is resident, being read, or no use is pending.
     // While it waits for room it polls `abandon` and throws std::runtime_error once it returns
-    // true. Rethrows the source's errors (InputError naming the file).
-    void load(std::int32_t id, const std::function<bool()>& abandon);
+    // true. Rethrows the source's errors (InputError naming the file). `prepare`, if given, is
+    // called with the id once this call made the block resident, before the waiters (e.g. to
+    // build its hull with accel() on this thread rather than in the first render); an error it
+    // throws is dropped (the render that needs what it made meets it again).
+    void load(std::int32_t id, const std::function<bool()>& abandon,
+              const std::function<void(std::int32_t)>& prepare = {});
     void end_use(std::int32_t id);
     // Forgets uses still pending (a failed frame's), so that every block is evictable again.
     void end_frame();
     // Reads `id` if it is not resident and there is room without evicting a block in use or a
     // block with keep[id] set (keep is indexed by block id). Returns true if it read the block.
-    bool prefetch(std::int32_t id, const std::vector<bool>& keep);
+    // `prepare` as for load(); the block is not evicted while it runs.
+    bool prefetch(std::int32_t id, const std::vector<bool>& keep,
+                  const std::function<void(std::int32_t)>& prepare = {});
     bool is_resident(std::int32_t id) const;
 
     const render::BlockData& data(std::int32_t id) const;
@@ -129,6 +135,9 @@ class BlockCache {
     // error the waiters are called here, then the error is rethrown.
     void read_into(Entry& e, std::unique_lock<std::mutex>& lock,
                    std::vector<std::function<void()>>& ready);
+    // Calls prepare(id) (if any) with mutex_ not held, e kept from eviction meanwhile; drops
+    // its errors.
+    void run_prepare(Entry& e, const std::function<void(std::int32_t)>& prepare);
 
     const render::VolumeSource* source_ = nullptr;
     std::int64_t max_bytes_ = 0;

@@ -542,8 +542,9 @@ void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, Part
         if (!need_load) continue;
         TaskInfo load_info{TaskKind::Load, s.frame, -1, block, chain.priority, s.settings.priority};
         scheduler_.spawn(s.group, load_info, [this, sp, block] {
-            cache_->load(block,
-                         [this, sp] { return sp->group.has_failed() || transport_.job_failed(); });
+            cache_->load(
+                block, [this, sp] { return sp->group.has_failed() || transport_.job_failed(); },
+                hull_builder(sp->settings));
         });
     }
     release();

@@ -122,6 +122,10 @@ class FrameRenderer : public Compositor {
     void plan_frame(FrameState& state);
     // Starts the chains whose first position is this rank's and replays the early messages.
     void start_chains(FrameState& state, std::vector<Message>& early);
+    // What a read of a block calls once it is resident (BlockCache::load/prefetch `prepare`):
+    // with skip_empty_space, builds its hull under the current lookup table, on the I/O thread
+    // and before the renders waiting for it run, instead of in the first of them; else nothing.
+    std::function<void(std::int32_t)> hull_builder(const FrameSettings& settings);
     // Queues prefetches of this frame's blocks and then the next frame's (offline).
     void prefetch_frame(const FramePlan& plan, const Assignment& assignment,
                         const FrameSettings& settings);

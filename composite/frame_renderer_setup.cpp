@@ -112,6 +112,8 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
                                    const FrameSettings& settings) {
     if (!cache_->offline()) return;
     std::vector<std::pair<std::int64_t, std::int32_t>> wanted;  // (key, block)
+    // The next frame's hulls are built with the reads only under this frame's lookup table.
+    bool next_hulls = false;
     auto keep =
         std::make_shared<std::vector<bool>>(static_cast<size_t>(layout_.num_blocks()), false);
     // This frame's blocks: those of the positions this rank renders.
@@ -139,6 +141,7 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
                                        : *next_settings_;
         std::vector<bool> next_blocks(static_cast<size_t>(layout_.num_blocks()), false);
         if (table_.matches(next.transfer_function, next.step_world)) {
+            next_hulls = next.skip_empty_space;
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
             mark_assigned(next_plan,
                           assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next,
@@ -163,16 +166,20 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         }
     }
     std::stable_sort(wanted.begin(), wanted.end());
+    const std::function<void(std::int32_t)> this_hull = hull_builder(settings);
+    const std::function<void(std::int32_t)> next_hull =
+        next_hulls ? hull_builder(*next_settings_) : std::function<void(std::int32_t)>{};
     std::lock_guard lock(prefetch_mutex_);
     for (const auto& [key, id] : wanted) {
         if (cache_->is_resident(id)) continue;
         auto keep_set = key < kNextFrameKey ? keep : next_keep;
+        const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
         TaskInfo info{TaskKind::Prefetch, -1, -1, id, key, true};
         prefetch_tasks_.push_back(
-            scheduler_.spawn(prefetch_group_, info, [this, id = id, keep_set] {
+            scheduler_.spawn(prefetch_group_, info, [this, id = id, keep_set, hull] {
                 if (prefetch_stop_.load()) return;
                 try {
-                    cache_->prefetch(id, *keep_set);
+                    cache_->prefetch(id, *keep_set, hull);
                 } catch (const std::exception& e) {
                     // The frame that needs the block reads it again and reports the error there.
                     logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
@@ -181,6 +188,13 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
                 }
             }));
     }
+}
+
+std::function<void(std::int32_t)> FrameRenderer::hull_builder(const FrameSettings& settings) {
+    if (!settings.skip_empty_space) return {};
+    // The lookup table stays as it is while reads run: it changes only in prepare_blocks, after
+    // stop_prefetch and once the previous frame's tasks (its loads among them) are done.
+    return [this](std::int32_t id) { cache_->accel(id, device_, table_.lut()); };
 }
 
 void FrameRenderer::wait_for_prefetch() {

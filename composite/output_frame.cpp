@@ -96,19 +96,14 @@ void OutputFrame::clear(int tile) { write(tile, render::Rect{}, nullptr, 0, Part
 
 std::vector<float> OutputFrame::close() {
     TESSERA_CHECK(is_open(), "close() of a frame that is not open");
+    // Tiles with no image that nobody cleared (a scheme may leave them to this).
+    for (size_t t = 0; t < tiles_.size(); ++t) {
+        if (!written_[t].load(std::memory_order_relaxed)) clear(static_cast<int>(t));
+    }
     const int frame = frame_;
     frame_ = -1;
     if (window_ != nullptr) transport_->close_frame_buffer(frame);
     window_ = nullptr;
-    // Tiles with no image that nobody cleared (a scheme may leave them to this).
-    for (size_t t = 0; t < tiles_.size(); ++t) {
-        if (written_[t].load(std::memory_order_relaxed)) continue;
-        const render::Rect& r = tiles_[t];
-        for (int y = r.y0; y < r.y1; ++y) {
-            float* row = pixels_.data() + static_cast<size_t>(y) * static_cast<size_t>(width_) * 4;
-            std::fill(row + size_t(r.x0) * 4, row + size_t(r.x1) * 4, 0.0f);
-        }
-    }
     std::vector<float> rgba;
     rgba.swap(pixels_);
     return rgba;

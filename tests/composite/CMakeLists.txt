@@ -1,5 +1,6 @@
 add_executable(test_composite
   balance_feedback_test.cpp
+  block_cache_test.cpp
   blend_test.cpp
   bsp_renderer_test.cpp
   distribution_test.cpp

@@ -1,0 +1,132 @@
+// BlockCache's read hook (composite/block_cache.h, load/prefetch `prepare`): called once per
+// read, after the block is resident and before the renders waiting for it run; the block stays
+// resident while it runs, whatever else needs the room; its errors are dropped.
+
+#include "composite/block_cache.h"
+
+#include "render/procedural_volume.h"
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <condition_variable>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+using namespace tessera;
+using namespace tessera::composite;
+
+namespace {
+
+struct Volume {
+    render::ProceduralVolume source{{{32, 32, 32}, {1, 1, 1}, render::ScalarType::UInt8}};
+    render::BlockLayout layout{source.desc(), {16, 16, 16}};
+    std::vector<std::int32_t> ids() const {
+        std::vector<std::int32_t> out;
+        for (std::int32_t id = 0; id < layout.num_blocks(); ++id) out.push_back(id);
+        return out;
+    }
+    std::int64_t largest() const {
+        std::int64_t most = 0;
+        for (const render::BlockExtent& e : layout.extents())
+            most = std::max(most, render::block_memory_bytes(e, source.desc().type));
+        return most;
+    }
+};
+
+const std::function<bool()> never = [] { return false; };
+
+}  // namespace
+
+TEST_CASE("a load prepares the block it read before the renders waiting for it run",
+          "[composite][block_cache]") {
+    Volume v;
+    BlockCache cache(v.source, v.layout, v.ids(), 0);
+    std::vector<std::int32_t> prepared;
+    bool prepared_when_ready = false;
+    bool need_load = false;
+    REQUIRE_FALSE(cache.begin_use(
+        3, [&] { prepared_when_ready = prepared.size() == 1; }, need_load));
+    REQUIRE(need_load);
+    cache.load(3, never, [&](std::int32_t id) {
+        CHECK(cache.is_resident(id));
+        CHECK(cache.data(id).extent.id == id);
+        prepared.push_back(id);
+    });
+    CHECK(prepared == std::vector<std::int32_t>{3});
+    CHECK(prepared_when_ready);
+    // Resident now: a second load reads nothing and prepares nothing.
+    cache.load(3, never, [&](std::int32_t id) { prepared.push_back(id); });
+    CHECK(prepared.size() == 1);
+    cache.end_use(3);
+    cache.end_frame();
+}
+
+TEST_CASE("a prepare that throws leaves the block resident and still releases its waiters",
+          "[composite][block_cache]") {
+    Volume v;
+    BlockCache cache(v.source, v.layout, v.ids(), 0);
+    bool ready = false;
+    bool need_load = false;
+    REQUIRE_FALSE(cache.begin_use(
+        1, [&] { ready = true; }, need_load));
+    REQUIRE_NOTHROW(
+        cache.load(1, never, [](std::int32_t) { throw std::runtime_error("hull build failed"); }));
+    CHECK(ready);
+    CHECK(cache.is_resident(1));
+    std::vector<bool> keep(size_t(v.layout.num_blocks()), false);
+    CHECK(cache.prefetch(2, keep, [](std::int32_t) { throw std::runtime_error("again"); }));
+    CHECK(cache.is_resident(2));
+    cache.end_use(1);
+    cache.end_frame();
+}
+
+TEST_CASE("a prefetched block is not evicted while it is prepared", "[composite][block_cache]") {
+    Volume v;
+    // Room for one block: the load of another must wait for the prepare to end.
+    BlockCache cache(v.source, v.layout, v.ids(), v.largest());
+    std::mutex m;
+    std::condition_variable cv;
+    bool preparing = false, release = false;
+    const std::vector<bool> keep(size_t(v.layout.num_blocks()), false);
+    std::thread prefetcher([&] {
+        cache.prefetch(0, keep, [&](std::int32_t) {
+            std::unique_lock lock(m);
+            preparing = true;
+            cv.notify_all();
+            cv.wait(lock, [&] { return release; });
+        });
+    });
+    {
+        std::unique_lock lock(m);
+        cv.wait(lock, [&] { return preparing; });
+    }
+    bool need_load = false;
+    REQUIRE_FALSE(cache.begin_use(
+        5, [] {}, need_load));
+    REQUIRE(need_load);
+    std::atomic<bool> loaded{false};
+    std::thread loader([&] {
+        cache.load(5, never);
+        loaded = true;
+    });
+    // Block 0 is the only one that could make room, and it is being prepared: however long
+    // this waits, block 5 cannot be read yet.
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    CHECK_FALSE(loaded.load());
+    CHECK(cache.is_resident(0));
+    CHECK_FALSE(cache.is_resident(5));
+    {
+        std::lock_guard lock(m);
+        release = true;
+    }
+    cv.notify_all();
+    prefetcher.join();
+    loader.join();
+    CHECK(loaded.load());
+    CHECK(cache.is_resident(5));
+    CHECK_FALSE(cache.is_resident(0));  // evicted for it, once prepared
+    cache.end_use(5);
+    cache.end_frame();
+}
