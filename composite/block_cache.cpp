@@ -18,7 +18,7 @@ struct BlockCache::Entry {
     int uses = 0;  // guarded by mutex_: render uses begun and not ended
     bool used_this_frame = false;  // guarded by mutex_: counted as a hit or a miss this frame
     bool load_pending = false;  // guarded by mutex_: a load() for it is queued or running
-    bool preparing = false;  // guarded by mutex_: a read's prepare() runs (not evictable)
+    int preparing = 0;  // guarded by mutex_: reads whose prepare() runs (not evictable)
     // Guarded by mutex_: called once the block is resident (or its read failed), outside it.
     std::vector<std::function<void()>> waiters;
     std::uint64_t last_used = 0;  // guarded by mutex_
@@ -170,7 +170,7 @@ bool BlockCache::begin_use(std::int32_t id, const std::function<void()>& ready, 
 bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out) {
     Entry* victim = nullptr;
     for (auto& [id, e] : entries_) {
-        if (e->permanent || !e->resident || e->uses > 0 || e->loading || e->preparing) continue;
+        if (e->permanent || !e->resident || e->uses > 0 || e->loading || e->preparing > 0) continue;
         if (keep && (*keep)[static_cast<size_t>(id)]) continue;
         if (!victim || e->last_used < victim->last_used) victim = e.get();
     }
@@ -220,6 +220,7 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon,
         ++stats_.misses;
         read = &e;
     }
+    freed.clear();  // what the read evicted goes before the prepare, not after
     if (read) run_prepare(*read, prepare);
     for (auto& f : ready) f();
 }
@@ -229,7 +230,7 @@ void BlockCache::run_prepare(Entry& e, const std::function<void(std::int32_t)>& 
     {
         std::lock_guard lock(mutex_);
         if (!e.resident) return;
-        e.preparing = true;
+        ++e.preparing;
     }
     try {
         prepare(e.extent.id);
@@ -237,8 +238,7 @@ void BlockCache::run_prepare(Entry& e, const std::function<void(std::int32_t)>& 
         // Dropped: the render that needs what it makes meets the error again and reports it.
     }
     std::lock_guard lock(mutex_);
-    e.preparing = false;
-    room_cv_.notify_all();  // evictable again
+    if (--e.preparing == 0) room_cv_.notify_all();  // evictable again
 }
 
 void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock,
@@ -303,6 +303,7 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
         ++stats_.prefetches;
         read = &e;
     }
+    freed.clear();  // what the read evicted goes before the prepare, not after
     run_prepare(*read, prepare);
     for (auto& f : ready) f();  // renders that pinned it meanwhile run now
     return true;

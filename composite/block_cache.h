@@ -13,10 +13,12 @@
 //
 // Why it cannot deadlock under a bound: a render is submitted only once its blocks are
 // resident, so every resident block in use belongs to a render that can run and will end its
-// use; a load that waits for room therefore always gets it.
+// use, and a block a read's `prepare` call holds (below) is held by a thread that does not wait
+// for the cache; a load that waits for room therefore always gets it.
 //
 // Thread-safety: every member may be called from any thread; data()/accel() of a block only while
-// one of its uses is pending (it cannot be evicted then).
+// one of its uses is pending, or from the `prepare` call of the read that made it resident (it
+// cannot be evicted then).
 
 #include "composite/block_summary.h"
 #include "render/block.h"

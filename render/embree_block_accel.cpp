@@ -151,14 +151,25 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
     auto* ib = static_cast<unsigned*>(
         rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4,
                                 4 * sizeof(unsigned), indices.size() / 4));
-    check_device(rtc_device, "rtcSetNewGeometryBuffer");
+    try {
+        check_device(rtc_device, "rtcSetNewGeometryBuffer");
+    } catch (...) {
+        rtcReleaseGeometry(geometry);  // not made yet: the destructor does not run
+        rtcReleaseScene(scene);
+        throw;
+    }
     std::copy(vertices.begin(), vertices.end(), vb);
     std::copy(indices.begin(), indices.end(), ib);
     rtcCommitGeometry(geometry);
     rtcAttachGeometry(scene, geometry);
     rtcReleaseGeometry(geometry);
     rtcCommitScene(scene);
-    check_device(rtc_device, "rtcCommitScene");
+    try {
+        check_device(rtc_device, "rtcCommitScene");
+    } catch (...) {
+        rtcReleaseScene(scene);
+        throw;
+    }
     scene_ = scene;
 }
 

@@ -102,10 +102,12 @@ TEST_CASE("a prefetched block is not evicted while it is prepared", "[composite]
         std::unique_lock lock(m);
         cv.wait(lock, [&] { return preparing; });
     }
+    // CHECK, not REQUIRE, from here until the threads are joined: a REQUIRE would unwind past
+    // them.
     bool need_load = false;
-    REQUIRE_FALSE(cache.begin_use(
+    CHECK_FALSE(cache.begin_use(
         5, [] {}, need_load));
-    REQUIRE(need_load);
+    CHECK(need_load);
     std::atomic<bool> loaded{false};
     std::thread loader([&] {
         cache.load(5, never);
