@@ -9,6 +9,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace tessera::render {
 namespace {
@@ -33,6 +34,41 @@ void check_device(RTCDevice device, const char* what) {
     }
 }
 
+// A committed scene of one quad geometry (`vertices`: x, y, z per corner; `indices`: 4 corners
+// per quad). Throws with Embree's message, having released what it made, if Embree fails.
+RTCScene commit_quads(RTCDevice device, const std::vector<float>& vertices,
+                      const std::vector<unsigned>& indices) {
+    RTCScene scene = rtcNewScene(device);
+    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_QUAD);
+    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                           RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                                           vertices.size() / 3));
+    auto* ib = static_cast<unsigned*>(
+        rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4,
+                                4 * sizeof(unsigned), indices.size() / 4));
+    try {
+        check_device(device, "rtcSetNewGeometryBuffer");
+    } catch (...) {
+        rtcReleaseGeometry(geometry);
+        rtcReleaseScene(scene);
+        throw;
+    }
+    std::copy(vertices.begin(), vertices.end(), vb);
+    std::copy(indices.begin(), indices.end(), ib);
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(scene);
+    try {
+        check_device(device, "rtcCommitScene");
+    } catch (...) {
+        rtcReleaseScene(scene);
+        throw;
+    }
+    return scene;
+}
+
 }  // namespace
 
 EmbreeDevice::EmbreeDevice() {
@@ -50,26 +86,10 @@ EmbreeDevice::EmbreeDevice() {
     // thread loading OpenImageIO (~260 libraries) took 0.55 s instead of 15 ms, and held back
     // the output rank's first frame by as much (jet1024.toml offline at np 2; the other rank
     // then ran a frame ahead for five frames).
-    RTCScene scene = rtcNewScene(device);
-    RTCGeometry geometry = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_QUAD);
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-        geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), 4));
-    auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-        geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(unsigned), 1));
-    if (vb && ib) {
-        const float corners[12] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
-        std::copy(corners, corners + 12, vb);
-        for (unsigned q = 0; q < 4; ++q) ib[q] = q;
-        rtcCommitGeometry(geometry);
-        rtcAttachGeometry(scene, geometry);
-    }
-    rtcReleaseGeometry(geometry);
-    rtcCommitScene(scene);
-    rtcReleaseScene(scene);
     try {
-        check_device(device, "rtcCommitScene (warm-up)");
+        rtcReleaseScene(commit_quads(device, {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0}, {0, 1, 2, 3}));
     } catch (...) {
-        rtcReleaseDevice(device);
+        rtcReleaseDevice(device);  // not made yet: the destructor does not run
         throw;
     }
 }
@@ -141,36 +161,7 @@ BlockAccel::BlockAccel(const EmbreeDevice& device, const BlockData& block, const
             }
         }
     }
-    auto rtc_device = static_cast<RTCDevice>(device.handle());
-    RTCScene scene = rtcNewScene(rtc_device);
-    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
-    RTCGeometry geometry = rtcNewGeometry(rtc_device, RTC_GEOMETRY_TYPE_QUAD);
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
-                                                           RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                                           vertices.size() / 3));
-    auto* ib = static_cast<unsigned*>(
-        rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4,
-                                4 * sizeof(unsigned), indices.size() / 4));
-    try {
-        check_device(rtc_device, "rtcSetNewGeometryBuffer");
-    } catch (...) {
-        rtcReleaseGeometry(geometry);  // not made yet: the destructor does not run
-        rtcReleaseScene(scene);
-        throw;
-    }
-    std::copy(vertices.begin(), vertices.end(), vb);
-    std::copy(indices.begin(), indices.end(), ib);
-    rtcCommitGeometry(geometry);
-    rtcAttachGeometry(scene, geometry);
-    rtcReleaseGeometry(geometry);
-    rtcCommitScene(scene);
-    try {
-        check_device(rtc_device, "rtcCommitScene");
-    } catch (...) {
-        rtcReleaseScene(scene);
-        throw;
-    }
-    scene_ = scene;
+    scene_ = commit_quads(static_cast<RTCDevice>(device.handle()), vertices, indices);
 }
 
 void BlockAccel::compute_content_box() {
