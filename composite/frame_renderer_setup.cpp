@@ -66,6 +66,16 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                         max_block_memory));
     }
     cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
+    if (max_block_memory > 0 && holdings_.replication() == transport_.num_ranks()) {
+        // Every rank may read every block: cut each frame so that no rank's part must be read
+        // again every frame, where the bound allows that (assign_work).
+        std::vector<std::int64_t> bytes(static_cast<size_t>(layout_.num_blocks()));
+        for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+            bytes[static_cast<size_t>(id)] =
+                render::block_memory_bytes(layout_.extent(id), layout_.volume().type);
+        }
+        holdings_.bound_residency(max_block_memory, std::move(bytes));
+    }
     exchange_summaries();
 }
 

@@ -48,6 +48,14 @@ std::vector<std::int32_t> Holdings::held_by(int rank) const {
     return out;
 }
 
+void Holdings::bound_residency(std::int64_t max_bytes, std::vector<std::int64_t> block_bytes) {
+    TESSERA_CHECK(max_bytes >= 0, "resident bound {}", max_bytes);
+    TESSERA_CHECK(max_bytes == 0 || block_bytes.size() == owners_.size(), "{} block sizes for {}",
+                  block_bytes.size(), owners_.size());
+    resident_bound_ = max_bytes;
+    block_bytes_ = max_bytes > 0 ? std::move(block_bytes) : std::vector<std::int64_t>{};
+}
+
 Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
                         const CostModel& costs, const FrameSettings& settings,
                         const std::vector<double>* shares) {
@@ -100,6 +108,79 @@ size_t nearest_cut(const std::vector<double>& prefix, double target, size_t lo, 
     if (k >= prefix.size()) k = prefix.size() - 1;
     if (k > 0 && target - prefix[k - 1] < prefix[k] - target) --k;
     return std::clamp(k, lo, hi);
+}
+
+// The block bytes that runs of a sequence of items need: each distinct block once.
+class RunBytes {
+  public:
+    RunBytes(const std::vector<std::int32_t>& block_of_item,
+             const std::vector<std::int64_t>& block_bytes, std::int64_t bound)
+        : block_(block_of_item),
+          bytes_(block_bytes),
+          bound_(bound),
+          stamp_(block_bytes.size(), 0) {}
+
+    // Whether items [s, e) fit within the bound.
+    bool fits(size_t s, size_t e) { return extend(s, e, +1) == e; }
+    // The largest e >= s such that items [s, e) fit.
+    size_t reach(size_t s) { return extend(s, block_.size(), +1); }
+    // The smallest s <= e such that items [s, e) fit.
+    size_t reach_back(size_t e) { return extend(e, 0, -1); }
+
+  private:
+    // From `from` towards `to` (step +1: items from, from + 1, ...; -1: items from - 1, ...),
+    // while the blocks fit; returns where it stopped.
+    size_t extend(size_t from, size_t to, int step) {
+        ++now_;
+        std::int64_t sum = 0;
+        size_t k = from;
+        while (k != to) {
+            const auto b = static_cast<size_t>(block_[step > 0 ? k : k - 1]);
+            if (stamp_[b] != now_) {
+                if (sum + bytes_[b] > bound_) break;
+                stamp_[b] = now_;
+                sum += bytes_[b];
+            }
+            k = step > 0 ? k + 1 : k - 1;
+        }
+        return k;
+    }
+
+    const std::vector<std::int32_t>& block_;
+    const std::vector<std::int64_t>& bytes_;
+    const std::int64_t bound_;
+    std::vector<std::uint64_t> stamp_;
+    std::uint64_t now_ = 0;
+};
+
+// Moves `cut` (cut[r] begins rank r's run of the items whose blocks are `block_of_item`) so that
+// every run's blocks fit within `bound`, if any cut allows that; otherwise, or if they fit
+// already, leaves it. Each cut in turn goes as near as the fit allows to its rank's share of the
+// cost that the runs before it left: a rank that must take less (or more) than its share moves
+// the difference onto the ranks after it, evenly by their shares.
+void fit_runs(std::vector<size_t>& cut, const std::vector<double>& prefix,
+              const std::vector<std::int32_t>& block_of_item,
+              const std::vector<std::int64_t>& block_bytes, std::int64_t bound,
+              const std::vector<double>& shares) {
+    const size_t ranks = cut.size() - 1, n = block_of_item.size();
+    RunBytes runs(block_of_item, block_bytes, bound);
+    bool all_fit = true;
+    for (size_t r = 0; r < ranks && all_fit; ++r) all_fit = runs.fits(cut[r], cut[r + 1]);
+    if (all_fit) return;
+    // low[r]: the earliest rank r's run may begin so that ranks r.. can cover the rest.
+    std::vector<size_t> low(ranks + 1, n);
+    for (size_t r = ranks - 1; r >= 1; --r) low[r] = runs.reach_back(low[r + 1]);
+    if (runs.reach_back(low[1]) > 0) return;  // no cut fits every run
+    double left = 1;  // the shares of rank r - 1 and after
+    for (size_t r = 1; r < ranks; ++r) {
+        const size_t from = cut[r - 1];
+        const size_t lo = std::max(low[r], from), hi = runs.reach(from);
+        TESSERA_CHECK(lo <= hi, "runs fit from {} to {}, the rest needs {}", from, hi, low[r]);
+        const double target =
+            prefix[from] + (prefix.back() - prefix[from]) * std::min(1.0, shares[r - 1] / left);
+        left -= shares[r - 1];
+        cut[r] = nearest_cut(prefix, target, lo, hi);
+    }
 }
 
 }  // namespace
@@ -184,6 +265,14 @@ Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_
         const double target = shares ? prefix.back() * before : prefix.back() * r / ranks;
         cut[size_t(r)] = nearest_cut(prefix, target, lo, hi);
         TESSERA_CHECK(cut[size_t(r)] >= cut[size_t(r) - 1], "cut {} before cut {}", r, r - 1);
+    }
+    if (image_parallel && holdings.resident_bound() > 0) {
+        std::vector<std::int32_t> block_of_item(items.size());
+        for (size_t k = 0; k < items.size(); ++k) {
+            block_of_item[k] = plan.orders[size_t(items[k].tile)][size_t(items[k].position)];
+        }
+        fit_runs(cut, prefix, block_of_item, holdings.block_bytes(), holdings.resident_bound(),
+                 shares ? *shares : std::vector<double>(size_t(ranks), 1.0 / ranks));
     }
     std::fill(a.cost.begin(), a.cost.end(), 0.0);
     for (int r = 0; r < ranks; ++r) {

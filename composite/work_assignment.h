@@ -50,6 +50,13 @@ class Holdings {
     // The blocks `rank` holds, ascending ids.
     std::vector<std::int32_t> held_by(int rank) const;
 
+    // Offline under a memory bound: every rank keeps at most `max_bytes` of blocks resident,
+    // block id taking block_bytes[id] (render::block_memory_bytes). assign_work then cuts so
+    // that no rank's run needs more, where some cut allows it. 0: no bound.
+    void bound_residency(std::int64_t max_bytes, std::vector<std::int64_t> block_bytes);
+    std::int64_t resident_bound() const { return resident_bound_; }
+    const std::vector<std::int64_t>& block_bytes() const { return block_bytes_; }
+
     // Morton curve order (curve()[i] = block id) and per rank the curve interval it holds
     // [first, last); empty unless can_balance().
     const std::vector<std::int32_t>& curve() const { return curve_; }
@@ -63,6 +70,8 @@ class Holdings {
     std::vector<std::int32_t> owners_;
     std::vector<std::int32_t> curve_, position_;  // position_[id]: the block's place on the curve
     std::vector<std::int32_t> first_, last_;
+    std::int64_t resident_bound_ = 0;
+    std::vector<std::int64_t> block_bytes_;
 };
 
 // One frame's assignment.
@@ -106,7 +115,10 @@ FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks);
 // ranks). `costs` may be null; then, without `balance`, or when the holdings cannot balance,
 // every position goes to its block's owner. `shares` (null: equal) is each rank's share of the
 // estimated cost, positive and summing to 1 (balance_feedback.h): rank r's run starts at the
-// item boundary nearest shares[0] + ... + shares[r - 1] of the total.
+// item boundary nearest shares[0] + ... + shares[r - 1] of the total. With every block on every
+// rank and a resident bound (Holdings::bound_residency), a cut that leaves some rank's run more
+// block bytes than the bound is moved, if any cut fits every run: each cut in turn as near as
+// the runs' fit allows to its rank's share of what the ranks before it left (fit_runs).
 Assignment assign_work(const FramePlan& plan, const Holdings& holdings, int num_ranks,
                        const FrameCosts* costs, bool balance,
                        const std::vector<double>* shares = nullptr);

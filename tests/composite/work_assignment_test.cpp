@@ -275,6 +275,148 @@ TEST_CASE("measured shares move the cut: each rank's estimated cost follows its 
     }
 }
 
+namespace {
+
+// The items of a frame as the cut with every block on every rank lays them out: tile by tile,
+// a tile's positions in order; the block of each.
+std::vector<std::int32_t> blocks_in_tile_order(const FramePlan& plan) {
+    std::vector<std::int32_t> blocks;
+    for (const auto& order : plan.orders) blocks.insert(blocks.end(), order.begin(), order.end());
+    return blocks;
+}
+
+// The bytes of the distinct blocks of items [s, e).
+std::int64_t run_bytes(const std::vector<std::int32_t>& blocks,
+                       const std::vector<std::int64_t>& bytes, size_t s, size_t e) {
+    std::vector<bool> seen(bytes.size(), false);
+    std::int64_t sum = 0;
+    for (size_t k = s; k < e; ++k) {
+        if (!seen[size_t(blocks[k])]) sum += bytes[size_t(blocks[k])];
+        seen[size_t(blocks[k])] = true;
+    }
+    return sum;
+}
+
+// Whether some cut of the items into `ranks` runs (any lengths, empty ones too) fits every run
+// within `bound`: every cut tried (memo[k][s]: whether k runs can cover the items from s).
+bool some_cut_fits(const std::vector<std::int32_t>& blocks, const std::vector<std::int64_t>& bytes,
+                   std::int64_t bound, int ranks) {
+    const size_t n = blocks.size();
+    std::vector<std::vector<char>> memo(size_t(ranks) + 1, std::vector<char>(n + 1, 0));
+    memo[0][n] = 1;
+    for (int k = 1; k <= ranks; ++k) {
+        for (size_t from = 0; from <= n; ++from) {
+            std::vector<bool> seen(bytes.size(), false);
+            std::int64_t sum = 0;
+            for (size_t e = from;; ++e) {  // run [from, e), then k - 1 runs from e
+                if (memo[size_t(k) - 1][e]) {
+                    memo[size_t(k)][from] = 1;
+                    break;
+                }
+                if (e == n) break;
+                if (!seen[size_t(blocks[e])]) sum += bytes[size_t(blocks[e])];
+                seen[size_t(blocks[e])] = true;
+                if (sum > bound) break;
+            }
+        }
+    }
+    return memo[size_t(ranks)][0] != 0;
+}
+
+}  // namespace
+
+TEST_CASE("under a resident bound every rank's blocks fit when some cut allows it, else as before",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    std::vector<std::int64_t> bytes;
+    for (const render::BlockExtent& e : model.layout.extents())
+        bytes.push_back(render::block_memory_bytes(e, volume.desc().type));
+    const std::int64_t block = *std::max_element(bytes.begin(), bytes.end());
+    // The cases met, each of which must occur: the balanced cut fits; it does not, but another
+    // does (with 2 ranks, one of several); none does.
+    int moved = 0, choices = 0, kept = 0, infeasible = 0;
+    for (const std::vector<double>& shares :
+         {std::vector<double>{0.5, 0.5}, std::vector<double>{0.3, 0.7},
+          std::vector<double>{0.7, 0.3}, std::vector<double>{0.2, 0.5, 0.3},
+          std::vector<double>{0.25, 0.25, 0.25, 0.25}}) {
+        const int ranks = static_cast<int>(shares.size());
+        for (double angle : {0.3, 1.1, 2.0, 2.7, 3.5, 4.4, 5.0, 5.6}) {
+            const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 16, jet_tf());
+            const auto [plan, c] = estimate_frame(model, costs, s);
+            const std::vector<std::int32_t> blocks = blocks_in_tile_order(plan);
+            const Holdings free_cut = Holdings::any_rank(model.layout, ranks);
+            const Assignment balanced = assign_work(plan, free_cut, ranks, &c, true, &shares);
+            for (int in_blocks = 1; in_blocks <= 24; ++in_blocks) {
+                const std::int64_t bound = in_blocks * block;
+                Holdings bounded = Holdings::any_rank(model.layout, ranks);
+                bounded.bound_residency(bound, bytes);
+                const Assignment a = assign_work(plan, bounded, ranks, &c, true, &shares);
+                CAPTURE(shares, angle, in_blocks);
+                // Each rank renders one run of the items, the runs in rank order.
+                std::vector<size_t> begin(size_t(ranks) + 1, blocks.size());
+                std::vector<std::int32_t> who;
+                for (const auto& tile : a.rank) who.insert(who.end(), tile.begin(), tile.end());
+                REQUIRE(std::is_sorted(who.begin(), who.end()));
+                for (int r = ranks - 1; r >= 0; --r) {
+                    const auto first = std::lower_bound(who.begin(), who.end(), r);
+                    begin[size_t(r)] =
+                        std::min(begin[size_t(r) + 1], static_cast<size_t>(first - who.begin()));
+                }
+                CHECK(std::accumulate(a.cost.begin(), a.cost.end(), 0.0) ==
+                      Approx(c.total).epsilon(1e-9));
+                bool balanced_fits = true;
+                {
+                    size_t k = 0;
+                    std::vector<std::int32_t> flat;
+                    for (const auto& tile : balanced.rank)
+                        flat.insert(flat.end(), tile.begin(), tile.end());
+                    for (int r = 0; r < ranks; ++r) {
+                        const size_t e = static_cast<size_t>(
+                            std::upper_bound(flat.begin(), flat.end(), r) - flat.begin());
+                        balanced_fits = balanced_fits && run_bytes(blocks, bytes, k, e) <= bound;
+                        k = e;
+                    }
+                }
+                if (balanced_fits) {
+                    CHECK(a.rank == balanced.rank);  // nothing to move
+                    ++kept;
+                } else if (some_cut_fits(blocks, bytes, bound, ranks)) {
+                    for (int r = 0; r < ranks; ++r)
+                        CHECK(run_bytes(blocks, bytes, begin[size_t(r)], begin[size_t(r) + 1]) <=
+                              bound);
+                    ++moved;
+                    if (ranks == 2) {
+                        // The fitting cut nearest the rank's share in cost.
+                        const double target = c.total * shares[0];
+                        std::vector<double> prefix(1, 0.0);
+                        for (size_t t = 0; t < c.cost.size(); ++t)
+                            for (double v : c.cost[t]) prefix.push_back(prefix.back() + v);
+                        int fitting = 0;
+                        for (size_t k = 0; k <= blocks.size(); ++k) {
+                            if (run_bytes(blocks, bytes, 0, k) <= bound &&
+                                run_bytes(blocks, bytes, k, blocks.size()) <= bound) {
+                                CHECK(std::abs(prefix[begin[1]] - target) <=
+                                      std::abs(prefix[k] - target) + 1e-9 * c.total);
+                                ++fitting;
+                            }
+                        }
+                        if (fitting > 1) ++choices;
+                    }
+                } else {
+                    CHECK(a.rank == balanced.rank);  // no cut fits: the balanced one stays
+                    ++infeasible;
+                }
+            }
+        }
+    }
+    CHECK(moved > 0);
+    CHECK(choices > 0);
+    CHECK(kept > 0);
+    CHECK(infeasible > 0);
+}
+
 TEST_CASE("transparent cells cost no samples, faint ones all of theirs, opaque ones stop the rays",
           "[composite][work_assignment]") {
     render::ProceduralVolume volume({{48, 48, 48}, {1, 1, 1}, render::ScalarType::UInt8});
