@@ -203,6 +203,8 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         // this frame's first renders.
         start_chains(*state, early);
         prefetch_frame(*state->plan, state->assignment, state->settings);
+        if (next && transport_.rank() == output_rank_)
+            output_.prepare_next(next->width, next->height);
         {
             std::lock_guard lock(active_mutex_);
             active_ = state.get();

@@ -2,10 +2,33 @@
 
 #include "runtime/check.h"
 
+#include <sys/mman.h>
+
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 
 namespace tessera::composite {
+namespace {
+
+// A zeroed buffer of `floats` on huge pages where the system gives them on request (transparent
+// huge pages in "madvise" mode, Debian's default): the reserve maps fresh pages without touching
+// them, the advice covers its whole 2 MiB chunks, and the zeroing then faults in 17 pages for a
+// 1920x1080 frame instead of 8100. On this VM, whose page faults are slow, those 8100 took the
+// output rank's frame-rendering thread 166 ms in each of the first two frames (there is no
+// recycled buffer yet), during which it planned nothing and the other ranks stole its tiles.
+std::vector<float> huge_page_buffer(size_t floats) {
+    constexpr std::uintptr_t kHuge = std::uintptr_t(2) << 20;
+    std::vector<float> v;
+    v.reserve(floats);
+    const auto begin = (reinterpret_cast<std::uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
+    const auto end = reinterpret_cast<std::uintptr_t>(v.data() + floats) & ~(kHuge - 1);
+    if (end > begin) ::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+    v.resize(floats);
+    return v;
+}
+
+}  // namespace
 
 void OutputFrame::open(Transport& transport, int frame, int width, int height,
                        const std::vector<render::Rect>& tiles) {
@@ -33,7 +56,7 @@ void OutputFrame::open(Transport& transport, int frame, int width, int height,
     // size if there is one. Whatever it holds is overwritten tile by tile.
     const size_t floats = static_cast<size_t>(width) * static_cast<size_t>(height) * 4;
     if (spare_.size() == floats) pixels_.swap(spare_);
-    if (pixels_.size() != floats) pixels_.assign(floats, 0.0f);
+    if (pixels_.size() != floats) pixels_ = huge_page_buffer(floats);
     spare_.clear();
     window_ = transport.open_frame_buffer(frame, width, height);
     frame_ = frame;
@@ -110,7 +133,14 @@ std::vector<float> OutputFrame::close() {
 }
 
 void OutputFrame::recycle(std::vector<float>&& rgba) {
+    recycled_ = true;
     if (spare_.empty()) spare_ = std::move(rgba);
+}
+
+void OutputFrame::prepare_next(int width, int height) {
+    if (recycled_ || prepared_ || !spare_.empty()) return;
+    prepared_ = true;
+    spare_ = huge_page_buffer(static_cast<size_t>(width) * static_cast<size_t>(height) * 4);
 }
 
 }  // namespace tessera::composite

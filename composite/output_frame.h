@@ -47,6 +47,15 @@ class OutputFrame {
     // VM that costs 50-130 ms for a 1280x720 frame, which delayed the output rank's next frame
     // and so every rank's).
     void recycle(std::vector<float>&& rgba);
+    // Makes the next open() of a width x height frame find a buffer, when none was handed back
+    // yet: the first frames, whose buffers the caller still holds or writes (frame 0's went to
+    // the image writer, so frame 1 had none, and its open took the output rank's frame thread
+    // 8-67 ms on this VM, 150-250 ms before huge pages, while the other ranks took its tiles).
+    // Call from the thread that renders frames while a frame's tasks run, so that the
+    // allocation overlaps them. At most one buffer over the frame's life.
+    void prepare_next(int width, int height);
+    // Whether the next open() finds a buffer (handed back or prepared) instead of allocating.
+    bool has_spare() const { return !spare_.empty(); }
 
   private:
     // Writes tile `tile`: rows of `source` (`stride` floats apart, the first at rect's top-left
@@ -62,6 +71,8 @@ class OutputFrame {
     size_t written_size_ = 0;
     std::vector<float> pixels_;  // the frame being written, sized at open()
     std::vector<float> spare_;  // a recycled buffer for the next open()
+    bool recycled_ = false;  // a buffer was handed back
+    bool prepared_ = false;  // prepare_next allocated one
 };
 
 }  // namespace tessera::composite

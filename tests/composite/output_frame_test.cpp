@@ -136,3 +136,38 @@ TEST_CASE("tiles in pieces are written over the cleared tile", "[composite][outp
     const std::vector<float> rgba = out.close();
     check_only(rgba, {{{0, 4, 4, 6}, 0.5f}, {{6, 5, 10, 6}, 0.75f}});
 }
+
+TEST_CASE("a buffer is prepared for the next frame once, and only while none came back",
+          "[composite][output_frame]") {
+    WindowTransport transport;
+    transport.with_window = false;
+    OutputFrame out;
+    auto fill_all = [&](float value) {
+        for (int t = 0; t < 3; ++t) out.copy(t, filled(kTiles[size_t(t)], value));
+    };
+    // Frame 0's buffer stays with the caller (an image writer); frame 1's is prepared meanwhile.
+    out.open(transport, 0, kWidth, kHeight, kTiles);
+    CHECK_FALSE(out.has_spare());
+    out.prepare_next(kWidth, kHeight);
+    CHECK(out.has_spare());
+    fill_all(kStale);
+    const std::vector<float> first = out.close();
+    out.open(transport, 1, kWidth, kHeight, kTiles);
+    CHECK_FALSE(out.has_spare());  // frame 1 took it
+    out.prepare_next(kWidth, kHeight);
+    CHECK_FALSE(out.has_spare());  // at most once
+    out.copy(0, filled({1, 1, 3, 3}, 0.5f));
+    std::vector<float> second = out.close();
+    check_only(second, {{{1, 1, 3, 3}, 0.5f}});  // the prepared buffer holds only frame 1's tile
+    CHECK(second.data() != first.data());
+    const float* handed_back = second.data();
+    out.recycle(std::move(second));
+    CHECK(out.has_spare());
+    out.open(transport, 2, kWidth, kHeight, kTiles);
+    out.prepare_next(kWidth, kHeight);
+    CHECK_FALSE(out.has_spare());  // a buffer came back once: the caller's now come back
+    fill_all(0.25f);
+    const std::vector<float> third = out.close();
+    CHECK(third.data() == handed_back);
+    check_only(third, {{{0, 0, kWidth, kHeight}, 0.25f}});
+}
