@@ -203,12 +203,13 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         // this frame's first renders.
         start_chains(*state, early);
         prefetch_frame(*state->plan, state->assignment, state->settings);
-        if (next && transport_.rank() == output_rank_)
-            output_.prepare_next(next->width, next->height);
         {
             std::lock_guard lock(active_mutex_);
             active_ = state.get();
         }
+        // After active_: a worker that goes idle meanwhile still wakes this thread to steal.
+        if (next && transport_.rank() == output_rank_)
+            output_.prepare_next(next->width, next->height);
         wait_for_frame(*state);
     } catch (...) {
         state->group.fail(std::current_exception());

@@ -12,8 +12,9 @@ namespace tessera::composite {
 namespace {
 
 // A zeroed buffer of `floats` on huge pages where the system gives them on request (transparent
-// huge pages in "madvise" mode, Debian's default): the reserve maps fresh pages without touching
-// them, the advice covers its whole 2 MiB chunks, and the zeroing then faults in 17 pages for a
+// huge pages in "madvise" mode, Debian's default): the reserve takes memory not yet touched (for
+// a frame this large normally a fresh mapping; else heap memory, which the advice does not
+// harm), the advice covers its whole 2 MiB chunks, and the zeroing then faults in 17 pages for a
 // 1920x1080 frame instead of 8100. On this VM, whose page faults are slow, those 8100 took the
 // output rank's frame-rendering thread 166 ms in each of the first two frames (there is no
 // recycled buffer yet), during which it planned nothing and the other ranks stole its tiles.
@@ -57,7 +58,7 @@ void OutputFrame::open(Transport& transport, int frame, int width, int height,
     const size_t floats = static_cast<size_t>(width) * static_cast<size_t>(height) * 4;
     if (spare_.size() == floats) pixels_.swap(spare_);
     if (pixels_.size() != floats) pixels_ = huge_page_buffer(floats);
-    spare_.clear();
+    std::vector<float>().swap(spare_);  // one of another size is not kept either
     window_ = transport.open_frame_buffer(frame, width, height);
     frame_ = frame;
 }

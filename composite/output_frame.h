@@ -4,8 +4,9 @@
 // its final image arrives (as a Tile message, copied; or as a TilePlaced notice, its pixels then
 // read from the transport's one-sided window, where the peer put them), by the task that
 // assembles it; zeroed if the tile has no image. Nothing is zeroed or copied as a whole at
-// open() or close(): those passes over a 1080p frame took 14 ms, in which this rank started
-// its next frame late and the other ranks idled for it.
+// open() or close() of a frame written into a recycled or prepared buffer: those passes over a
+// 1080p frame took 14 ms, in which this rank started its next frame late and the other ranks
+// idled for it. Only a new buffer is zeroed when it is made (on huge pages).
 
 #include "composite/transport.h"
 #include "render/partial_image.h"
@@ -52,10 +53,11 @@ class OutputFrame {
     // the image writer, so frame 1 had none, and its open took the output rank's frame thread
     // 8-67 ms on this VM, 150-250 ms before huge pages, while the other ranks took its tiles).
     // Call from the thread that renders frames while a frame's tasks run, so that the
-    // allocation overlaps them. At most one buffer over the frame's life.
+    // allocation overlaps them. At most one buffer over this OutputFrame's life.
     void prepare_next(int width, int height);
-    // Whether the next open() finds a buffer (handed back or prepared) instead of allocating.
-    bool has_spare() const { return !spare_.empty(); }
+    // The buffer kept for the next open() (handed back or prepared; it takes it if the size
+    // matches), or null if none: for tests.
+    const float* spare_data() const { return spare_.empty() ? nullptr : spare_.data(); }
 
   private:
     // Writes tile `tile`: rows of `source` (`stride` floats apart, the first at rect's top-left

@@ -5,13 +5,15 @@
 // Holdings say which blocks a rank can render. Every block has one owner (distribution.h); with
 // replication R (contiguous distribution), rank r also holds the blocks of the owner runs next
 // to its own, R runs of the Morton curve in all, so each block is on up to R ranks; offline any
-// rank may read any block. A frame's (tile, position) render items are then laid out block by
-// block along the Morton curve (a block's items by tile) and cut into one run per rank of
-// near-equal estimated cost (cost_estimate.h), each cut moved as far as needed into what both
-// ranks beside it hold. Contiguous runs of the curve keep a rank's blocks few and compact (few
-// chains cross ranks, offline few reads), and an orbit moves the cuts a little from frame to
-// frame, so the cache keeps a rank's blocks. With R = 1 the cuts cannot move: every block is
-// rendered by its owner, the static assignment.
+// rank may read any block. A frame's (tile, position) render items are then laid out (with every
+// block on every rank tile by tile, in row order; otherwise block by block along the Morton
+// curve, a block's items by tile) and cut into one run per rank with its share of the estimated
+// cost (cost_estimate.h; equal shares, or measured ones: balance_feedback.h), each cut moved as
+// far as needed into what both ranks beside it hold, and offline under a memory bound so that
+// every run's blocks fit it where some cut allows that. Contiguous runs of the curve keep a rank's
+// blocks few and compact (few chains cross ranks, offline few reads), and an orbit moves the cuts a
+// little from frame to frame, so the cache keeps a rank's blocks. With R = 1 the cuts cannot move:
+// every block is rendered by its owner, the static assignment.
 //
 // The assignment decides only who renders; the frame does not depend on it (chains are
 // bit-identical whoever marches them).

@@ -141,33 +141,57 @@ TEST_CASE("a buffer is prepared for the next frame once, and only while none cam
           "[composite][output_frame]") {
     WindowTransport transport;
     transport.with_window = false;
-    OutputFrame out;
-    auto fill_all = [&](float value) {
+    auto fill_all = [](OutputFrame& out, float value) {
         for (int t = 0; t < 3; ++t) out.copy(t, filled(kTiles[size_t(t)], value));
     };
-    // Frame 0's buffer stays with the caller (an image writer); frame 1's is prepared meanwhile.
-    out.open(transport, 0, kWidth, kHeight, kTiles);
-    CHECK_FALSE(out.has_spare());
-    out.prepare_next(kWidth, kHeight);
-    CHECK(out.has_spare());
-    fill_all(kStale);
-    const std::vector<float> first = out.close();
-    out.open(transport, 1, kWidth, kHeight, kTiles);
-    CHECK_FALSE(out.has_spare());  // frame 1 took it
-    out.prepare_next(kWidth, kHeight);
-    CHECK_FALSE(out.has_spare());  // at most once
-    out.copy(0, filled({1, 1, 3, 3}, 0.5f));
-    std::vector<float> second = out.close();
-    check_only(second, {{{1, 1, 3, 3}, 0.5f}});  // the prepared buffer holds only frame 1's tile
-    CHECK(second.data() != first.data());
-    const float* handed_back = second.data();
-    out.recycle(std::move(second));
-    CHECK(out.has_spare());
-    out.open(transport, 2, kWidth, kHeight, kTiles);
-    out.prepare_next(kWidth, kHeight);
-    CHECK_FALSE(out.has_spare());  // a buffer came back once: the caller's now come back
-    fill_all(0.25f);
-    const std::vector<float> third = out.close();
-    CHECK(third.data() == handed_back);
-    check_only(third, {{{0, 0, kWidth, kHeight}, 0.25f}});
+    SECTION("the first frames: frame 1 is written into the buffer prepared during frame 0") {
+        OutputFrame out;
+        // Frame 0's buffer stays with the caller (an image writer).
+        out.open(transport, 0, kWidth, kHeight, kTiles);
+        CHECK(out.spare_data() == nullptr);
+        out.prepare_next(kWidth, kHeight);
+        const float* prepared = out.spare_data();
+        REQUIRE(prepared != nullptr);
+        fill_all(out, kStale);
+        const std::vector<float> first = out.close();
+        CHECK(first.data() != prepared);
+        out.open(transport, 1, kWidth, kHeight, kTiles);
+        CHECK(out.spare_data() == nullptr);
+        out.prepare_next(kWidth, kHeight);
+        CHECK(out.spare_data() == nullptr);  // at most once
+        out.copy(0, filled({1, 1, 3, 3}, 0.5f));
+        std::vector<float> second = out.close();
+        CHECK(second.data() == prepared);
+        check_only(second, {{{1, 1, 3, 3}, 0.5f}});
+        const float* handed_back = second.data();
+        out.recycle(std::move(second));
+        CHECK(out.spare_data() == handed_back);
+        out.open(transport, 2, kWidth, kHeight, kTiles);
+        fill_all(out, 0.25f);
+        const std::vector<float> third = out.close();
+        CHECK(third.data() == handed_back);
+        check_only(third, {{{0, 0, kWidth, kHeight}, 0.25f}});
+    }
+    SECTION("once a buffer came back, the caller's buffers come back: nothing is prepared") {
+        OutputFrame out;
+        out.open(transport, 0, kWidth, kHeight, kTiles);
+        fill_all(out, 1.0f);
+        std::vector<float> first = out.close();
+        out.recycle(std::move(first));
+        out.open(transport, 1, kWidth, kHeight, kTiles);
+        CHECK(out.spare_data() == nullptr);
+        out.prepare_next(kWidth, kHeight);
+        CHECK(out.spare_data() == nullptr);
+        fill_all(out, 1.0f);
+        check_only(out.close(), {{{0, 0, kWidth, kHeight}, 1.0f}});
+    }
+    SECTION("a handed-back buffer of another size is not kept") {
+        OutputFrame out;
+        out.recycle(std::vector<float>(size_t(kWidth) * kHeight * 4 * 2, kStale));
+        REQUIRE(out.spare_data() != nullptr);
+        out.open(transport, 0, kWidth, kHeight, kTiles);
+        CHECK(out.spare_data() == nullptr);
+        fill_all(out, 0.5f);
+        check_only(out.close(), {{{0, 0, kWidth, kHeight}, 0.5f}});
+    }
 }
