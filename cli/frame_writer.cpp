@@ -1,6 +1,7 @@
 #include "cli/frame_writer.h"
 
 #include "cli/image_output.h"
+#include "composite/output_frame.h"
 
 #include <utility>
 
@@ -49,12 +50,14 @@ void FrameWriter::finish() {
 
 void FrameWriter::run(const std::string& path, std::size_t frame_floats) {
     try {
-        load_image_writer(path);
+        // The buffers first: frames 0 and 1 want them, and loading the module takes longer
+        // than the set-up and a frame (0.5-1.5 s here), the buffers 10-70 ms on huge pages.
         for (int i = 0; i < 2; ++i) {
-            std::vector<float> ready(frame_floats, 0.0f);  // zeroing faults in every page
+            std::vector<float> ready = composite::frame_buffer(frame_floats);
             std::lock_guard lock(mutex_);
             written_.push_back(std::move(ready));
         }
+        load_image_writer(path);
     } catch (...) {
         std::lock_guard lock(mutex_);
         error_ = std::current_exception();

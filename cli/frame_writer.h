@@ -25,11 +25,12 @@ class FrameWriter {
         std::array<float, 3> background{};
     };
 
-    // Starts the thread, which loads the image writer module at once and readies it for the
-    // format of `path` (an output name: its extension), then makes two zeroed frame buffers of
-    // `frame_floats` floats for take_written to hand out: while the blocks load and the first
-    // frame renders, not after it (a fresh 1920x1080 buffer's first touch took 0.1-0.2 s of
-    // the frame that closed into it). A module that does not load is the first write's error.
+    // Starts the thread, which makes two zeroed frame buffers of `frame_floats` floats
+    // (composite::frame_buffer) for take_written to hand out, while the blocks load (a fresh
+    // 1920x1080 buffer's first touch took 0.15-0.25 s of the frame that opened it; the module
+    // loads for longer than the set-up and the first frame take), then loads the image writer
+    // module and readies it for the format of `path` (an output name: its extension). A module
+    // that does not load is the first write's error.
     FrameWriter(const std::string& path, std::size_t frame_floats);
     // Writes the frame still queued (complete) and joins; while an exception unwinds (the run is
     // failing, an abort follows) drops the queued frame and waits only for the write in

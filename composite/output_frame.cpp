@@ -9,16 +9,7 @@
 #include <cstring>
 
 namespace tessera::composite {
-namespace {
-
-// A zeroed buffer of `floats` on huge pages where the system gives them on request (transparent
-// huge pages in "madvise" mode, Debian's default): the reserve takes memory not yet touched (for
-// a frame this large normally a fresh mapping; else heap memory, which the advice does not
-// harm), the advice covers its whole 2 MiB chunks, and the zeroing then faults in 17 pages for a
-// 1920x1080 frame instead of 8100. On this VM, whose page faults are slow, those 8100 took the
-// output rank's frame-rendering thread 166 ms in each of the first two frames (there is no
-// recycled buffer yet), during which it planned nothing and the other ranks stole its tiles.
-std::vector<float> huge_page_buffer(size_t floats) {
+std::vector<float> frame_buffer(std::size_t floats) {
     constexpr std::uintptr_t kHuge = std::uintptr_t(2) << 20;
     std::vector<float> v;
     v.reserve(floats);
@@ -28,8 +19,6 @@ std::vector<float> huge_page_buffer(size_t floats) {
     v.resize(floats);
     return v;
 }
-
-}  // namespace
 
 void OutputFrame::open(Transport& transport, int frame, int width, int height,
                        const std::vector<render::Rect>& tiles) {
@@ -57,7 +46,7 @@ void OutputFrame::open(Transport& transport, int frame, int width, int height,
     // size if there is one. Whatever it holds is overwritten tile by tile.
     const size_t floats = static_cast<size_t>(width) * static_cast<size_t>(height) * 4;
     if (spare_.size() == floats) pixels_.swap(spare_);
-    if (pixels_.size() != floats) pixels_ = huge_page_buffer(floats);
+    if (pixels_.size() != floats) pixels_ = frame_buffer(floats);
     std::vector<float>().swap(spare_);  // one of another size is not kept either
     window_ = transport.open_frame_buffer(frame, width, height);
     frame_ = frame;
@@ -141,7 +130,7 @@ void OutputFrame::recycle(std::vector<float>&& rgba) {
 void OutputFrame::prepare_next(int width, int height) {
     if (recycled_ || prepared_ || !spare_.empty()) return;
     prepared_ = true;
-    spare_ = huge_page_buffer(static_cast<size_t>(width) * static_cast<size_t>(height) * 4);
+    spare_ = frame_buffer(static_cast<size_t>(width) * static_cast<size_t>(height) * 4);
 }
 
 }  // namespace tessera::composite

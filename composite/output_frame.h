@@ -12,11 +12,21 @@
 #include "render/partial_image.h"
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <vector>
 
 namespace tessera::composite {
+
+// A zeroed buffer of `floats` on huge pages where the system gives them on request (transparent
+// huge pages in "madvise" mode, Debian's default): the reserve takes memory not yet touched (for
+// a frame this large normally a fresh mapping; else heap memory, which the advice does not
+// harm), the advice covers its whole 2 MiB chunks, and the zeroing then faults in 17 pages for a
+// 1920x1080 frame instead of 8100. On this VM, whose page faults are slow, those 8100 took
+// 150-250 ms: the output rank's frame thread spent them in the first two frames' open() (no
+// buffer came back yet), planning nothing while the other ranks stole its tiles.
+std::vector<float> frame_buffer(std::size_t floats);
 
 class OutputFrame {
   public:
@@ -49,9 +59,10 @@ class OutputFrame {
     // and so every rank's).
     void recycle(std::vector<float>&& rgba);
     // Makes the next open() of a width x height frame find a buffer, when none was handed back
-    // yet: the first frames, whose buffers the caller still holds or writes (frame 0's went to
-    // the image writer, so frame 1 had none, and its open took the output rank's frame thread
-    // 8-67 ms on this VM, 150-250 ms before huge pages, while the other ranks took its tiles).
+    // yet: the first frames, whose buffers the caller still holds or writes (an API user that
+    // keeps its frames, or an image writer whose ready-made buffers are late: frame 1's open
+    // then took the output rank's frame thread 8-67 ms on this VM, 150-250 ms before huge pages,
+    // while the other ranks took its tiles).
     // Call from the thread that renders frames while a frame's tasks run, so that the
     // allocation overlaps them. At most one buffer over this OutputFrame's life.
     void prepare_next(int width, int height);
