@@ -51,7 +51,7 @@ void FrameWriter::finish() {
 void FrameWriter::run(const std::string& path, std::size_t frame_floats) {
     try {
         // The buffers first: frames 0 and 1 want them, and loading the module takes longer
-        // than the set-up and a frame (0.5-1.5 s here), the buffers 10-70 ms on huge pages.
+        // than the set-up and a frame (0.6 s here), the buffers 10-70 ms on huge pages.
         for (int i = 0; i < 2; ++i) {
             std::vector<float> ready = composite::frame_buffer(frame_floats);
             std::lock_guard lock(mutex_);
