@@ -288,7 +288,7 @@ void BlockCache::end_frame() {
 }
 
 bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
-                          const std::function<void(std::int32_t)>& prepare) {
+                          const std::function<void(std::int32_t)>& prepare, bool cold) {
     std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
     std::vector<std::function<void()>> ready;
     Entry* read = nullptr;
@@ -300,6 +300,8 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
             if (!evict_one(&keep, freed)) return false;  // no room without hurting these frames
         }
         read_into(e, lock, ready);
+        // Before every block with a stamp, unless a use pinned it meanwhile (its end stamps it).
+        if (cold && e.uses == 0) e.last_used = 0;
         ++stats_.prefetches;
         read = &e;
     }

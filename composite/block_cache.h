@@ -103,9 +103,11 @@ class BlockCache {
     void end_frame();
     // Reads `id` if it is not resident and there is room without evicting a block in use or a
     // block with keep[id] set (keep is indexed by block id). Returns true if it read the block.
-    // `prepare` as for load(); the block is not evicted while it runs.
+    // `prepare` as for load(); the block is not evicted while it runs. A `cold` block is made
+    // resident as the least recently used: until a use begins, any read that needs room evicts
+    // it before any block that was used (what may be needed takes only room nothing else needs).
     bool prefetch(std::int32_t id, const std::vector<bool>& keep,
-                  const std::function<void(std::int32_t)>& prepare = {});
+                  const std::function<void(std::int32_t)>& prepare = {}, bool cold = false);
     bool is_resident(std::int32_t id) const;
 
     const render::BlockData& data(std::int32_t id) const;

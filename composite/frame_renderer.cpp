@@ -153,20 +153,15 @@ void FrameRenderer::plan_frame(FrameState& s) {
             ++s.positions_left;
         }
         if (!s.steal || order.empty() || t >= size_t(transport_.claim_slots())) continue;
+        // Its own whole tiles are the ones another rank may take: their claims are made here.
         const std::vector<std::int32_t>& ranks = s.assignment.rank[t];
-        const std::int32_t assigned = ranks[0];
-        if (std::any_of(ranks.begin(), ranks.end(), [&](std::int32_t r) { return r != assigned; }))
-            continue;  // a tile a cut falls in stays where it is
-        if (assigned == rank) {
-            c.claims = true;
-        } else if (std::all_of(order.begin(), order.end(),
-                               [&](std::int32_t b) { return holdings_.holds(rank, b); })) {
-            s.candidates.push_back(static_cast<int>(t));
-        }
+        c.claims =
+            std::all_of(ranks.begin(), ranks.end(), [&](std::int32_t r) { return r == rank; });
     }
-    std::sort(s.candidates.begin(), s.candidates.end(), [&](int a, int b) {
-        return s.chains[size_t(a)].priority > s.chains[size_t(b)].priority;
-    });
+    if (s.steal) {
+        s.candidates = stealable_tiles(*s.plan, s.assignment, holdings_, rank,
+                                       transport_.claim_slots(), schedule);
+    }
     if (rank == output_rank_) output_.open(transport_, s.frame, fs.width, fs.height, s.plan->tiles);
     s.planned = true;
 }

@@ -126,9 +126,15 @@ class FrameRenderer : public Compositor {
     // with skip_empty_space, builds its hull under the current lookup table, on the I/O thread
     // and before the renders waiting for it run, instead of in the first of them; else nothing.
     std::function<void(std::int32_t)> hull_builder(const FrameSettings& settings);
-    // Queues prefetches of this frame's blocks and then the next frame's (offline).
+    // Queues prefetches of this frame's blocks, then the next frame's, then those of the tiles
+    // it may steal in the next frame (offline).
     void prefetch_frame(const FramePlan& plan, const Assignment& assignment,
                         const FrameSettings& settings);
+    // Offline, with tile stealing: the blocks of the tiles this rank may steal in a frame of
+    // `plan` under `assignment`, in the order it would take them, up to kStealReadAhead of each
+    // holder's estimated cost (in order, repeats included).
+    std::vector<std::int32_t> steal_read_ahead(const FramePlan& plan,
+                                               const Assignment& assignment) const;
     // Blocks until this rank's positions and (output rank) tiles are done, the group failed or
     // the job failed elsewhere.
     void wait_for_frame(FrameState& state);

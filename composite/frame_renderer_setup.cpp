@@ -112,9 +112,18 @@ void FrameRenderer::prepare_blocks(const FrameSettings& settings) {
 namespace {
 
 // I/O lane keys: a frame's demand loads (keys below 2^32, the tiles' schedule) go first, then the
-// prefetches of the frame's blocks, then those of the next frame's, nearest the camera first.
+// prefetches of the frame's blocks, then those of the next frame's, nearest the camera first,
+// then the blocks of the tiles this rank may steal next frame, in the order it would take them.
 constexpr std::int64_t kThisFrameKey = std::int64_t(1) << 32;
 constexpr std::int64_t kNextFrameKey = std::int64_t(1) << 33;
+constexpr std::int64_t kStealKey = kThisFrameKey + kNextFrameKey;
+
+// Offline, the share of each other rank's estimated cost in the next frame whose tiles (those
+// it reaches last) this rank reads ahead, so that they can be stolen: a thief takes only tiles
+// whose blocks are resident on it (frame_renderer.cpp), and the ranks' busy times differ by up
+// to ~30 % of a frame on a noisy host, so a quarter of the holder's work covers what stealing
+// must move.
+constexpr double kStealReadAhead = 0.25;
 
 }  // namespace
 
@@ -145,18 +154,23 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
     // transfer function if it is the current one (otherwise every visible block held here
     // counts, which at worst reads a few extra). They take only room this frame's blocks leave.
     auto next_keep = std::make_shared<std::vector<bool>>(*keep);
+    std::shared_ptr<std::vector<bool>> steal_keep;
     if (next_settings_) {
         const FrameSettings next = holdings_.can_balance()
                                        ? tiles_for_balance(*next_settings_, transport_.num_ranks())
                                        : *next_settings_;
         std::vector<bool> next_blocks(static_cast<size_t>(layout_.num_blocks()), false);
+        std::vector<std::int32_t> steal_blocks;
         if (table_.matches(next.transfer_function, next.step_world)) {
             next_hulls = next.skip_empty_space;
             const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
-            mark_assigned(next_plan,
-                          assign_frame(next_plan, holdings_, transport_.num_ranks(), *costs_, next,
-                                       feedback_.current()),
-                          next_blocks);
+            const Assignment next_assignment = assign_frame(
+                next_plan, holdings_, transport_.num_ranks(), *costs_, next, feedback_.current());
+            mark_assigned(next_plan, next_assignment, next_blocks);
+            if (next.tile_stealing && next.balance && holdings_.can_balance() &&
+                transport_.num_ranks() > 1 && !next_assignment.tile_cost.empty()) {
+                steal_blocks = steal_read_ahead(next_plan, next_assignment);
+            }
         } else {
             // Another transfer function: its plan is not known yet; this rank's own visible
             // blocks (with every block on every rank, all of them would be read).
@@ -174,6 +188,15 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             (*next_keep)[static_cast<size_t>(id)] = true;
             wanted.emplace_back(kNextFrameKey + manhattan_distance(layout_, next_camera, id), id);
         }
+        // Last, what it may steal: these evict neither frame's blocks nor each other, and
+        // are the first a read that needs room evicts (BlockCache::prefetch, cold).
+        steal_keep = std::make_shared<std::vector<bool>>(*next_keep);
+        std::int64_t place = 0;
+        for (std::int32_t id : steal_blocks) {
+            if ((*steal_keep)[static_cast<size_t>(id)]) continue;
+            (*steal_keep)[static_cast<size_t>(id)] = true;
+            wanted.emplace_back(kStealKey + place++, id);
+        }
     }
     std::stable_sort(wanted.begin(), wanted.end());
     const std::function<void(std::int32_t)> this_hull = hull_builder(settings);
@@ -182,14 +205,16 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
     std::lock_guard lock(prefetch_mutex_);
     for (const auto& [key, id] : wanted) {
         if (cache_->is_resident(id)) continue;
-        auto keep_set = key < kNextFrameKey ? keep : next_keep;
+        auto keep_set = key < kNextFrameKey ? keep : key < kStealKey ? next_keep : steal_keep;
         const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
+        // What it may steal is evicted first, before any block this rank used.
+        const bool cold = key >= kStealKey;
         TaskInfo info{TaskKind::Prefetch, -1, -1, id, key, true};
         prefetch_tasks_.push_back(
-            scheduler_.spawn(prefetch_group_, info, [this, id = id, keep_set, hull] {
+            scheduler_.spawn(prefetch_group_, info, [this, id = id, keep_set, hull, cold] {
                 if (prefetch_stop_.load()) return;
                 try {
-                    cache_->prefetch(id, *keep_set, hull);
+                    cache_->prefetch(id, *keep_set, hull, cold);
                 } catch (const std::exception& e) {
                     // The frame that needs the block reads it again and reports the error there.
                     logger("composite")->debug("prefetch of block {} failed: {}", id, e.what());
@@ -198,6 +223,26 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
                 }
             }));
     }
+}
+
+std::vector<std::int32_t> FrameRenderer::steal_read_ahead(const FramePlan& plan,
+                                                          const Assignment& assignment) const {
+    const int rank = transport_.rank();
+    const std::vector<int> tiles =
+        stealable_tiles(plan, assignment, holdings_, rank, transport_.claim_slots(),
+                        tile_schedule(plan, assignment));
+    // Per holder, its tiles (those it reaches last first) up to kStealReadAhead of its cost.
+    std::vector<double> budget(assignment.cost.size());
+    for (size_t r = 0; r < budget.size(); ++r) budget[r] = kStealReadAhead * assignment.cost[r];
+    std::vector<std::int32_t> blocks;
+    for (int t : tiles) {
+        double& left = budget[size_t(assignment.rank[size_t(t)][0])];
+        if (left <= 0) continue;
+        left -= assignment.tile_cost[size_t(t)];
+        const std::vector<std::int32_t>& order = plan.orders[size_t(t)];
+        blocks.insert(blocks.end(), order.begin(), order.end());
+    }
+    return blocks;
 }
 
 std::function<void(std::int32_t)> FrameRenderer::hull_builder(const FrameSettings& settings) {

@@ -99,6 +99,26 @@ std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment&
     return place;
 }
 
+std::vector<int> stealable_tiles(const FramePlan& plan, const Assignment& assignment,
+                                 const Holdings& holdings, int rank, int slots,
+                                 const std::vector<std::int64_t>& schedule) {
+    std::vector<int> tiles;
+    const size_t n = std::min(plan.orders.size(), size_t(std::max(slots, 0)));
+    for (size_t t = 0; t < n; ++t) {
+        const std::vector<std::int32_t>& order = plan.orders[t];
+        const std::vector<std::int32_t>& who = assignment.rank[t];
+        if (order.empty() || who[0] == rank) continue;
+        if (std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end())
+            continue;  // a tile a cut falls in stays where it is
+        if (std::all_of(order.begin(), order.end(),
+                        [&](std::int32_t b) { return holdings.holds(rank, b); }))
+            tiles.push_back(static_cast<int>(t));
+    }
+    std::stable_sort(tiles.begin(), tiles.end(),
+                     [&](int a, int b) { return schedule[size_t(a)] > schedule[size_t(b)]; });
+    return tiles;
+}
+
 namespace {
 
 // The item index k in [lo, hi] whose prefix cost (items before k) is nearest `target`.

@@ -101,6 +101,14 @@ Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num
 // part of tiles in the order its peers continue them.
 std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment& assignment);
 
+// The tiles `rank` may steal from their holders in a frame (tile stealing, frame_renderer.h):
+// those of the first `slots` tiles (the transport's claim slots) that show a block, whose every
+// position `assignment` gives to one other rank, and whose every block `holdings` lets `rank`
+// render; the tiles their holders reach last first (`schedule`, from tile_schedule).
+std::vector<int> stealable_tiles(const FramePlan& plan, const Assignment& assignment,
+                                 const Holdings& holdings, int rank, int slots,
+                                 const std::vector<std::int64_t>& schedule);
+
 // Tiles per rank below which balancing splits the frame's tiles (tiles_for_balance). Tile
 // stealing evens the ranks' busy times to about one tile's time, and only a part of the tiles
 // show any block (default.toml at np 2: 43 of 135 tiles of 128 pixels, each ~10 ms, busy times

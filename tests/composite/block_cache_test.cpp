@@ -1,6 +1,7 @@
 // BlockCache's read hook (composite/block_cache.h, load/prefetch `prepare`): called once per
 // read, after the block is resident and before the renders waiting for it run; the block stays
-// resident while it runs, whatever else needs the room; its errors are dropped.
+// resident while it runs, whatever else needs the room; its errors are dropped. And the order
+// of evictions: least recently used first, a cold prefetch before any block that was used.
 
 #include "composite/block_cache.h"
 
@@ -130,5 +131,40 @@ TEST_CASE("a prefetched block is not evicted while it is prepared", "[composite]
     CHECK(cache.is_resident(5));
     CHECK_FALSE(cache.is_resident(0));  // evicted for it, once prepared
     cache.end_use(5);
+    cache.end_frame();
+}
+
+TEST_CASE("a cold prefetch is evicted before every block used, and like any other once used",
+          "[composite][block_cache]") {
+    Volume v;
+    // Room for three blocks.
+    BlockCache cache(v.source, v.layout, v.ids(), 3 * v.largest());
+    const std::vector<bool> keep(size_t(v.layout.num_blocks()), false);
+    auto use = [&](std::int32_t id) {
+        bool need_load = false;
+        if (!cache.begin_use(
+                id, [] {}, need_load))
+            cache.load(id, never);
+        cache.end_use(id);
+    };
+    use(0);
+    use(1);
+    REQUIRE(cache.prefetch(2, keep, {}, true));  // read last, yet the least recently used
+    use(3);  // needs room: evicts the cold block, not block 0
+    CHECK_FALSE(cache.is_resident(2));
+    CHECK(cache.is_resident(0));
+    CHECK(cache.is_resident(1));
+    // A warm prefetch is the most recently used: the next read evicts block 0.
+    REQUIRE(cache.prefetch(4, keep, {}, false));
+    CHECK_FALSE(cache.is_resident(0));
+    // Once used, a cold block is stamped like the others: read cold (evicting the oldest,
+    // block 1), used, then the next read evicts the oldest other block (3), not it.
+    REQUIRE(cache.prefetch(5, keep, {}, true));
+    CHECK_FALSE(cache.is_resident(1));
+    use(5);
+    use(6);
+    CHECK_FALSE(cache.is_resident(3));
+    CHECK(cache.is_resident(4));
+    CHECK(cache.is_resident(5));
     cache.end_frame();
 }

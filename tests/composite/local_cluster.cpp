@@ -49,7 +49,9 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                 std::unique_ptr<composite::NodeMemory> node_memory;  // outlives the compositor
                 std::unique_ptr<composite::Compositor> compositor;
                 if (cluster.offline) {
-                    compositor = composite::make_offline_compositor(std::move(parts), source,
+                    const render::VolumeSource& own =
+                        cluster.rank_sources.empty() ? source : *cluster.rank_sources[size_t(r)];
+                    compositor = composite::make_offline_compositor(std::move(parts), own,
                                                                     cluster.max_block_memory);
                 } else {
                     // As the CLI loads them: replicas once per node (one process is one node).

@@ -39,6 +39,9 @@ struct ClusterConfig {
     // it must outlive nothing but the rank's run).
     std::function<std::unique_ptr<composite::Transport>(int rank, composite::Transport& endpoint)>
         transport = nullptr;
+    // Offline, if set: rank r reads from rank_sources[r] instead (the same volume; e.g. to count
+    // each rank's reads).
+    std::vector<const render::VolumeSource*> rank_sources = {};
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

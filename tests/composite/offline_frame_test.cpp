@@ -1,6 +1,7 @@
 // Offline mode (FrameRenderer with a VolumeSource, composite/block_cache.h): frames equal the
 // in-situ frames exactly, for every memory bound, rank and thread count; the bound holds; blocks
-// are reused between frames and prefetched; a read error fails the frame with its message.
+// are reused between frames and prefetched (with tile stealing, also the blocks of the tiles a
+// rank may steal, in room its own blocks leave); a read error fails the frame with its message.
 
 #include "composite/frame_renderer.h"
 #include "local_cluster.h"
@@ -14,6 +15,8 @@
 #include <atomic>
 #include <cstdio>
 #include <filesystem>
+#include <mutex>
+#include <set>
 #include <stdexcept>
 
 using namespace tessera;
@@ -82,6 +85,37 @@ class CountingSource : public render::VolumeSource {
 
   private:
     const render::VolumeSource& inner_;
+};
+
+// Records which blocks load_block() read.
+class RecordingSource : public render::VolumeSource {
+  public:
+    explicit RecordingSource(const render::VolumeSource& inner) : inner_(inner) {}
+    const render::VolumeDesc& desc() const override { return inner_.desc(); }
+    render::BlockData load_block(const render::BlockExtent& e) const override {
+        {
+            std::lock_guard lock(mutex_);
+            read_.insert(e.id);
+        }
+        return inner_.load_block(e);
+    }
+    std::optional<render::ValueRange> stored_range(const render::BlockExtent& e) const override {
+        return inner_.stored_range(e);
+    }
+    std::optional<std::vector<render::ValueRange>> stored_macro_ranges(
+        const render::BlockExtent& e) const override {
+        return inner_.stored_macro_ranges(e);
+    }
+    std::string name() const override { return "recording " + inner_.name(); }
+    std::set<std::int32_t> read() const {
+        std::lock_guard lock(mutex_);
+        return read_;
+    }
+
+  private:
+    const render::VolumeSource& inner_;
+    mutable std::mutex mutex_;
+    mutable std::set<std::int32_t> read_;
 };
 
 }  // namespace
@@ -229,6 +263,74 @@ TEST_CASE("the next frame's blocks are prefetched while a frame renders", "[comp
     ClusterRun insitu = test::run_cluster(volume, {1, 1, bs}, std::vector<FrameSettings>{a, b});
     CHECK(first.rgba == insitu.frames[0]);
     CHECK(second.rgba == insitu.frames[1]);
+    std::remove(path.c_str());
+}
+
+TEST_CASE(
+    "with tile stealing a rank also reads ahead the blocks of tiles it may steal, in room "
+    "its own blocks leave",
+    "[composite][offline][tile_stealing]") {
+    render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    const std::string path =
+        (std::filesystem::temp_directory_path() / "tessera_steal_read_ahead_test.tsb").string();
+    {
+        render::BrickedWriter writer(path, volume.desc(), bs);
+        for (const render::BlockExtent& e : writer.layout().extents())
+            writer.write_block(volume.load_block(e));
+        writer.commit();
+    }
+    render::BrickedVolume bricked(path);  // stored ranges: no block is read to learn them
+    // The same view twice: frame 1 needs exactly the blocks frame 0 did.
+    struct Run {
+        std::vector<std::set<std::int32_t>> read;
+        ClusterRun frames;
+    };
+    auto run = [&](bool stealing, std::int64_t bound) {
+        FrameSettings s = orbit_frame(volume.desc(), 0.7);
+        s.tile_stealing = stealing;
+        test::ClusterConfig c{2, 1, bs};
+        c.offline = true;
+        c.io_threads = 1;  // reads in the order they were queued
+        c.replication = 2;  // any rank may read any block, as offline in the CLI
+        c.max_block_memory = bound;
+        RecordingSource r0(bricked), r1(bricked);
+        c.rank_sources = {&r0, &r1};
+        Run out;
+        out.frames = test::run_cluster(bricked, c, std::vector<FrameSettings>{s, s});
+        out.read = {r0.read(), r1.read()};
+        return out;
+    };
+    const Run without = run(false, 0);
+    const Run with = run(true, 0);
+    size_t extra = 0;
+    for (size_t r = 0; r < 2; ++r) {
+        CAPTURE(r, without.read[r].size(), with.read[r].size());
+        // Its own blocks, and more: the other rank's last tiles'.
+        CHECK(std::includes(with.read[r].begin(), with.read[r].end(), without.read[r].begin(),
+                            without.read[r].end()));
+        extra += with.read[r].size() - without.read[r].size();
+    }
+    CHECK(extra > 0);
+    for (size_t f = 0; f < 2; ++f) CHECK(with.frames.frames[f] == without.frames.frames[f]);
+    // Under a bound that fits the larger part and no more: what it reads ahead takes only room,
+    // so the second frame finds every block of its own resident.
+    std::int64_t bound = 0;
+    for (const FrameStats& st : without.frames.frame_stats[1])
+        bound = std::max(bound, st.cache.peak_resident_bytes);
+    const Run bounded = run(true, bound);
+    size_t bounded_extra = 0;
+    for (size_t r = 0; r < 2; ++r) {
+        CAPTURE(r, bound);
+        const FrameStats& second = bounded.frames.frame_stats[1][r];
+        CHECK(second.cache.misses == 0);
+        CHECK(second.cache.peak_resident_bytes <= bound);
+        CHECK(std::includes(bounded.read[r].begin(), bounded.read[r].end(), without.read[r].begin(),
+                            without.read[r].end()));
+        bounded_extra += bounded.read[r].size() - without.read[r].size();
+    }
+    CHECK(bounded_extra <= extra);
+    for (size_t f = 0; f < 2; ++f) CHECK(bounded.frames.frames[f] == without.frames.frames[f]);
     std::remove(path.c_str());
 }
 

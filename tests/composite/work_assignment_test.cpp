@@ -241,6 +241,62 @@ TEST_CASE("the schedule puts the chains that cross ranks first, then the longest
     CHECK(telling > 0);
 }
 
+TEST_CASE("a rank may steal the others' whole tiles whose blocks it holds, the last reached first",
+          "[composite][work_assignment][tile_stealing]") {
+    render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {16, 16, 16});
+    CostModel costs(model.layout, model.summaries, model.group);
+    int some = 0, held_out = 0, slotted_out = 0;
+    for (int ranks : {2, 3, 4}) {
+        for (int replication : {1, 2, ranks}) {
+            if (replication > ranks) continue;
+            const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
+            for (double angle : {0.3, 2.0, 4.4}) {
+                const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 8, jet_tf());
+                const auto [plan, c] = estimate_frame(model, costs, s);
+                const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+                const std::vector<std::int64_t> schedule = tile_schedule(plan, a);
+                for (int rank = 0; rank < ranks; ++rank) {
+                    for (int slots : {1 << 20, static_cast<int>(plan.tiles.size()) / 2}) {
+                        CAPTURE(ranks, replication, angle, rank, slots);
+                        const std::vector<int> got =
+                            stealable_tiles(plan, a, holdings, rank, slots, schedule);
+                        std::vector<int> want;
+                        for (int t = 0; t < static_cast<int>(plan.tiles.size()); ++t) {
+                            const auto& order = plan.orders[size_t(t)];
+                            const auto& who = a.rank[size_t(t)];
+                            if (order.empty() || who[0] == rank) continue;
+                            if (std::any_of(who.begin(), who.end(),
+                                            [&](std::int32_t r) { return r != who[0]; }))
+                                continue;
+                            const bool held = std::all_of(
+                                order.begin(), order.end(),
+                                [&](std::int32_t b) { return holdings.holds(rank, b); });
+                            held_out += !held;
+                            if (!held) continue;
+                            if (t >= slots) {
+                                ++slotted_out;
+                                continue;
+                            }
+                            want.push_back(t);
+                        }
+                        std::sort(want.begin(), want.end(), [&](int x, int y) {
+                            return schedule[size_t(x)] > schedule[size_t(y)];
+                        });
+                        CHECK(got == want);
+                        some += !got.empty();
+                    }
+                }
+            }
+        }
+    }
+    // The cases tell the filters apart: some tiles are left out for their blocks, some for
+    // their slots, and some ranks have tiles to take.
+    CHECK(some > 0);
+    CHECK(held_out > 0);
+    CHECK(slotted_out > 0);
+}
+
 TEST_CASE("measured shares move the cut: each rank's estimated cost follows its share",
           "[composite][work_assignment]") {
     render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
