@@ -25,7 +25,9 @@
 // Offline, a rank's blocks are loaded on demand (composite/block_cache.h): when a position
 // becomes ready and its block is not resident, a load task (I/O lane) precedes its render. At the
 // start of a frame the frame's blocks, then the next frame's, are prefetched nearest first into
-// the room the memory bound leaves, so reads overlap rendering.
+// the room the memory bound leaves, so reads overlap rendering; with tile stealing, then the
+// blocks of the tiles this rank may steal next frame, into room nothing else needs (a thief
+// takes only tiles whose blocks are resident on it).
 //
 // Threading: render_frame() is called by one application thread per rank (not a worker of the
 // scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
