@@ -60,13 +60,29 @@ std::vector<FrameSettings> orbit(const render::VolumeDesc& desc, int frames) {
     return out;
 }
 
-// Counts load_block() calls and can fail one block's reads.
+// Writes `volume` as a bricked file (.tsb, with its stored ranges) of `block_size` blocks under the
+// temporary directory; returns its path.
+std::string write_bricked(const render::VolumeSource& volume, render::Index3 block_size,
+                          const std::string& name) {
+    const std::string path = (std::filesystem::temp_directory_path() / name).string();
+    render::BrickedWriter writer(path, volume.desc(), block_size);
+    for (const render::BlockExtent& e : writer.layout().extents())
+        writer.write_block(volume.load_block(e));
+    writer.commit();
+    return path;
+}
+
+// Counts load_block() calls, records which blocks they read, and can fail one block's reads.
 class CountingSource : public render::VolumeSource {
   public:
     explicit CountingSource(const render::VolumeSource& inner) : inner_(inner) {}
     const render::VolumeDesc& desc() const override { return inner_.desc(); }
     render::BlockData load_block(const render::BlockExtent& e) const override {
         ++loads;
+        {
+            std::lock_guard lock(mutex_);
+            read_.insert(e.id);
+        }
         if (e.id == fail_block)
             throw InputError("test.raw: short read at byte 42 (block " + std::to_string(e.id) +
                              ")");
@@ -80,37 +96,13 @@ class CountingSource : public render::VolumeSource {
         return inner_.stored_macro_ranges(e);
     }
     std::string name() const override { return "counting " + inner_.name(); }
-    mutable std::atomic<int> loads{0};
-    std::int32_t fail_block = -1;
-
-  private:
-    const render::VolumeSource& inner_;
-};
-
-// Records which blocks load_block() read.
-class RecordingSource : public render::VolumeSource {
-  public:
-    explicit RecordingSource(const render::VolumeSource& inner) : inner_(inner) {}
-    const render::VolumeDesc& desc() const override { return inner_.desc(); }
-    render::BlockData load_block(const render::BlockExtent& e) const override {
-        {
-            std::lock_guard lock(mutex_);
-            read_.insert(e.id);
-        }
-        return inner_.load_block(e);
-    }
-    std::optional<render::ValueRange> stored_range(const render::BlockExtent& e) const override {
-        return inner_.stored_range(e);
-    }
-    std::optional<std::vector<render::ValueRange>> stored_macro_ranges(
-        const render::BlockExtent& e) const override {
-        return inner_.stored_macro_ranges(e);
-    }
-    std::string name() const override { return "recording " + inner_.name(); }
+    // The blocks read so far.
     std::set<std::int32_t> read() const {
         std::lock_guard lock(mutex_);
         return read_;
     }
+    mutable std::atomic<int> loads{0};
+    std::int32_t fail_block = -1;
 
   private:
     const render::VolumeSource& inner_;
@@ -156,14 +148,7 @@ TEST_CASE(
     "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
-    const std::string path =
-        (std::filesystem::temp_directory_path() / "tessera_offline_test.tsb").string();
-    {
-        render::BrickedWriter writer(path, volume.desc(), bs);
-        for (const render::BlockExtent& e : writer.layout().extents())
-            writer.write_block(volume.load_block(e));
-        writer.commit();
-    }
+    const std::string path = write_bricked(volume, bs, "tessera_offline_test.tsb");
     render::BrickedVolume bricked(path);
     CountingSource counting(bricked);
     const std::vector<FrameSettings> frames = orbit(volume.desc(), 1);
@@ -229,14 +214,7 @@ TEST_CASE(
 TEST_CASE("the next frame's blocks are prefetched while a frame renders", "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
-    const std::string path =
-        (std::filesystem::temp_directory_path() / "tessera_prefetch_test.tsb").string();
-    {
-        render::BrickedWriter writer(path, volume.desc(), bs);
-        for (const render::BlockExtent& e : writer.layout().extents())
-            writer.write_block(volume.load_block(e));
-        writer.commit();
-    }
+    const std::string path = write_bricked(volume, bs, "tessera_prefetch_test.tsb");
     render::BrickedVolume bricked(path);
     CountingSource counting(bricked);
     // Two close-up views of different parts of the plume: frame 1 needs blocks frame 0 did not.
@@ -272,14 +250,7 @@ TEST_CASE(
     "[composite][offline][tile_stealing]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{16, 16, 16};
-    const std::string path =
-        (std::filesystem::temp_directory_path() / "tessera_steal_read_ahead_test.tsb").string();
-    {
-        render::BrickedWriter writer(path, volume.desc(), bs);
-        for (const render::BlockExtent& e : writer.layout().extents())
-            writer.write_block(volume.load_block(e));
-        writer.commit();
-    }
+    const std::string path = write_bricked(volume, bs, "tessera_steal_read_ahead_test.tsb");
     render::BrickedVolume bricked(path);  // stored ranges: no block is read to learn them
     // The same view twice: frame 1 needs exactly the blocks frame 0 did.
     struct Run {
@@ -294,7 +265,7 @@ TEST_CASE(
         c.io_threads = 1;  // reads in the order they were queued
         c.replication = 2;  // any rank may read any block, as offline in the CLI
         c.max_block_memory = bound;
-        RecordingSource r0(bricked), r1(bricked);
+        CountingSource r0(bricked), r1(bricked);
         c.rank_sources = {&r0, &r1};
         Run out;
         out.frames = test::run_cluster(bricked, c, std::vector<FrameSettings>{s, s});
@@ -367,14 +338,7 @@ TEST_CASE("a memory bound without I/O threads is refused naming both settings",
 TEST_CASE("a block that cannot be read fails the offline frame with the reader's message",
           "[composite][offline]") {
     render::ProceduralVolume volume({{64, 64, 80}, {1, 1, 1}, render::ScalarType::UInt8});
-    const std::string path =
-        (std::filesystem::temp_directory_path() / "tessera_offline_fail.tsb").string();
-    {
-        render::BrickedWriter writer(path, volume.desc(), {16, 16, 16});
-        for (const render::BlockExtent& e : writer.layout().extents())
-            writer.write_block(volume.load_block(e));
-        writer.commit();
-    }
+    const std::string path = write_bricked(volume, {16, 16, 16}, "tessera_offline_fail.tsb");
     render::BrickedVolume bricked(path);
     CountingSource failing(bricked);
     // A block in the middle of the plume: visible and not empty.
