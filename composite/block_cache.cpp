@@ -300,8 +300,8 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
             if (!evict_one(&keep, freed)) return false;  // no room without hurting these frames
         }
         read_into(e, lock, ready);
-        // Before every block with a stamp, unless a use pinned it meanwhile (its end stamps it).
-        if (cold && e.uses == 0) e.last_used = 0;
+        // Below every warm stamp, unless a use pinned it meanwhile (its end stamps it).
+        if (cold && e.uses == 0) e.last_used = ++cold_clock_;
         ++stats_.prefetches;
         read = &e;
     }
@@ -309,6 +309,12 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
     run_prepare(*read, prepare);
     for (auto& f : ready) f();  // renders that pinned it meanwhile run now
     return true;
+}
+
+void BlockCache::warm(std::int32_t id) {
+    std::lock_guard lock(mutex_);
+    Entry& e = entry(id);
+    if (e.resident && e.last_used < kWarm) e.last_used = ++clock_;
 }
 
 bool BlockCache::is_resident(std::int32_t id) const {

@@ -104,10 +104,14 @@ class BlockCache {
     // Reads `id` if it is not resident and there is room without evicting a block in use or a
     // block with keep[id] set (keep is indexed by block id). Returns true if it read the block.
     // `prepare` as for load(); the block is not evicted while it runs. A `cold` block is made
-    // resident as the least recently used: until a use begins, any read that needs room evicts
-    // it before any block that was used (what may be needed takes only room nothing else needs).
+    // resident as less recently used than every block used or read warm (cold ones among
+    // themselves in the order they were read): until a use begins or warm() is called, any read
+    // that needs room evicts it first (what may be needed takes only room nothing else needs).
     bool prefetch(std::int32_t id, const std::vector<bool>& keep,
                   const std::function<void(std::int32_t)>& prepare = {}, bool cold = false);
+    // A resident block read cold is stamped as used now (it is needed after all); any other
+    // block is left as it is.
+    void warm(std::int32_t id);
     bool is_resident(std::int32_t id) const;
 
     const render::BlockData& data(std::int32_t id) const;
@@ -152,7 +156,10 @@ class BlockCache {
     std::int64_t resident_bytes_ = 0;  // guarded by mutex_ (offline blocks only)
     std::int64_t permanent_bytes_ = 0;  // in-situ blocks owned by the cache (set at construction)
     std::int64_t reserved_bytes_ = 0;  // guarded by mutex_: loads in progress
-    std::uint64_t clock_ = 0;  // guarded by mutex_: LRU time
+    // Guarded by mutex_: LRU time. Uses and warm reads stamp from kWarm up, cold reads below it.
+    static constexpr std::uint64_t kWarm = std::uint64_t(1) << 62;
+    std::uint64_t clock_ = kWarm;
+    std::uint64_t cold_clock_ = 0;
     CacheStats stats_;  // guarded by mutex_
 };
 

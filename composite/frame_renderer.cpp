@@ -117,6 +117,12 @@ std::shared_ptr<FrameRenderer::FrameState> FrameRenderer::frame_state(int frame)
     return slot;
 }
 
+bool FrameRenderer::steals(const FrameSettings& settings, const Assignment& assignment) const {
+    return settings.tile_stealing && settings.balance && holdings_.can_balance() &&
+           transport_.num_ranks() > 1 && transport_.claim_slots() > 0 &&
+           !assignment.tile_cost.empty();
+}
+
 int FrameRenderer::owner(const FrameState& s, int tile, int position) const {
     if (s.chains[static_cast<size_t>(tile)].stolen) return transport_.rank();
     return s.assignment.rank[static_cast<size_t>(tile)][static_cast<size_t>(position)];
@@ -133,9 +139,7 @@ void FrameRenderer::plan_frame(FrameState& s) {
     const int rank = transport_.rank();
     // Tile stealing: whole tiles move, so chains (and pixels) stay as they are; the same
     // decision on every rank, so that a tile another rank may take is claimed by its own.
-    s.steal = fs.tile_stealing && fs.balance && holdings_.can_balance() &&
-              transport_.num_ranks() > 1 && transport_.claim_slots() > 0 &&
-              !s.assignment.tile_cost.empty();
+    s.steal = steals(fs, s.assignment);
     s.reached.assign(size_t(transport_.num_ranks()), false);
     if (s.steal) transport_.begin_claims(s.frame);
     s.chains.resize(s.plan->tiles.size());
@@ -359,6 +363,11 @@ bool FrameRenderer::try_steal(FrameState& s) {
             ++s.tiles_stolen;
             s.cost_taken += s.assignment.tile_cost[size_t(tile)];
             rect = c.rect;
+        }
+        // Its blocks were read ahead cold (prefetch_frame): used now, they are evicted like the
+        // others, not before them while the chain still needs them.
+        if (cache_->offline()) {
+            for (std::int32_t b : order) cache_->warm(b);
         }
         PartialImage fresh;
         fresh.rect = rect;

@@ -26,8 +26,9 @@
 // becomes ready and its block is not resident, a load task (I/O lane) precedes its render. At the
 // start of a frame the frame's blocks, then the next frame's, are prefetched nearest first into
 // the room the memory bound leaves, so reads overlap rendering; with tile stealing, then the
-// blocks of the tiles this rank may steal next frame, into room nothing else needs (a thief
-// takes only tiles whose blocks are resident on it).
+// blocks of the tiles this rank may steal next frame, read cold so that they take only room
+// that no read of a block this rank uses needs (a thief takes only tiles whose blocks are
+// resident on it).
 //
 // Threading: render_frame() is called by one application thread per rank (not a worker of the
 // scheduler), once per frame, frames in increasing order. Incoming messages may be handled on any
@@ -132,9 +133,12 @@ class FrameRenderer : public Compositor {
     // it may steal in the next frame (offline).
     void prefetch_frame(const FramePlan& plan, const Assignment& assignment,
                         const FrameSettings& settings);
+    // Whether a frame with `settings` under `assignment` steals tiles (the same on every rank).
+    bool steals(const FrameSettings& settings, const Assignment& assignment) const;
     // Offline, with tile stealing: the blocks of the tiles this rank may steal in a frame of
-    // `plan` under `assignment`, in the order it would take them, up to kStealReadAhead of each
-    // holder's estimated cost (in order, repeats included).
+    // `plan` under `assignment`, in the order it would take them, each holder's tiles until a
+    // kStealReadAhead share of its estimated cost is reached, the tile that crosses it included
+    // (in order, repeats included).
     std::vector<std::int32_t> steal_read_ahead(const FramePlan& plan,
                                                const Assignment& assignment) const;
     // Blocks until this rank's positions and (output rank) tiles are done, the group failed or

@@ -152,8 +152,15 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
     }
     // The next frame's: those of the positions this rank will render then, under the next
     // transfer function if it is the current one (otherwise every visible block held here
-    // counts, which at worst reads a few extra). They take only room this frame's blocks leave.
+    // counts, which at worst reads a few extra). They take only room this frame's blocks leave,
+    // the blocks read ahead for this frame's steals included (those only this frame's own reads
+    // may evict).
     auto next_keep = std::make_shared<std::vector<bool>>(*keep);
+    if (steals(settings, assignment)) {
+        for (std::int32_t id : steal_read_ahead(plan, assignment))
+            (*next_keep)[static_cast<size_t>(id)] = true;
+    }
+    std::vector<bool> queued(*keep);  // blocks in `wanted`
     std::shared_ptr<std::vector<bool>> steal_keep;
     if (next_settings_) {
         const FrameSettings next = holdings_.can_balance()
@@ -167,10 +174,8 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             const Assignment next_assignment = assign_frame(
                 next_plan, holdings_, transport_.num_ranks(), *costs_, next, feedback_.current());
             mark_assigned(next_plan, next_assignment, next_blocks);
-            if (next.tile_stealing && next.balance && holdings_.can_balance() &&
-                transport_.num_ranks() > 1 && !next_assignment.tile_cost.empty()) {
+            if (steals(next, next_assignment))
                 steal_blocks = steal_read_ahead(next_plan, next_assignment);
-            }
         } else {
             // Another transfer function: its plan is not known yet; this rank's own visible
             // blocks (with every block on every rank, all of them would be read).
@@ -183,18 +188,20 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         }
         const render::Index3 next_camera = camera_block(layout_, next.camera.position);
         for (std::int32_t id : cache_->ids()) {
-            if (!next_blocks[static_cast<size_t>(id)] || (*next_keep)[static_cast<size_t>(id)])
-                continue;
+            if (!next_blocks[static_cast<size_t>(id)] || queued[static_cast<size_t>(id)]) continue;
             (*next_keep)[static_cast<size_t>(id)] = true;
+            queued[static_cast<size_t>(id)] = true;
             wanted.emplace_back(kNextFrameKey + manhattan_distance(layout_, next_camera, id), id);
         }
-        // Last, what it may steal: these evict neither frame's blocks nor each other, and
-        // are the first a read that needs room evicts (BlockCache::prefetch, cold).
+        // Last, what it may steal: these evict neither frame's blocks, nor this frame's
+        // read-ahead, nor each other, and are read cold (BlockCache::prefetch): any read of a
+        // block this rank uses evicts them first.
         steal_keep = std::make_shared<std::vector<bool>>(*next_keep);
         std::int64_t place = 0;
         for (std::int32_t id : steal_blocks) {
-            if ((*steal_keep)[static_cast<size_t>(id)]) continue;
             (*steal_keep)[static_cast<size_t>(id)] = true;
+            if (queued[static_cast<size_t>(id)]) continue;
+            queued[static_cast<size_t>(id)] = true;
             wanted.emplace_back(kStealKey + place++, id);
         }
     }
@@ -204,7 +211,11 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         next_hulls ? hull_builder(*next_settings_) : std::function<void(std::int32_t)>{};
     std::lock_guard lock(prefetch_mutex_);
     for (const auto& [key, id] : wanted) {
-        if (cache_->is_resident(id)) continue;
+        if (cache_->is_resident(id)) {
+            // Read cold for a steal, and this rank's own now: evicted like the blocks it uses.
+            if (key < kStealKey) cache_->warm(id);
+            continue;
+        }
         auto keep_set = key < kNextFrameKey ? keep : key < kStealKey ? next_keep : steal_keep;
         const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
         // What it may steal is evicted first, before any block this rank used.

@@ -168,3 +168,31 @@ TEST_CASE("a cold prefetch is evicted before every block used, and like any othe
     CHECK(cache.is_resident(5));
     cache.end_frame();
 }
+
+TEST_CASE("cold blocks are evicted in the order they were read", "[composite][block_cache]") {
+    Volume v;
+    BlockCache cache(v.source, v.layout, v.ids(), 3 * v.largest());
+    const std::vector<bool> keep(size_t(v.layout.num_blocks()), false);
+    REQUIRE(cache.prefetch(1, keep, {}, true));
+    REQUIRE(cache.prefetch(0, keep, {}, true));
+    REQUIRE(cache.prefetch(2, keep, {}, false));
+    auto use = [&](std::int32_t id) {
+        bool need_load = false;
+        if (!cache.begin_use(
+                id, [] {}, need_load))
+            cache.load(id, never);
+        cache.end_use(id);
+    };
+    use(3);  // evicts the older cold block (1), not the lower id (0)
+    CHECK_FALSE(cache.is_resident(1));
+    CHECK(cache.is_resident(0));
+    // warm() makes a cold block one that was used now: block 2 goes next, then 0.
+    cache.warm(0);
+    use(4);
+    CHECK_FALSE(cache.is_resident(2));
+    CHECK(cache.is_resident(0));
+    use(5);
+    CHECK_FALSE(cache.is_resident(3));
+    CHECK(cache.is_resident(0));
+    cache.end_frame();
+}

@@ -1,8 +1,10 @@
 #include "local_cluster.h"
 
 #include "composite/blend.h"
+#include "composite/frame_renderer.h"
 #include "composite/node_blocks.h"
 #include "render/embree_block_accel.h"
+#include "runtime/check.h"
 #include "runtime/scheduler.h"
 
 #include <algorithm>
@@ -49,6 +51,10 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                 std::unique_ptr<composite::NodeMemory> node_memory;  // outlives the compositor
                 std::unique_ptr<composite::Compositor> compositor;
                 if (cluster.offline) {
+                    TESSERA_CHECK(cluster.rank_sources.empty() ||
+                                      cluster.rank_sources.size() == size_t(cluster.num_ranks),
+                                  "{} rank sources for {} ranks", cluster.rank_sources.size(),
+                                  cluster.num_ranks);
                     const render::VolumeSource& own =
                         cluster.rank_sources.empty() ? source : *cluster.rank_sources[size_t(r)];
                     compositor = composite::make_offline_compositor(std::move(parts), own,
@@ -70,6 +76,11 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                     if (r == 0) run.rgba = std::move(result.rgba);
                     run.stats[static_cast<size_t>(r)] = result.stats;
                     run.frame_stats[f][static_cast<size_t>(r)] = result.stats;
+                    if (cluster.drain_prefetch && cluster.offline) {
+                        auto* renderer = dynamic_cast<composite::FrameRenderer*>(compositor.get());
+                        TESSERA_CHECK(renderer != nullptr, "drain_prefetch needs the task scheme");
+                        renderer->wait_for_prefetch();
+                    }
                 }
             } catch (...) {
                 errors[static_cast<size_t>(r)] = std::current_exception();

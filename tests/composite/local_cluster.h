@@ -42,6 +42,9 @@ struct ClusterConfig {
     // Offline, if set: rank r reads from rank_sources[r] instead (the same volume; e.g. to count
     // each rank's reads).
     std::vector<const render::VolumeSource*> rank_sources = {};
+    // Offline: each rank waits for its prefetch (FrameRenderer::wait_for_prefetch) before the
+    // next frame, so that what a frame reads ahead does not depend on timing.
+    bool drain_prefetch = false;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

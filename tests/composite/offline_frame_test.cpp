@@ -262,9 +262,10 @@ TEST_CASE(
         s.tile_stealing = stealing;
         test::ClusterConfig c{2, 1, bs};
         c.offline = true;
-        c.io_threads = 1;  // reads in the order they were queued
+        c.io_threads = 1;  // reads the queued prefetches lowest key first
         c.replication = 2;  // any rank may read any block, as offline in the CLI
         c.max_block_memory = bound;
+        c.drain_prefetch = true;  // frame 0's prefetch is all read before frame 1 begins
         CountingSource r0(bricked), r1(bricked);
         c.rank_sources = {&r0, &r1};
         Run out;
@@ -277,9 +278,13 @@ TEST_CASE(
     size_t extra = 0;
     for (size_t r = 0; r < 2; ++r) {
         CAPTURE(r, without.read[r].size(), with.read[r].size());
-        // Its own blocks, and more: the other rank's last tiles'.
+        // Its own blocks, and more: some of the other rank's (its last tiles').
         CHECK(std::includes(with.read[r].begin(), with.read[r].end(), without.read[r].begin(),
                             without.read[r].end()));
+        for (std::int32_t id : with.read[r]) {
+            CAPTURE(id);
+            if (!without.read[r].count(id)) CHECK(without.read[1 - r].count(id) == 1);
+        }
         extra += with.read[r].size() - without.read[r].size();
     }
     CHECK(extra > 0);

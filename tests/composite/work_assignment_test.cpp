@@ -246,7 +246,7 @@ TEST_CASE("a rank may steal the others' whole tiles whose blocks it holds, the l
     render::ProceduralVolume volume({{48, 40, 56}, {1, 1, 1}, render::ScalarType::UInt8});
     const Model model(volume, {16, 16, 16});
     CostModel costs(model.layout, model.summaries, model.group);
-    int some = 0, held_out = 0, slotted_out = 0;
+    int some = 0, held_out = 0, slotted_out = 0, crossed_out = 0;
     for (int ranks : {2, 3, 4}) {
         for (int replication : {1, 2, ranks}) {
             if (replication > ranks) continue;
@@ -267,8 +267,10 @@ TEST_CASE("a rank may steal the others' whole tiles whose blocks it holds, the l
                             const auto& who = a.rank[size_t(t)];
                             if (order.empty() || who[0] == rank) continue;
                             if (std::any_of(who.begin(), who.end(),
-                                            [&](std::int32_t r) { return r != who[0]; }))
+                                            [&](std::int32_t r) { return r != who[0]; })) {
+                                ++crossed_out;
                                 continue;
+                            }
                             const bool held = std::all_of(
                                 order.begin(), order.end(),
                                 [&](std::int32_t b) { return holdings.holds(rank, b); });
@@ -291,10 +293,11 @@ TEST_CASE("a rank may steal the others' whole tiles whose blocks it holds, the l
         }
     }
     // The cases tell the filters apart: some tiles are left out for their blocks, some for
-    // their slots, and some ranks have tiles to take.
+    // their slots, some because a cut falls in them, and some ranks have tiles to take.
     CHECK(some > 0);
     CHECK(held_out > 0);
     CHECK(slotted_out > 0);
+    CHECK(crossed_out > 0);
 }
 
 TEST_CASE("measured shares move the cut: each rank's estimated cost follows its share",
