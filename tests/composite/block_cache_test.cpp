@@ -38,6 +38,15 @@ struct Volume {
 
 const std::function<bool()> never = [] { return false; };
 
+// One render's use of block `id`: pinned, read if it is not resident, and ended.
+void use(BlockCache& cache, std::int32_t id) {
+    bool need_load = false;
+    if (!cache.begin_use(
+            id, [] {}, need_load))
+        cache.load(id, never);
+    cache.end_use(id);
+}
+
 }  // namespace
 
 TEST_CASE("a load prepares the block it read before the renders waiting for it run",
@@ -140,17 +149,10 @@ TEST_CASE("a cold prefetch is evicted before every block used, and like any othe
     // Room for three blocks.
     BlockCache cache(v.source, v.layout, v.ids(), 3 * v.largest());
     const std::vector<bool> keep(size_t(v.layout.num_blocks()), false);
-    auto use = [&](std::int32_t id) {
-        bool need_load = false;
-        if (!cache.begin_use(
-                id, [] {}, need_load))
-            cache.load(id, never);
-        cache.end_use(id);
-    };
-    use(0);
-    use(1);
+    use(cache, 0);
+    use(cache, 1);
     REQUIRE(cache.prefetch(2, keep, {}, true));  // read last, yet the least recently used
-    use(3);  // needs room: evicts the cold block, not block 0
+    use(cache, 3);  // needs room: evicts the cold block, not block 0
     CHECK_FALSE(cache.is_resident(2));
     CHECK(cache.is_resident(0));
     CHECK(cache.is_resident(1));
@@ -161,8 +163,8 @@ TEST_CASE("a cold prefetch is evicted before every block used, and like any othe
     // block 1), used, then the next read evicts the oldest other block (3), not it.
     REQUIRE(cache.prefetch(5, keep, {}, true));
     CHECK_FALSE(cache.is_resident(1));
-    use(5);
-    use(6);
+    use(cache, 5);
+    use(cache, 6);
     CHECK_FALSE(cache.is_resident(3));
     CHECK(cache.is_resident(4));
     CHECK(cache.is_resident(5));
@@ -176,22 +178,15 @@ TEST_CASE("cold blocks are evicted in the order they were read", "[composite][bl
     REQUIRE(cache.prefetch(1, keep, {}, true));
     REQUIRE(cache.prefetch(0, keep, {}, true));
     REQUIRE(cache.prefetch(2, keep, {}, false));
-    auto use = [&](std::int32_t id) {
-        bool need_load = false;
-        if (!cache.begin_use(
-                id, [] {}, need_load))
-            cache.load(id, never);
-        cache.end_use(id);
-    };
-    use(3);  // evicts the older cold block (1), not the lower id (0)
+    use(cache, 3);  // evicts the older cold block (1), not the lower id (0)
     CHECK_FALSE(cache.is_resident(1));
     CHECK(cache.is_resident(0));
     // warm() makes a cold block one that was used now: block 2 goes next, then 0.
     cache.warm(0);
-    use(4);
+    use(cache, 4);
     CHECK_FALSE(cache.is_resident(2));
     CHECK(cache.is_resident(0));
-    use(5);
+    use(cache, 5);
     CHECK_FALSE(cache.is_resident(3));
     CHECK(cache.is_resident(0));
     cache.end_frame();

@@ -15,6 +15,7 @@
 #include <atomic>
 #include <cstdio>
 #include <filesystem>
+#include <memory>
 #include <mutex>
 #include <set>
 #include <stdexcept>
@@ -252,6 +253,8 @@ TEST_CASE(
     const render::Index3 bs{16, 16, 16};
     const std::string path = write_bricked(volume, bs, "tessera_steal_read_ahead_test.tsb");
     render::BrickedVolume bricked(path);  // stored ranges: no block is read to learn them
+    const int ranks = GENERATE(2, 3);
+    CAPTURE(ranks);
     // The same view twice: frame 1 needs exactly the blocks frame 0 did.
     struct Run {
         std::vector<std::set<std::int32_t>> read;
@@ -260,30 +263,37 @@ TEST_CASE(
     auto run = [&](bool stealing, std::int64_t bound) {
         FrameSettings s = orbit_frame(volume.desc(), 0.7);
         s.tile_stealing = stealing;
-        test::ClusterConfig c{2, 1, bs};
+        test::ClusterConfig c{ranks, 1, bs};
         c.offline = true;
         c.io_threads = 1;  // reads the queued prefetches lowest key first
-        c.replication = 2;  // any rank may read any block, as offline in the CLI
+        c.replication = ranks;  // any rank may read any block, as offline in the CLI
         c.max_block_memory = bound;
         c.drain_prefetch = true;  // frame 0's prefetch is all read before frame 1 begins
-        CountingSource r0(bricked), r1(bricked);
-        c.rank_sources = {&r0, &r1};
+        std::vector<std::unique_ptr<CountingSource>> sources;
+        for (int r = 0; r < ranks; ++r) {
+            sources.push_back(std::make_unique<CountingSource>(bricked));
+            c.rank_sources.push_back(sources.back().get());
+        }
         Run out;
         out.frames = test::run_cluster(bricked, c, std::vector<FrameSettings>{s, s});
-        out.read = {r0.read(), r1.read()};
+        for (const auto& source : sources) out.read.push_back(source->read());
         return out;
     };
     const Run without = run(false, 0);
     const Run with = run(true, 0);
     size_t extra = 0;
-    for (size_t r = 0; r < 2; ++r) {
+    for (size_t r = 0; r < size_t(ranks); ++r) {
         CAPTURE(r, without.read[r].size(), with.read[r].size());
-        // Its own blocks, and more: some of the other rank's (its last tiles').
+        // Its own blocks, and more: some of the other ranks' (their last tiles').
         CHECK(std::includes(with.read[r].begin(), with.read[r].end(), without.read[r].begin(),
                             without.read[r].end()));
         for (std::int32_t id : with.read[r]) {
+            if (without.read[r].count(id)) continue;
             CAPTURE(id);
-            if (!without.read[r].count(id)) CHECK(without.read[1 - r].count(id) == 1);
+            bool others = false;
+            for (size_t o = 0; o < size_t(ranks); ++o)
+                others |= o != r && without.read[o].count(id);
+            CHECK(others);
         }
         extra += with.read[r].size() - without.read[r].size();
     }
@@ -296,7 +306,7 @@ TEST_CASE(
         bound = std::max(bound, st.cache.peak_resident_bytes);
     const Run bounded = run(true, bound);
     size_t bounded_extra = 0;
-    for (size_t r = 0; r < 2; ++r) {
+    for (size_t r = 0; r < size_t(ranks); ++r) {
         CAPTURE(r, bound);
         const FrameStats& second = bounded.frames.frame_stats[1][r];
         CHECK(second.cache.misses == 0);
