@@ -148,6 +148,7 @@ TEST_CASE("every position goes to a rank that holds its block, the same on every
     CostModel costs(model.layout, model.summaries, model.group);
     for (int ranks : {1, 2, 3, 4, 7}) {
         for (int replication : {1, 2, ranks}) {
+            if (replication > ranks) continue;
             const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
             const std::vector<std::int32_t> owners =
                 assign_blocks(model.layout, ranks, Distribution::Contiguous);
@@ -248,6 +249,7 @@ TEST_CASE("a rank may steal the others' whole tiles whose blocks it holds, the l
     int some = 0, held_out = 0, slotted_out = 0, crossed_out = 0;
     for (int ranks : {2, 3, 4}) {
         for (int replication : {1, 2, ranks}) {
+            if (replication > ranks) continue;
             const Holdings holdings = Holdings::replicated(model.layout, ranks, replication);
             for (double angle : {0.3, 2.0, 4.4}) {
                 const FrameSettings s = orbit_frame(volume.desc(), angle, 80, 60, 8, jet_tf());
