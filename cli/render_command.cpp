@@ -385,8 +385,8 @@ void RenderRun::open_compositor(int first_frame) {
                                      device_, 0,        first_frame};
     if (offline) {
         // Blocks are read by the frames' load tasks; only the ranges may need a first pass.
-        compositor_ = composite::make_offline_compositor(std::move(parts), *source_,
-                                                         config_.max_block_memory);
+        compositor_ = composite::make_offline_compositor(
+            std::move(parts), *source_, config_.max_block_memory, config_.node_shared_blocks);
     } else {
         // Each block read once per node, whatever the replication.
         composite::NodeBlocks loaded = composite::load_node_blocks(

@@ -3,11 +3,144 @@
 #include "runtime/check.h"
 #include "runtime/input_error.h"
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <cstring>
 #include <limits>
+#include <new>
+#include <optional>
 #include <stdexcept>
 
 namespace tessera::composite {
+
+namespace {
+
+// A block in the node's memory: its voxels with SIMD padding, then its range and its macro-cells'
+// ranges.
+struct SlotRegion {
+    std::size_t voxel_bytes = 0;
+    std::size_t macro_cells = 0;
+    std::size_t ranges_offset() const {
+        const std::size_t a = alignof(render::ValueRange);
+        return (voxel_bytes + render::kSimdPaddingBytes + a - 1) / a * a;
+    }
+    // Its place in a part: whole cache lines.
+    std::size_t bytes() const {
+        return (ranges_offset() + (1 + macro_cells) * sizeof(render::ValueRange) + 63) / 64 * 64;
+    }
+};
+
+SlotRegion slot_region(const render::BlockExtent& e, render::ScalarType type) {
+    const render::Index3 d = e.voxel_dims();
+    const render::Index3 m = render::macro_grid_of(e);
+    return {static_cast<std::size_t>(d[0] * d[1] * d[2]) * render::scalar_size(type),
+            static_cast<std::size_t>(m[0] * m[1] * m[2])};
+}
+
+constexpr std::size_t kPage = 4096;
+std::size_t round_page(std::size_t n) { return (n + kPage - 1) / kPage * kPage; }
+
+// A part's table word per block: bit 63 resident, bits 32..62 the generation (times made
+// resident in that part), bits 0..31 the pins of other ranks' uses.
+constexpr std::uint64_t kResident = std::uint64_t(1) << 63;
+constexpr std::uint64_t kGenMask = (std::uint64_t(1) << 31) - 1;
+std::uint64_t generation_of(std::uint64_t word) { return (word >> 32) & kGenMask; }
+
+// The geometry of every part: the same on every rank of the node. The table (a state word, then
+// an offset word, per block), then the space the blocks are placed in: room for any set of
+// blocks whose bytes (render::block_memory_bytes) are within the bound, unfragmented (a place
+// takes less than 80 bytes more than those: the block's range, and whole cache lines), and no more
+// than all blocks take.
+struct PartGeometry {
+    std::size_t table_bytes = 0;
+    std::size_t space_bytes = 0;
+    std::size_t bytes() const { return table_bytes + space_bytes; }
+};
+
+PartGeometry part_geometry(const render::BlockLayout& layout, std::int64_t max_bytes) {
+    TESSERA_CHECK_GT(max_bytes, 0, "a node-shared block cache needs a bound");
+    const render::ScalarType type = layout.volume().type;
+    std::size_t largest = 0, all = 0;
+    std::int64_t smallest = max_bytes;
+    for (std::int32_t id = 0; id < layout.num_blocks(); ++id) {
+        const std::size_t b = slot_region(layout.extent(id), type).bytes();
+        largest = std::max(largest, b);
+        all += b;
+        smallest = std::min(smallest, render::block_memory_bytes(layout.extent(id), type));
+    }
+    const auto most_blocks = static_cast<std::size_t>(std::min<std::int64_t>(
+        layout.num_blocks(), max_bytes / std::max<std::int64_t>(1, smallest)));
+    PartGeometry g;
+    g.table_bytes =
+        round_page(2 * static_cast<std::size_t>(layout.num_blocks()) * sizeof(std::uint64_t));
+    g.space_bytes =
+        round_page(std::max(largest, std::min(all, std::size_t(max_bytes) + 80 * most_blocks)));
+    return g;
+}
+
+// The free space of a part: first fit, lowest offset first; a freed place merges with its free
+// neighbours.
+class PartSpace {
+  public:
+    static constexpr std::size_t kNone = ~std::size_t(0);
+    PartSpace() = default;
+    PartSpace(std::size_t begin, std::size_t bytes) { free_[begin] = bytes; }
+    bool fits(std::size_t bytes) const {
+        for (const auto& [at, length] : free_) {
+            if (length >= bytes) return true;
+        }
+        return false;
+    }
+    std::size_t take(std::size_t bytes) {
+        for (auto it = free_.begin(); it != free_.end(); ++it) {
+            if (it->second < bytes) continue;
+            const std::size_t at = it->first, left = it->second - bytes;
+            free_.erase(it);
+            if (left > 0) free_[at + bytes] = left;
+            return at;
+        }
+        return kNone;
+    }
+    void give(std::size_t at, std::size_t bytes) {
+        auto next = free_.lower_bound(at);
+        TESSERA_CHECK(next == free_.end() || next->first >= at + bytes,
+                      "place [{}, {}) given back over free space", at, at + bytes);
+        if (next != free_.end() && next->first == at + bytes) {
+            bytes += next->second;
+            next = free_.erase(next);
+        }
+        if (next != free_.begin()) {
+            auto prev = std::prev(next);
+            TESSERA_CHECK_LE(prev->first + prev->second, at, "place given back over free space");
+            if (prev->first + prev->second == at) {
+                prev->second += bytes;
+                return;
+            }
+        }
+        free_[at] = bytes;
+    }
+
+  private:
+    std::map<std::size_t, std::size_t> free_;  // offset -> bytes
+};
+
+}  // namespace
+
+struct BlockCache::Node {
+    std::unique_ptr<NodeMemory> memory;
+    int self = 0;
+    int parts = 0;
+    std::int32_t blocks = 0;
+    PartGeometry geometry;
+    PartSpace space;  // guarded by the cache's mutex_
+
+    std::atomic<std::uint64_t>* state(int part) const {
+        return reinterpret_cast<std::atomic<std::uint64_t>*>(memory->part(part));
+    }
+    std::atomic<std::uint64_t>* offset(int part) const { return state(part) + blocks; }
+    std::byte* at(std::size_t offset) const { return memory->part(self) + offset; }
+};
 
 struct BlockCache::Entry {
     render::BlockExtent extent;
@@ -26,6 +159,16 @@ struct BlockCache::Entry {
     render::BlockData data;
     std::mutex accel_mutex;
     std::unique_ptr<render::BlockAccel> accel;  // guarded by accel_mutex
+    // share_node, guarded by mutex_: the offset of this rank's copy in its part (resident or
+    // being read), or PartSpace::kNone; the times it was made resident here (its table word's
+    // generation); whether a use holds a pin on another part's copy, which `data` then views;
+    // the part and generation `data` (and `accel`) were made from while not resident here (-1:
+    // none), kept for the next borrow.
+    std::size_t place = PartSpace::kNone;
+    std::uint64_t generation = 0;
+    bool borrowed = false;
+    int view_part = -1;
+    std::uint64_t view_generation = 0;
 };
 
 BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
@@ -49,7 +192,7 @@ BlockCache::BlockCache(std::vector<render::BlockData> blocks) {
 BlockCache::BlockCache(const render::VolumeSource& source, const render::BlockLayout& layout,
                        const std::vector<std::int32_t>& ids, std::int64_t max_bytes,
                        const std::string& bound_key)
-    : source_(&source), max_bytes_(max_bytes) {
+    : source_(&source), type_(layout.volume().type), max_bytes_(max_bytes) {
     for (std::int32_t id : ids) {
         auto e = std::make_unique<Entry>();
         e->extent = layout.extent(id);
@@ -67,6 +210,121 @@ BlockCache::BlockCache(const render::VolumeSource& source, const render::BlockLa
 }
 
 BlockCache::~BlockCache() = default;
+
+std::size_t BlockCache::node_part_bytes(const render::BlockLayout& layout, std::int64_t max_bytes) {
+    return part_geometry(layout, max_bytes).bytes();
+}
+
+void BlockCache::share_node(std::unique_ptr<NodeMemory> memory, int self, int parts,
+                            const render::BlockLayout& layout) {
+    TESSERA_CHECK(offline() && max_bytes_ > 0, "share_node() of a cache without a bound");
+    auto node = std::make_unique<Node>();
+    node->memory = std::move(memory);
+    node->self = self;
+    node->parts = parts;
+    node->blocks = layout.num_blocks();
+    node->geometry = part_geometry(layout, max_bytes_);
+    for (std::int32_t i = 0; i < 2 * node->blocks; ++i) {
+        new (node->memory->part(self) + size_t(i) * sizeof(std::uint64_t))
+            std::atomic<std::uint64_t>(0);
+    }
+    node->space = PartSpace(node->geometry.table_bytes, node->geometry.space_bytes);
+    node->memory->publish();
+    std::lock_guard lock(mutex_);
+    TESSERA_CHECK_EQ(resident_bytes_, 0, "share_node() after a read");
+    node_ = std::move(node);
+}
+
+bool BlockCache::room_for(const Entry& e) const {
+    if (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) return false;
+    return !node_ || node_->space.fits(slot_region(e.extent, type_).bytes());
+}
+
+void BlockCache::take_place(Entry& e) {
+    e.place = node_->space.take(slot_region(e.extent, type_).bytes());
+    TESSERA_CHECK(e.place != PartSpace::kNone, "block {}: no place although room_for", e.extent.id);
+}
+
+void BlockCache::give_place(Entry& e) {
+    node_->space.give(e.place, slot_region(e.extent, type_).bytes());
+    e.place = PartSpace::kNone;
+}
+
+render::BlockData BlockCache::into_place(const Entry& e, render::BlockData&& data) const {
+    const SlotRegion region = slot_region(e.extent, type_);
+    std::byte* at = node_->at(e.place);
+    if (data.data != at) {
+        TESSERA_CHECK(data.data != nullptr, "block {}: no voxels loaded", e.extent.id);
+        TESSERA_CHECK(!data.storage || data.storage->size() == region.voxel_bytes,
+                      "block {}: {} voxel bytes loaded, {} expected", e.extent.id,
+                      data.storage ? data.storage->size() : 0, region.voxel_bytes);
+        std::memcpy(at, data.data, region.voxel_bytes);
+        std::memset(at + region.voxel_bytes, 0, render::kSimdPaddingBytes);
+    }
+    TESSERA_CHECK_EQ(data.macro_ranges.size(), region.macro_cells, "block {}", e.extent.id);
+    auto* ranges = reinterpret_cast<render::ValueRange*>(at + region.ranges_offset());
+    ranges[0] = data.range;
+    std::memcpy(ranges + 1, data.macro_ranges.data(),
+                region.macro_cells * sizeof(render::ValueRange));
+    render::BlockData out;
+    out.extent = data.extent;
+    out.type = data.type;
+    out.data = at;
+    out.storage = std::make_shared<render::VoxelStorage>(at, region.voxel_bytes);  // placed
+    out.padded = true;
+    out.range = data.range;
+    out.macro_grid = data.macro_grid;
+    out.macro_ranges = std::move(data.macro_ranges);
+    return out;
+}
+
+bool BlockCache::borrow(Entry& e) {
+    const auto id = static_cast<size_t>(e.extent.id);
+    // From the next rank on, so that the pins (which hold off an owner's evictions) spread.
+    for (int k = 1; k < node_->parts; ++k) {
+        const int part = (node_->self + k) % node_->parts;
+        std::atomic<std::uint64_t>& word = node_->state(part)[id];
+        std::uint64_t w = word.load(std::memory_order_acquire);
+        while ((w & kResident) && !word.compare_exchange_weak(w, w + 1, std::memory_order_acq_rel,
+                                                              std::memory_order_acquire)) {
+        }
+        if (!(w & kResident)) continue;
+        // Pinned: its owner evicts it only once the pin is gone, and wrote the offset (and the
+        // block) before it published the word this acquire read.
+        const std::uint64_t generation = generation_of(w);
+        if (e.view_part != part || e.view_generation != generation) {
+            const SlotRegion region = slot_region(e.extent, type_);
+            const std::byte* at =
+                node_->memory->part(part) + node_->offset(part)[id].load(std::memory_order_relaxed);
+            const auto* ranges =
+                reinterpret_cast<const render::ValueRange*>(at + region.ranges_offset());
+            render::BlockData view;
+            view.extent = e.extent;
+            view.type = type_;
+            view.data = at;
+            view.padded = true;
+            view.range = ranges[0];
+            view.macro_grid = render::macro_grid_of(e.extent);
+            view.macro_ranges.assign(ranges + 1, ranges + 1 + region.macro_cells);
+            {
+                std::lock_guard accel_lock(e.accel_mutex);
+                e.accel.reset();  // another copy's hull (no use is pending: see begin_use)
+            }
+            e.data = std::move(view);
+            e.view_part = part;
+            e.view_generation = generation;
+        }
+        e.borrowed = true;
+        return true;
+    }
+    return false;
+}
+
+void BlockCache::end_borrow(Entry& e) {
+    node_->state(e.view_part)[static_cast<size_t>(e.extent.id)].fetch_sub(
+        1, std::memory_order_release);
+    e.borrowed = false;
+}
 
 std::vector<std::int32_t> BlockCache::ids() const {
     std::vector<std::int32_t> out;
@@ -126,10 +384,26 @@ std::map<std::int32_t, BlockSummary> BlockCache::summaries(const std::vector<std
                 std::lock_guard lock(out_mutex);
                 out[e->extent.id] = summarize(data, group);
             }
-            std::lock_guard lock(mutex_);
+            std::unique_lock lock(mutex_);
             stats_.bytes_read += static_cast<std::int64_t>(data.storage ? data.storage->size() : 0);
-            if (max_bytes_ == 0 || resident_bytes_ + e->bytes <= max_bytes_)
-                make_resident(*e, std::move(data));
+            if (!room_for(*e)) return;
+            if (node_) {
+                // Copied into its place outside the lock (the other reads go on meanwhile).
+                take_place(*e);
+                reserved_bytes_ += e->bytes;
+                lock.unlock();
+                try {
+                    data = into_place(*e, std::move(data));
+                } catch (...) {
+                    lock.lock();
+                    reserved_bytes_ -= e->bytes;
+                    give_place(*e);
+                    throw;
+                }
+                lock.lock();
+                reserved_bytes_ -= e->bytes;
+            }
+            make_resident(*e, std::move(data));
         });
     }
     group_tasks.wait();
@@ -137,10 +411,23 @@ std::map<std::int32_t, BlockSummary> BlockCache::summaries(const std::vector<std
 }
 
 void BlockCache::make_resident(Entry& e, render::BlockData&& data) {
+    if (e.view_part >= 0) {  // the view of another part's copy, unused now (not borrowed)
+        std::lock_guard accel_lock(e.accel_mutex);
+        e.accel.reset();
+        e.view_part = -1;
+    }
     e.data = std::move(data);
     e.resident = true;
     e.last_used = ++clock_;
     resident_bytes_ += e.bytes;
+    if (node_) {
+        // Published to the node's other ranks: the offset first, then the word (release).
+        const auto id = static_cast<size_t>(e.extent.id);
+        node_->offset(node_->self)[id].store(e.place, std::memory_order_relaxed);
+        e.generation = (e.generation + 1) & kGenMask;
+        node_->state(node_->self)[id].store(kResident | (e.generation << 32),
+                                            std::memory_order_release);
+    }
     stats_.peak_resident_bytes =
         std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
 }
@@ -150,7 +437,13 @@ bool BlockCache::begin_use(std::int32_t id, const std::function<void()>& ready, 
     Entry& e = entry(id);
     ++e.uses;
     e.last_used = ++clock_;
-    const bool available = e.permanent || e.resident;
+    bool available = e.permanent || e.resident || e.borrowed;
+    // Not here: another rank's copy on the node, if no read of it is under way here (a read
+    // would replace the view while this use renders from it).
+    if (!available && node_ && !e.loading && !e.load_pending && e.waiters.empty() && borrow(e)) {
+        available = true;
+        ++stats_.borrows;
+    }
     // A hit: the frame's first use found the block resident, or being read by a prefetch.
     // Misses are counted by the reads of load().
     if (!e.used_this_frame && (available || e.loading)) ++stats_.hits;
@@ -169,12 +462,28 @@ bool BlockCache::begin_use(std::int32_t id, const std::function<void()>& ready, 
 
 bool BlockCache::evict_one(const std::vector<bool>* keep, std::vector<Evicted>& out) {
     Entry* victim = nullptr;
-    for (auto& [id, e] : entries_) {
-        if (e->permanent || !e->resident || e->uses > 0 || e->loading || e->preparing > 0) continue;
-        if (keep && (*keep)[static_cast<size_t>(id)]) continue;
-        if (!victim || e->last_used < victim->last_used) victim = e.get();
+    std::vector<const Entry*> pinned;  // share_node: in use by another rank
+    for (;;) {
+        victim = nullptr;
+        for (auto& [id, e] : entries_) {
+            if (e->permanent || !e->resident || e->uses > 0 || e->loading || e->preparing > 0)
+                continue;
+            if (keep && (*keep)[static_cast<size_t>(id)]) continue;
+            if (std::find(pinned.begin(), pinned.end(), e.get()) != pinned.end()) continue;
+            if (!victim || e->last_used < victim->last_used) victim = e.get();
+        }
+        if (!victim) return false;
+        if (!node_) break;
+        // Unpublished only if no other rank pins it: after this, none can.
+        std::uint64_t word = kResident | (victim->generation << 32);
+        if (node_->state(node_->self)[static_cast<size_t>(victim->extent.id)]
+                .compare_exchange_strong(word, victim->generation << 32,
+                                         std::memory_order_acq_rel)) {
+            give_place(*victim);
+            break;
+        }
+        pinned.push_back(victim);
     }
-    if (!victim) return false;
     Evicted freed;
     {
         std::lock_guard accel_lock(victim->accel_mutex);
@@ -205,7 +514,7 @@ void BlockCache::load(std::int32_t id, const std::function<bool()>& abandon,
         // A prefetch is reading it: its end (which wakes the waiters) comes first.
         while (e.loading) room_cv_.wait_for(lock, std::chrono::milliseconds(20));
         if (e.resident || e.uses == 0) return;
-        while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+        while (!room_for(e)) {
             if (evict_one(nullptr, freed)) continue;
             if (abandon && abandon()) {
                 throw std::runtime_error(fmt::format("load of block {} abandoned", id));
@@ -247,13 +556,22 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock,
     stats_.peak_resident_bytes =
         std::max(stats_.peak_resident_bytes, resident_bytes_ + reserved_bytes_);
     e.loading = true;
+    if (node_) take_place(e);  // room_for: there is room
     lock.unlock();
     render::BlockData data;
     try {
-        data = source_->load_block(e.extent);
+        if (node_) {
+            // Straight into its place where the source allocates with allocate_block.
+            render::ScopedBlockPlacement place(
+                e.extent.id, slot_region(e.extent, type_).voxel_bytes, node_->at(e.place));
+            data = into_place(e, source_->load_block(e.extent));
+        } else {
+            data = source_->load_block(e.extent);
+        }
     } catch (...) {
         lock.lock();
         reserved_bytes_ -= e.bytes;
+        if (node_) give_place(e);
         e.loading = false;
         // The waiters stay: the pending load reads it again (after a failed prefetch), or the
         // frame fails with this error and skips their renders.
@@ -274,12 +592,16 @@ void BlockCache::end_use(std::int32_t id) {
     Entry& e = entry(id);
     TESSERA_CHECK_GT(e.uses, 0, "end_use() of block {} without a pending use", id);
     e.last_used = ++clock_;
-    if (--e.uses == 0) room_cv_.notify_all();
+    if (--e.uses == 0) {
+        if (e.borrowed) end_borrow(e);
+        room_cv_.notify_all();
+    }
 }
 
 void BlockCache::end_frame() {
     std::lock_guard lock(mutex_);
     for (auto& [id, e] : entries_) {
+        if (e->borrowed) end_borrow(*e);
         e->uses = 0;
         e->used_this_frame = false;
         e->waiters.clear();  // a failed frame's: its renders were submitted by the frame
@@ -295,8 +617,9 @@ bool BlockCache::prefetch(std::int32_t id, const std::vector<bool>& keep,
     {
         std::unique_lock lock(mutex_);
         Entry& e = entry(id);
-        if (e.permanent || e.resident || e.loading) return false;
-        while (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) {
+        // (A borrowed block's view must stay while its use renders.)
+        if (e.permanent || e.resident || e.loading || e.borrowed) return false;
+        while (!room_for(e)) {
             if (!evict_one(&keep, freed)) return false;  // no room without hurting these frames
         }
         read_into(e, lock, ready);
@@ -322,9 +645,26 @@ bool BlockCache::is_resident(std::int32_t id) const {
     return entry(id).resident;
 }
 
+bool BlockCache::on_node(std::int32_t id) const {
+    {
+        std::lock_guard lock(mutex_);
+        const Entry& e = entry(id);
+        if (e.resident || e.borrowed) return true;
+    }
+    if (!node_) return false;
+    for (int part = 0; part < node_->parts; ++part) {
+        if (part != node_->self &&
+            (node_->state(part)[static_cast<size_t>(id)].load(std::memory_order_acquire) &
+             kResident)) {
+            return true;
+        }
+    }
+    return false;
+}
+
 const render::BlockData& BlockCache::data(std::int32_t id) const {
     const Entry& e = entry(id);
-    TESSERA_DCHECK(e.resident, "data() of block {} that is not resident", id);
+    TESSERA_DCHECK(e.resident || e.borrowed, "data() of block {} that is not resident", id);
     return e.data;
 }
 
@@ -345,6 +685,7 @@ void BlockCache::reset_accels() {
 
 CacheStats BlockCache::take_stats() {
     std::lock_guard lock(mutex_);
+
     CacheStats out = stats_;
     out.resident_bytes = resident_bytes_ + permanent_bytes_;
     out.peak_resident_bytes += permanent_bytes_;

@@ -11,6 +11,14 @@
 // data(id) / accel(id), then end_use(id). end_frame() once the frame's tasks are drained.
 // prefetch() reads blocks ahead into free room, concurrently with all of this.
 //
+// Offline under a bound, the caches of one node's ranks can share (share_node): each rank's
+// blocks are then read into its own part of the node's memory (first fit), and a
+// use of a block that is not resident here but is in another rank's part is served from that
+// copy (borrowed): the use pins it there, so that its owner does not evict it until the use
+// ends. Each rank's resident blocks stay within its own bound; a borrowed block costs the
+// borrower no block memory and no read. The pin is one atomic word per block and part, in the
+// node's memory (no message, no lock across processes).
+//
 // Why it cannot deadlock under a bound: a render is submitted only once its blocks are
 // resident, so every resident block in use belongs to a render that can run and will end its
 // use, and a block a read's `prepare` call holds (below) is held by a thread that does not wait
@@ -21,6 +29,7 @@
 // cannot be evicted then).
 
 #include "composite/block_summary.h"
+#include "composite/transport.h"
 #include "render/block.h"
 #include "render/block_layout.h"
 #include "render/embree_block_accel.h"
@@ -49,6 +58,8 @@ struct CacheStats {
     std::int64_t prefetches = 0;  // reads done by prefetch()
     std::int64_t evictions = 0;
     std::int64_t bytes_read = 0;  // voxel bytes loaded (loads and prefetches)
+    // Uses served from another rank's copy on the node (share_node) instead of a read.
+    std::int64_t borrows = 0;
     // Now (a snapshot) and since the cache was made: the loaded blocks, plus in-situ the blocks
     // the cache was given with storage of their own (not views of application memory).
     std::int64_t resident_bytes = 0;
@@ -68,6 +79,19 @@ class BlockCache {
                const std::string& bound_key = "runtime.max_block_memory");
 
     ~BlockCache();
+
+    // Offline under a bound (max_bytes > 0): the bytes of one rank's part of the node's memory
+    // that share_node needs for caches of `layout` under `max_bytes` (the same on every rank):
+    // a table of every block's state, and room for max_bytes of blocks (at least the largest).
+    static std::size_t node_part_bytes(const render::BlockLayout& layout, std::int64_t max_bytes);
+    // Shares with the caches of the node's other ranks (see above). `memory`'s parts are
+    // node_part_bytes(layout, max_bytes) each, `parts` of them, part `self` this rank's. Call on
+    // every rank of the node before any read, with the same layout and bound: it initialises this
+    // part's table and calls memory->publish() (collective over the node). The memory is released
+    // when the cache is destroyed, which is collective as NodeMemory's destruction is.
+    void share_node(std::unique_ptr<NodeMemory> memory, int self, int parts,
+                    const render::BlockLayout& layout);
+    bool node_shared() const { return node_ != nullptr; }
     BlockCache(const BlockCache&) = delete;
     BlockCache& operator=(const BlockCache&) = delete;
 
@@ -113,6 +137,9 @@ class BlockCache {
     // block is left as it is.
     void warm(std::int32_t id);
     bool is_resident(std::int32_t id) const;
+    // Resident here, or (share_node) resident in another rank's part of the node, so that a use
+    // begun now would most likely not read it (the owner may evict it before the use pins it).
+    bool on_node(std::int32_t id) const;
 
     const render::BlockData& data(std::int32_t id) const;
     // The block's Embree hull under `lut`, built on first use; reset_accels() after a transfer
@@ -126,6 +153,7 @@ class BlockCache {
 
   private:
     struct Entry;
+    struct Node;
     Entry& entry(std::int32_t id);
     const Entry& entry(std::int32_t id) const;
     // What an eviction frees: voxels and hull, destroyed by the caller after it unlocks (an
@@ -146,8 +174,23 @@ class BlockCache {
     // Calls prepare(id) (if any) with mutex_ not held, e kept from eviction meanwhile; drops
     // its errors.
     void run_prepare(Entry& e, const std::function<void(std::int32_t)>& prepare);
+    // Whether e fits now: its bytes within the bound, and (share_node) a free place for it in
+    // this rank's part. take_place/give_place reserve and free it (e.place).
+    bool room_for(const Entry& e) const;  // caller holds mutex_
+    void take_place(Entry& e);  // caller holds mutex_; room_for(e)
+    void give_place(Entry& e);  // caller holds mutex_
+    // share_node: pins another part's resident copy of e's block and points e.data at it.
+    bool borrow(Entry& e);  // caller holds mutex_
+    void end_borrow(Entry& e);  // caller holds mutex_; e.borrowed
+    // share_node: moves `data` into the place e reserved (a copy unless it is there already)
+    // and returns the block as a view of it.
+    render::BlockData into_place(const Entry& e, render::BlockData&& data) const;
+
+    // Declared first, destroyed last: the node's memory outlives every view of it.
+    std::unique_ptr<Node> node_;
 
     const render::VolumeSource* source_ = nullptr;
+    render::ScalarType type_ = render::ScalarType::UInt8;
     std::int64_t max_bytes_ = 0;
     std::map<std::int32_t, std::unique_ptr<Entry>> entries_;  // the key set is fixed
 

@@ -38,10 +38,11 @@ std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts p,
 
 std::unique_ptr<Compositor> make_offline_compositor(CompositorParts p,
                                                     const render::VolumeSource& source,
-                                                    std::int64_t max_block_memory) {
+                                                    std::int64_t max_block_memory,
+                                                    bool node_shared) {
     return std::make_unique<FrameRenderer>(std::move(p.layout), std::move(p.holdings), source,
                                            max_block_memory, p.transport, p.scheduler, p.device,
-                                           p.output_rank, p.first_frame);
+                                           p.output_rank, p.first_frame, node_shared);
 }
 
 WaitWiring::WaitWiring(Transport& transport, runtime::Scheduler& scheduler,

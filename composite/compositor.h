@@ -111,8 +111,10 @@ std::unique_ptr<Compositor> make_compositor(Scheme scheme, CompositorParts parts
 // The task scheme over blocks read on demand from `source` (offline mode, composite/block_cache.h),
 // at most `max_block_memory` bytes of them resident per rank (0: no bound). The baselines render
 // in-memory blocks only. Collective; throws InputError as FrameRenderer's offline constructor.
+// `node_shared`: the caches of a node's ranks share under a bound (FrameRenderer).
 std::unique_ptr<Compositor> make_offline_compositor(CompositorParts parts,
                                                     const render::VolumeSource& source,
-                                                    std::int64_t max_block_memory);
+                                                    std::int64_t max_block_memory,
+                                                    bool node_shared = true);
 
 }  // namespace tessera::composite

@@ -124,6 +124,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_prefetched", TESSERA_STAT(cache.prefetches), Reduction::Sum);
     visit("evictions", TESSERA_STAT(cache.evictions), Reduction::Sum);
     visit("bytes_read", TESSERA_STAT(cache.bytes_read), Reduction::Sum);
+    visit("blocks_borrowed", TESSERA_STAT(cache.borrows), Reduction::Sum);
     visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
     visit("tiles_stolen", TESSERA_STAT(tiles_stolen), Reduction::Sum);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);

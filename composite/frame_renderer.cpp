@@ -324,12 +324,12 @@ bool FrameRenderer::try_steal(FrameState& s) {
             ++s.stolen_in_flight;
         }
         const int victim = s.assignment.rank[size_t(tile)][0];
-        // Offline, only tiles whose blocks are here already: a stolen tile must not read blocks
-        // (and evict the ones this rank's own next frames need) to save the time it takes.
+        // Offline, only tiles whose blocks are here already, or in another rank's cache on this
+        // node (BlockCache::share_node): a stolen tile must not read blocks (and evict the ones
+        // this rank's own next frames need) to save the time it takes.
         const auto& order = s.order(tile);
-        if (cache_->offline() && !std::all_of(order.begin(), order.end(), [&](std::int32_t b) {
-                return cache_->is_resident(b);
-            })) {
+        if (cache_->offline() && !std::all_of(order.begin(), order.end(),
+                                              [&](std::int32_t b) { return cache_->on_node(b); })) {
             std::lock_guard lock(s.mutex);
             --s.stolen_in_flight;
             s.notify_if_done();

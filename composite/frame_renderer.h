@@ -82,10 +82,14 @@ class FrameRenderer : public Compositor {
     // read once here to learn its value range (what fits stays resident). `source` must outlive
     // the renderer. Load tasks run on the scheduler's I/O workers if it has any; a bound needs at
     // least one (InputError otherwise: a load waiting for room must not hold a render worker).
+    // With a bound and `node_shared`, the caches of the node's ranks share
+    // (BlockCache::share_node): a rank renders a block another rank of its node has resident
+    // from that copy instead of reading its own; where the node has no shared memory to spare,
+    // each rank keeps its own (Transport::allocate_node_memory).
     FrameRenderer(render::BlockLayout layout, Holdings holdings, const render::VolumeSource& source,
                   std::int64_t max_block_memory, Transport& transport,
                   runtime::Scheduler& scheduler, const render::EmbreeDevice& device,
-                  int output_rank = 0, int first_frame = 0);
+                  int output_rank = 0, int first_frame = 0, bool node_shared = true);
     ~FrameRenderer();
     FrameRenderer(const FrameRenderer&) = delete;
     FrameRenderer& operator=(const FrameRenderer&) = delete;

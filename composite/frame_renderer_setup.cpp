@@ -53,7 +53,8 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
 FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                              const render::VolumeSource& source, std::int64_t max_block_memory,
                              Transport& transport, runtime::Scheduler& scheduler,
-                             const render::EmbreeDevice& device, int output_rank, int first_frame)
+                             const render::EmbreeDevice& device, int output_rank, int first_frame,
+                             bool node_shared)
     : FrameRenderer(std::move(layout), std::move(holdings), transport, scheduler, device,
                     output_rank, first_frame) {
     const std::vector<std::int32_t> mine = holdings_.held_by(transport_.rank());
@@ -66,6 +67,21 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                         max_block_memory));
     }
     cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
+    const std::vector<int> node = transport_.node_ranks();
+    // Where a block may be resident on two ranks of the node (every rank decides alike).
+    if (max_block_memory > 0 && node_shared && node.size() > 1 && holdings_.replication() > 1) {
+        // Collective over all ranks (each node's together), before any read.
+        const std::size_t part = BlockCache::node_part_bytes(layout_, max_block_memory);
+        std::unique_ptr<NodeMemory> memory = transport_.allocate_node_memory(part);
+        if (memory) {
+            const auto self = std::find(node.begin(), node.end(), transport_.rank()) - node.begin();
+            cache_->share_node(std::move(memory), static_cast<int>(self),
+                               static_cast<int>(node.size()), layout_);
+            logger("composite")
+                ->debug("rank {}: block cache shared by the {} ranks of its node ({} MiB part)",
+                        transport_.rank(), node.size(), part >> 20);
+        }
+    }
     if (max_block_memory > 0 && holdings_.replication() == transport_.num_ranks()) {
         // Every rank may read every block: cut each frame so that no rank's part must be read
         // again every frame, where the bound allows that (assign_work).
@@ -216,6 +232,8 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             if (key < kStealKey) cache_->warm(id);
             continue;
         }
+        // A block its holder has in memory on this node is borrowed when stolen, not read.
+        if (key >= kStealKey && cache_->node_shared() && cache_->on_node(id)) continue;
         auto keep_set = key < kNextFrameKey ? keep : key < kStealKey ? next_keep : steal_keep;
         const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
         // What it may steal is evicted first, before any block this rank used.

@@ -100,6 +100,10 @@ foreach(_np 2 3)
   add_test(NAME mpi.node_shared_blocks_np${_np}
     COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/node_shared.sh ${_bin} ${_cfg}/mpi_brain.toml ${_work}/node_shared_np${_np} ${_np})
   set_tests_properties(mpi.node_shared_blocks_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+  # Offline: a rank renders blocks another rank of its node has in its cache.
+  add_test(NAME mpi.node_shared_offline_np${_np}
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/node_shared.sh ${_bin} ${_cfg}/mpi_brain.toml ${_work}/node_shared_offline_np${_np} ${_np} offline "4 MiB")
+  set_tests_properties(mpi.node_shared_offline_np${_np} PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
 endforeach()
 
 # Every optimization on (np 1 and 3) against all off, rays stopping at the same alpha: 1 level.

@@ -58,7 +58,8 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                     const render::VolumeSource& own =
                         cluster.rank_sources.empty() ? source : *cluster.rank_sources[size_t(r)];
                     compositor = composite::make_offline_compositor(std::move(parts), own,
-                                                                    cluster.max_block_memory);
+                                                                    cluster.max_block_memory,
+                                                                    cluster.node_shared_blocks);
                 } else {
                     // As the CLI loads them: replicas once per node (one process is one node).
                     composite::NodeBlocks loaded =

@@ -45,6 +45,9 @@ struct ClusterConfig {
     // Offline: each rank waits for its prefetch (FrameRenderer::wait_for_prefetch) before the
     // next frame, so that what a frame reads ahead does not depend on timing.
     bool drain_prefetch = false;
+    // Offline under a bound: the ranks' caches share, one process being one node
+    // (BlockCache::share_node).
+    bool node_shared_blocks = true;
 };
 
 // Renders `settings` once (frame 0) or `frames` times with the given cluster shape.

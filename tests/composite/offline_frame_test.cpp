@@ -124,20 +124,27 @@ TEST_CASE(
     CAPTURE(ranks, threads);
     ClusterRun insitu = test::run_cluster(volume, {ranks, threads, bs}, frames);
     const std::int64_t block = largest_block(volume.desc(), bs);
+    // Replication 1: each rank reads its own blocks; ranks: any rank may read any block (as the
+    // CLI renders offline), and under a bound the ranks' caches share as one node's
+    // (BlockCache::share_node), so that ranks render blocks from each other's caches.
     for (std::int64_t bound : {std::int64_t(0), 64 * block, 6 * block, block}) {
         for (int io : {0, 2}) {
             if (bound > 0 && io == 0) continue;  // a bound needs I/O threads (tested below)
-            CAPTURE(bound / block, io);
-            test::ClusterConfig c{ranks, threads, bs};
-            c.offline = true;
-            c.max_block_memory = bound;
-            c.io_threads = io;
-            ClusterRun offline = test::run_cluster(volume, c, frames);
-            for (size_t f = 0; f < frames.size(); ++f) {
-                CAPTURE(f);
-                REQUIRE(offline.frames[f] == insitu.frames[f]);
-                for (const FrameStats& st : offline.frame_stats[f]) {
-                    if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
+            for (int replication : {1, ranks}) {
+                if (replication > 1 && bound == 0) continue;  // nothing is shared without a bound
+                CAPTURE(bound / block, io, replication);
+                test::ClusterConfig c{ranks, threads, bs};
+                c.offline = true;
+                c.max_block_memory = bound;
+                c.io_threads = io;
+                c.replication = replication;
+                ClusterRun offline = test::run_cluster(volume, c, frames);
+                for (size_t f = 0; f < frames.size(); ++f) {
+                    CAPTURE(f);
+                    REQUIRE(offline.frames[f] == insitu.frames[f]);
+                    for (const FrameStats& st : offline.frame_stats[f]) {
+                        if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
+                    }
                 }
             }
         }
@@ -269,6 +276,8 @@ TEST_CASE(
         c.replication = ranks;  // any rank may read any block, as offline in the CLI
         c.max_block_memory = bound;
         c.drain_prefetch = true;  // frame 0's prefetch is all read before frame 1 begins
+        // Private caches, as on ranks of different nodes (one node's ranks borrow instead).
+        c.node_shared_blocks = false;
         std::vector<std::unique_ptr<CountingSource>> sources;
         for (int r = 0; r < ranks; ++r) {
             sources.push_back(std::make_unique<CountingSource>(bricked));
