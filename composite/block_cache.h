@@ -86,9 +86,11 @@ class BlockCache {
     static std::size_t node_part_bytes(const render::BlockLayout& layout, std::int64_t max_bytes);
     // Shares with the caches of the node's other ranks (see above). `memory`'s parts are
     // node_part_bytes(layout, max_bytes) each, `parts` of them, part `self` this rank's. Call on
-    // every rank of the node before any read, with the same layout and bound: it initialises this
-    // part's table and calls memory->publish() (collective over the node). The memory is released
-    // when the cache is destroyed, which is collective as NodeMemory's destruction is.
+    // every rank of the node with the same layout and bound, while no use or read is under way:
+    // it initialises this part's table, moves the blocks already resident (those the set-up
+    // read for their ranges) into the part, and calls memory->publish() (collective over the
+    // node). The memory is released when the cache is destroyed, which is collective as
+    // NodeMemory's destruction is.
     void share_node(std::unique_ptr<NodeMemory> memory, int self, int parts,
                     const render::BlockLayout& layout);
     bool node_shared() const { return node_ != nullptr; }

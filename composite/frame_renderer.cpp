@@ -181,6 +181,7 @@ FrameResult FrameRenderer::render_frame(int frame, const FrameSettings& settings
         next_settings_.reset();
     }
     prepare_blocks(settings);
+    if (share_pending_) share_cache(settings);  // the first frame, before any read of it
     std::shared_ptr<FrameState> state = frame_state(frame);
     TESSERA_CHECK(state != nullptr, "frame {} rendered twice", frame);
     std::vector<Message> early;

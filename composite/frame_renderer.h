@@ -83,7 +83,8 @@ class FrameRenderer : public Compositor {
     // the renderer. Load tasks run on the scheduler's I/O workers if it has any; a bound needs at
     // least one (InputError otherwise: a load waiting for room must not hold a render worker).
     // With a bound and `node_shared`, the caches of the node's ranks share
-    // (BlockCache::share_node): a rank renders a block another rank of its node has resident
+    // (BlockCache::share_node) if the first frame's transfer function leaves more non-empty
+    // blocks than the bound holds: a rank renders a block another rank of its node has resident
     // from that copy instead of reading its own; where the node has no shared memory to spare,
     // each rank keeps its own (Transport::allocate_node_memory).
     FrameRenderer(render::BlockLayout layout, Holdings holdings, const render::VolumeSource& source,
@@ -92,6 +93,8 @@ class FrameRenderer : public Compositor {
                   int output_rank = 0, int first_frame = 0, bool node_shared = true);
     ~FrameRenderer();
     FrameRenderer(const FrameRenderer&) = delete;
+    // Offline: whether this rank's cache shares with the node's (after the first frame).
+    bool cache_shared() const;
     FrameRenderer& operator=(const FrameRenderer&) = delete;
 
     // Renders frame number `frame` (strictly increasing from call to call; the same on all ranks)
@@ -172,6 +175,8 @@ class FrameRenderer : public Compositor {
     // ends the blocks' uses and drops the tile's positions. on_idle: the scheduler's idle hook
     // (a worker is about to sleep): wakes render_frame's thread if there is a tile to take.
     bool try_steal(FrameState& state);
+    // The first frame offline: shares the node's caches if `settings` needs it (share_pending_).
+    void share_cache(const FrameSettings& settings);
     void give_up(FrameState& state, int tile, PositionSpan run);
     void on_idle();
     // A Continue message: its (cropped) rays widened to the chain's rectangle, then advance.
@@ -200,6 +205,8 @@ class FrameRenderer : public Compositor {
     OutputFrame output_;
     TransferTable table_;
     RendererFeedback feedback_;  // the rendering thread's
+    // Offline: whether the first frame decides to share the node's caches (share_cache).
+    bool share_pending_ = false;
 
     // Prefetch of a frame's and the next frame's blocks (offline): queued at the start of a
     // frame, stopped at the start of the next render_frame.

@@ -67,21 +67,10 @@ FrameRenderer::FrameRenderer(render::BlockLayout layout, Holdings holdings,
                         max_block_memory));
     }
     cache_ = std::make_unique<BlockCache>(source, layout_, mine, max_block_memory);
-    const std::vector<int> node = transport_.node_ranks();
-    // Where a block may be resident on two ranks of the node (every rank decides alike).
-    if (max_block_memory > 0 && node_shared && node.size() > 1 && holdings_.replication() > 1) {
-        // Collective over all ranks (each node's together), before any read.
-        const std::size_t part = BlockCache::node_part_bytes(layout_, max_block_memory);
-        std::unique_ptr<NodeMemory> memory = transport_.allocate_node_memory(part);
-        if (memory) {
-            const auto self = std::find(node.begin(), node.end(), transport_.rank()) - node.begin();
-            cache_->share_node(std::move(memory), static_cast<int>(self),
-                               static_cast<int>(node.size()), layout_);
-            logger("composite")
-                ->debug("rank {}: block cache shared by the {} ranks of its node ({} MiB part)",
-                        transport_.rank(), node.size(), part >> 20);
-        }
-    }
+    // Where a block may be resident on two ranks of the node (every rank decides alike); the
+    // first frame decides whether the bound needs it (share_cache).
+    share_pending_ = max_block_memory > 0 && node_shared && transport_.node_ranks().size() > 1 &&
+                     holdings_.replication() > 1;
     if (max_block_memory > 0 && holdings_.replication() == transport_.num_ranks()) {
         // Every rank may read every block: cut each frame so that no rank's part must be read
         // again every frame, where the bound allows that (assign_work).
@@ -107,6 +96,42 @@ void FrameRenderer::exchange_summaries() {
     costs_.emplace(layout_, std::move(all), group);
     transport_.set_handler([this](Message&& message) { on_message(std::move(message)); });
 }
+
+void FrameRenderer::share_cache(const FrameSettings& settings) {
+    share_pending_ = false;
+    // Shared memory has 4 KiB pages here (shmem THP is off by default), private blocks huge
+    // ones: rendering from the node's memory took ~10 % longer on jet1024 where every block fit
+    // each rank (np 2, 768 MiB). So the caches share only where the bound is short of the
+    // blocks the transfer function leaves non-empty, which is where a thief may lack room.
+    const render::TransferLut lut(settings.transfer_function, settings.step_world);
+    std::int64_t needed = 0;
+    for (std::int32_t id = 0; id < layout_.num_blocks(); ++id) {
+        const render::ValueRange& r = ranges_[static_cast<size_t>(id)];
+        if (!lut.is_transparent(r.min, r.max))
+            needed += render::block_memory_bytes(layout_.extent(id), layout_.volume().type);
+    }
+    const std::vector<int> node = transport_.node_ranks();
+    if (needed <= cache_->max_bytes()) {
+        logger("composite")
+            ->debug(
+                "rank {}: block cache not shared: the bound holds all {} MiB of non-empty "
+                "blocks",
+                transport_.rank(), needed >> 20);
+        return;
+    }
+    // Collective over all ranks (each node's together; every rank decides alike).
+    const std::size_t part = BlockCache::node_part_bytes(layout_, cache_->max_bytes());
+    std::unique_ptr<NodeMemory> memory = transport_.allocate_node_memory(part);
+    if (!memory) return;
+    const auto self = std::find(node.begin(), node.end(), transport_.rank()) - node.begin();
+    cache_->share_node(std::move(memory), static_cast<int>(self), static_cast<int>(node.size()),
+                       layout_);
+    logger("composite")
+        ->debug("rank {}: block cache shared by the {} ranks of its node ({} MiB part)",
+                transport_.rank(), node.size(), part >> 20);
+}
+
+bool FrameRenderer::cache_shared() const { return cache_->node_shared(); }
 
 FrameRenderer::~FrameRenderer() {
     stop_prefetch();
@@ -233,7 +258,9 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             continue;
         }
         // A block its holder has in memory on this node is borrowed when stolen, not read.
-        if (key >= kStealKey && cache_->node_shared() && cache_->on_node(id)) continue;
+        if (!std::getenv("TESSERA_NOSKIP") && key >= kStealKey && cache_->node_shared() &&
+            cache_->on_node(id))
+            continue;
         auto keep_set = key < kNextFrameKey ? keep : key < kStealKey ? next_keep : steal_keep;
         const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
         // What it may steal is evicted first, before any block this rank used.

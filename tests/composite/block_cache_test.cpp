@@ -82,10 +82,9 @@ class Parts : public NodeMemory {
     std::shared_ptr<Memory> memory_;
 };
 
-// `ranks` caches of every block of `layout` under `bound` each, sharing as one node.
-std::vector<std::unique_ptr<BlockCache>> node_of(const render::VolumeSource& source,
-                                                 const render::BlockLayout& layout, int ranks,
-                                                 std::int64_t bound) {
+// The parts of `ranks` caches of `layout` under `bound` each, page-rounded.
+std::shared_ptr<Parts::Memory> parts_of(const render::BlockLayout& layout, int ranks,
+                                        std::int64_t bound) {
     const std::size_t bytes = (BlockCache::node_part_bytes(layout, bound) + 4095) / 4096 * 4096;
     auto memory = std::make_shared<Parts::Memory>();
     for (int r = 0; r < ranks; ++r) {
@@ -93,6 +92,14 @@ std::vector<std::unique_ptr<BlockCache>> node_of(const render::VolumeSource& sou
                              [](std::byte* p) { std::free(p); });
         if (!memory->back()) throw std::bad_alloc();
     }
+    return memory;
+}
+
+// `ranks` caches of every block of `layout` under `bound` each, sharing as one node.
+std::vector<std::unique_ptr<BlockCache>> node_of(const render::VolumeSource& source,
+                                                 const render::BlockLayout& layout, int ranks,
+                                                 std::int64_t bound) {
+    const std::shared_ptr<Parts::Memory> memory = parts_of(layout, ranks, bound);
     std::vector<std::int32_t> ids;
     for (std::int32_t id = 0; id < layout.num_blocks(); ++id) ids.push_back(id);
     std::vector<std::unique_ptr<BlockCache>> out;
@@ -420,4 +427,30 @@ TEST_CASE("a node-shared cache holds blocks of unequal sizes as a private one do
         CHECK(cache->take_stats().peak_resident_bytes <= bound);
         cache->end_frame();
     }
+}
+
+TEST_CASE("blocks resident before the caches share move into the node's memory",
+          "[composite][block_cache]") {
+    Volume v;
+    const std::int64_t bound = 2 * v.largest();
+    BlockCache a(v.source, v.layout, v.ids(), bound), b(v.source, v.layout, v.ids(), bound);
+    use(a, 3);  // as the set-up's range pass keeps what fits
+    const std::byte* before = a.data(3).data;
+    const std::shared_ptr<Parts::Memory> memory = parts_of(v.layout, 2, bound);
+    a.share_node(std::make_unique<Parts>(memory), 0, 2, v.layout);
+    b.share_node(std::make_unique<Parts>(memory), 1, 2, v.layout);
+    REQUIRE(a.is_resident(3));
+    const std::byte* part = (*memory)[0].get();
+    CHECK(a.data(3).data != before);
+    CHECK(a.data(3).data >= part);
+    CHECK(a.data(3).data < part + BlockCache::node_part_bytes(v.layout, bound));
+    CHECK(holds_voxels(v, 3, a.data(3)));
+    bool need_load = false;
+    REQUIRE(b.begin_use(
+        3, [] {}, need_load));
+    CHECK(b.data(3).data == a.data(3).data);
+    b.end_use(3);
+    CHECK(a.take_stats().resident_bytes > 0);
+    a.end_frame();
+    b.end_frame();
 }

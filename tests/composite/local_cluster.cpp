@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <exception>
 #include <memory>
+#include <mutex>
 #include <thread>
 
 namespace tessera::test {
@@ -38,6 +39,8 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
     run.frames.resize(frames.size());
     run.frame_stats.assign(
         frames.size(), std::vector<composite::FrameStats>(static_cast<size_t>(cluster.num_ranks)));
+    run.cache_shared.assign(static_cast<size_t>(cluster.num_ranks), false);
+    std::mutex shared_mutex;  // guards run.cache_shared (a vector<bool>: its bits share words)
     std::vector<std::exception_ptr> errors(static_cast<size_t>(cluster.num_ranks));
     std::vector<std::thread> ranks;
     for (int r = 0; r < cluster.num_ranks; ++r) {
@@ -82,6 +85,10 @@ ClusterRun run_cluster(const render::VolumeSource& source, const ClusterConfig& 
                         TESSERA_CHECK(renderer != nullptr, "drain_prefetch needs the task scheme");
                         renderer->wait_for_prefetch();
                     }
+                }
+                if (auto* renderer = dynamic_cast<composite::FrameRenderer*>(compositor.get())) {
+                    std::lock_guard lock(shared_mutex);
+                    run.cache_shared[static_cast<size_t>(r)] = renderer->cache_shared();
                 }
             } catch (...) {
                 errors[static_cast<size_t>(r)] = std::current_exception();

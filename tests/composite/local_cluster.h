@@ -19,6 +19,8 @@ struct ClusterRun {
     std::vector<composite::FrameStats> stats;  // per rank (the last frame)
     std::vector<std::vector<float>> frames;  // rank 0's frames, in order
     std::vector<std::vector<composite::FrameStats>> frame_stats;  // [frame][rank]
+    // Offline, per rank: whether its cache shared the node's (FrameRenderer::cache_shared).
+    std::vector<bool> cache_shared;
 };
 
 struct ClusterConfig {

@@ -124,6 +124,18 @@ TEST_CASE(
     CAPTURE(ranks, threads);
     ClusterRun insitu = test::run_cluster(volume, {ranks, threads, bs}, frames);
     const std::int64_t block = largest_block(volume.desc(), bs);
+    // The blocks the transfer function leaves non-empty: the caches share where the bound is
+    // short of them (FrameRenderer::share_cache).
+    const render::BlockLayout layout(volume.desc(), bs);
+    const render::TransferLut lut(frames[0].transfer_function, frames[0].step_world);
+    std::int64_t non_empty = 0;
+    for (const render::BlockExtent& e : layout.extents()) {
+        const render::BlockData b = volume.load_block(e);
+        if (!lut.is_transparent(b.range.min, b.range.max))
+            non_empty += render::block_memory_bytes(e, volume.desc().type);
+    }
+    REQUIRE(6 * block < non_empty);
+    REQUIRE(64 * block >= non_empty);
     // Replication 1: each rank reads its own blocks; ranks: any rank may read any block (as the
     // CLI renders offline), and under a bound the ranks' caches share as one node's
     // (BlockCache::share_node), so that ranks render blocks from each other's caches.
@@ -145,6 +157,11 @@ TEST_CASE(
                     for (const FrameStats& st : offline.frame_stats[f]) {
                         if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
                     }
+                }
+                for (int r = 0; r < ranks; ++r) {
+                    CAPTURE(r);
+                    CHECK(offline.cache_shared[size_t(r)] ==
+                          (ranks > 1 && replication > 1 && bound > 0 && bound < non_empty));
                 }
             }
         }
