@@ -229,25 +229,35 @@ void BlockCache::share_node(std::unique_ptr<NodeMemory> memory, int self, int pa
             std::atomic<std::uint64_t>(0);
     }
     node->space = PartSpace(node->geometry.table_bytes, node->geometry.space_bytes);
-    std::lock_guard lock(mutex_);
-    TESSERA_CHECK_EQ(reserved_bytes_, 0, "share_node() during a read");
-    node_ = std::move(node);
-    // Blocks the set-up kept (read for their ranges) move into the part: they fit, as their
-    // bytes are within the bound and nothing else is placed yet.
-    for (auto& [id, e] : entries_) {
-        if (!e->resident || e->permanent) continue;
-        TESSERA_CHECK(e->uses == 0 && e->preparing == 0, "share_node() while block {} is in use",
-                      id);
-        take_place(*e);
-        {
-            std::lock_guard accel_lock(e->accel_mutex);
-            e->accel.reset();  // built on the voxels' old place
+    NodeMemory& shared = *node->memory;
+    {
+        std::lock_guard lock(mutex_);
+        TESSERA_CHECK_EQ(reserved_bytes_, 0, "share_node() during a read");
+        node_ = std::move(node);
+        // Blocks the set-up kept (read for their ranges) move into the part: they fit, as their
+        // bytes are within the bound and nothing else is placed yet.
+        for (auto& [id, e] : entries_) {
+            if (!e->resident || e->permanent) continue;
+            TESSERA_CHECK(e->uses == 0 && e->preparing == 0,
+                          "share_node() while block {} is in use", id);
+            take_place(*e);
+            {
+                std::lock_guard accel_lock(e->accel_mutex);
+                e->accel.reset();  // built on the voxels' old place
+            }
+            render::BlockData moved = into_place(*e, std::move(e->data));
+            resident_bytes_ -= e->bytes;
+            make_resident(*e, std::move(moved));  // published
         }
-        render::BlockData moved = into_place(*e, std::move(e->data));
-        resident_bytes_ -= e->bytes;
-        make_resident(*e, std::move(moved));  // published
     }
-    node_->memory->publish();  // (collective) every part's table set before a peer reads it
+    shared.publish();  // (collective) every part's table set before a peer reads it
+}
+
+void BlockCache::drop_resident() {
+    std::vector<Evicted> freed;  // destroyed after the lock is released (declared first)
+    std::lock_guard lock(mutex_);
+    while (evict_one(nullptr, freed)) {
+    }
 }
 
 bool BlockCache::room_for(const Entry& e) const {

@@ -94,6 +94,9 @@ class BlockCache {
     void share_node(std::unique_ptr<NodeMemory> memory, int self, int parts,
                     const render::BlockLayout& layout);
     bool node_shared() const { return node_ != nullptr; }
+    // Evicts every resident block that no use, read or prepare holds (e.g. the set-up's, before
+    // share_node, so that they do not take memory beside the node's part while it is mapped).
+    void drop_resident();
     BlockCache(const BlockCache&) = delete;
     BlockCache& operator=(const BlockCache&) = delete;
 

@@ -119,6 +119,10 @@ void FrameRenderer::share_cache(const FrameSettings& settings) {
                 transport_.rank(), needed >> 20);
         return;
     }
+    // The blocks the set-up kept (read for their ranges) go first: the part is mapped whole,
+    // and with them beside it a rank would hold twice its bound for a moment. The frame reads
+    // them again.
+    cache_->drop_resident();
     // Collective over all ranks (each node's together; every rank decides alike).
     const std::size_t part = BlockCache::node_part_bytes(layout_, cache_->max_bytes());
     std::unique_ptr<NodeMemory> memory = transport_.allocate_node_memory(part);
@@ -258,9 +262,7 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
             continue;
         }
         // A block its holder has in memory on this node is borrowed when stolen, not read.
-        if (!std::getenv("TESSERA_NOSKIP") && key >= kStealKey && cache_->node_shared() &&
-            cache_->on_node(id))
-            continue;
+        if (key >= kStealKey && cache_->node_shared() && cache_->on_node(id)) continue;
         auto keep_set = key < kNextFrameKey ? keep : key < kStealKey ? next_keep : steal_keep;
         const auto& hull = key < kNextFrameKey ? this_hull : next_hull;
         // What it may steal is evicted first, before any block this rank used.

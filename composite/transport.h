@@ -80,7 +80,9 @@ class Transport {
     virtual void post_frame_report(int frame, std::vector<double> values) {}
     virtual std::vector<std::vector<double>> take_frame_reports(int frame) { return {}; }
 
-    // Memory shared by the ranks of one node (set-up only, never in a frame). node_ranks(): the
+    // Memory shared by the ranks of one node (at set-up, or in an offline renderer's first frame
+    // before it reads anything: FrameRenderer::share_cache; never while frame tasks run on any
+    // rank of the node). node_ranks(): the
     // transport ranks on this rank's node, ascending, this rank among them; a transport that
     // cannot share gives just this rank. allocate_node_memory(): collective over all ranks (each
     // node's ranks allocate together); `bytes` is this rank's own part, which it alone writes.

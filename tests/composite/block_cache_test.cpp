@@ -437,20 +437,50 @@ TEST_CASE("blocks resident before the caches share move into the node's memory",
     use(a, 3);  // as the set-up's range pass keeps what fits
     const std::byte* before = a.data(3).data;
     const std::shared_ptr<Parts::Memory> memory = parts_of(v.layout, 2, bound);
+    use(a, 4);
     a.share_node(std::make_unique<Parts>(memory), 0, 2, v.layout);
     b.share_node(std::make_unique<Parts>(memory), 1, 2, v.layout);
     REQUIRE(a.is_resident(3));
+    REQUIRE(a.is_resident(4));
+    bool need_load = false;
+    REQUIRE(a.begin_use(
+        3, [] {}, need_load));
     const std::byte* part = (*memory)[0].get();
     CHECK(a.data(3).data != before);
     CHECK(a.data(3).data >= part);
     CHECK(a.data(3).data < part + BlockCache::node_part_bytes(v.layout, bound));
     CHECK(holds_voxels(v, 3, a.data(3)));
-    bool need_load = false;
     REQUIRE(b.begin_use(
         3, [] {}, need_load));
     CHECK(b.data(3).data == a.data(3).data);
     b.end_use(3);
-    CHECK(a.take_stats().resident_bytes > 0);
+    a.end_use(3);
+    // Counted once each, as before.
+    const auto type = v.source.desc().type;
+    CHECK(a.take_stats().resident_bytes ==
+          render::block_memory_bytes(v.layout.extent(3), type) +
+              render::block_memory_bytes(v.layout.extent(4), type));
+    CHECK(b.take_stats().resident_bytes == 0);
     a.end_frame();
     b.end_frame();
+}
+
+TEST_CASE("drop_resident evicts every block no use holds", "[composite][block_cache]") {
+    Volume v;
+    BlockCache cache(v.source, v.layout, v.ids(), 0);
+    use(cache, 3);
+    use(cache, 4);
+    bool need_load = false;
+    if (!cache.begin_use(
+            5, [] {}, need_load))
+        cache.load(5, never);
+    cache.drop_resident();
+    CHECK_FALSE(cache.is_resident(3));
+    CHECK_FALSE(cache.is_resident(4));
+    CHECK(cache.is_resident(5));  // in use
+    cache.end_use(5);
+    const auto type = v.source.desc().type;
+    CHECK(cache.take_stats().resident_bytes ==
+          render::block_memory_bytes(v.layout.extent(5), type));
+    cache.end_frame();
 }
