@@ -1,42 +1,20 @@
 #include "composite/block_cache.h"
 
+#include "composite/detail/block_region.h"
+
 #include "runtime/check.h"
 #include "runtime/input_error.h"
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <cstring>
 #include <limits>
 #include <new>
-#include <optional>
 #include <stdexcept>
 
 namespace tessera::composite {
 
 namespace {
-
-// A block in the node's memory: its voxels with SIMD padding, then its range and its macro-cells'
-// ranges.
-struct SlotRegion {
-    std::size_t voxel_bytes = 0;
-    std::size_t macro_cells = 0;
-    std::size_t ranges_offset() const {
-        const std::size_t a = alignof(render::ValueRange);
-        return (voxel_bytes + render::kSimdPaddingBytes + a - 1) / a * a;
-    }
-    // Its place in a part: whole cache lines.
-    std::size_t bytes() const {
-        return (ranges_offset() + (1 + macro_cells) * sizeof(render::ValueRange) + 63) / 64 * 64;
-    }
-};
-
-SlotRegion slot_region(const render::BlockExtent& e, render::ScalarType type) {
-    const render::Index3 d = e.voxel_dims();
-    const render::Index3 m = render::macro_grid_of(e);
-    return {static_cast<std::size_t>(d[0] * d[1] * d[2]) * render::scalar_size(type),
-            static_cast<std::size_t>(m[0] * m[1] * m[2])};
-}
 
 constexpr std::size_t kPage = 4096;
 std::size_t round_page(std::size_t n) { return (n + kPage - 1) / kPage * kPage; }
@@ -64,7 +42,7 @@ PartGeometry part_geometry(const render::BlockLayout& layout, std::int64_t max_b
     std::size_t largest = 0, all = 0;
     std::int64_t smallest = max_bytes;
     for (std::int32_t id = 0; id < layout.num_blocks(); ++id) {
-        const std::size_t b = slot_region(layout.extent(id), type).bytes();
+        const std::size_t b = detail::region_of(layout.extent(id), type).bytes();
         largest = std::max(largest, b);
         all += b;
         smallest = std::min(smallest, render::block_memory_bytes(layout.extent(id), type));
@@ -245,7 +223,7 @@ void BlockCache::share_node(std::unique_ptr<NodeMemory> memory, int self, int pa
                 std::lock_guard accel_lock(e->accel_mutex);
                 e->accel.reset();  // built on the voxels' old place
             }
-            render::BlockData moved = into_place(*e, std::move(e->data));
+            render::BlockData moved = into_place(*e, e->data);
             resident_bytes_ -= e->bytes;
             make_resident(*e, std::move(moved));  // published
         }
@@ -262,45 +240,24 @@ void BlockCache::drop_resident() {
 
 bool BlockCache::room_for(const Entry& e) const {
     if (max_bytes_ > 0 && resident_bytes_ + reserved_bytes_ + e.bytes > max_bytes_) return false;
-    return !node_ || node_->space.fits(slot_region(e.extent, type_).bytes());
+    return !node_ || node_->space.fits(detail::region_of(e.extent, type_).bytes());
 }
 
 void BlockCache::take_place(Entry& e) {
-    e.place = node_->space.take(slot_region(e.extent, type_).bytes());
+    e.place = node_->space.take(detail::region_of(e.extent, type_).bytes());
     TESSERA_CHECK(e.place != PartSpace::kNone, "block {}: no place although room_for", e.extent.id);
 }
 
 void BlockCache::give_place(Entry& e) {
-    node_->space.give(e.place, slot_region(e.extent, type_).bytes());
+    node_->space.give(e.place, detail::region_of(e.extent, type_).bytes());
     e.place = PartSpace::kNone;
 }
 
-render::BlockData BlockCache::into_place(const Entry& e, render::BlockData&& data) const {
-    const SlotRegion region = slot_region(e.extent, type_);
+render::BlockData BlockCache::into_place(const Entry& e, const render::BlockData& data) const {
+    const detail::BlockRegion region = detail::region_of(e.extent, type_);
     std::byte* at = node_->at(e.place);
-    if (data.data != at) {
-        TESSERA_CHECK(data.data != nullptr, "block {}: no voxels loaded", e.extent.id);
-        TESSERA_CHECK(!data.storage || data.storage->size() == region.voxel_bytes,
-                      "block {}: {} voxel bytes loaded, {} expected", e.extent.id,
-                      data.storage ? data.storage->size() : 0, region.voxel_bytes);
-        std::memcpy(at, data.data, region.voxel_bytes);
-        std::memset(at + region.voxel_bytes, 0, render::kSimdPaddingBytes);
-    }
-    TESSERA_CHECK_EQ(data.macro_ranges.size(), region.macro_cells, "block {}", e.extent.id);
-    auto* ranges = reinterpret_cast<render::ValueRange*>(at + region.ranges_offset());
-    ranges[0] = data.range;
-    std::memcpy(ranges + 1, data.macro_ranges.data(),
-                region.macro_cells * sizeof(render::ValueRange));
-    render::BlockData out;
-    out.extent = data.extent;
-    out.type = data.type;
-    out.data = at;
-    out.storage = std::make_shared<render::VoxelStorage>(at, region.voxel_bytes);  // placed
-    out.padded = true;
-    out.range = data.range;
-    out.macro_grid = data.macro_grid;
-    out.macro_ranges = std::move(data.macro_ranges);
-    return out;
+    detail::store_block(data, region, at);
+    return detail::block_at(e.extent, type_, region, at, true);
 }
 
 bool BlockCache::borrow(Entry& e) {
@@ -318,19 +275,10 @@ bool BlockCache::borrow(Entry& e) {
         // block) before it published the word this acquire read.
         const std::uint64_t generation = generation_of(w);
         if (e.view_part != part || e.view_generation != generation) {
-            const SlotRegion region = slot_region(e.extent, type_);
-            const std::byte* at =
+            std::byte* at =
                 node_->memory->part(part) + node_->offset(part)[id].load(std::memory_order_relaxed);
-            const auto* ranges =
-                reinterpret_cast<const render::ValueRange*>(at + region.ranges_offset());
-            render::BlockData view;
-            view.extent = e.extent;
-            view.type = type_;
-            view.data = at;
-            view.padded = true;
-            view.range = ranges[0];
-            view.macro_grid = render::macro_grid_of(e.extent);
-            view.macro_ranges.assign(ranges + 1, ranges + 1 + region.macro_cells);
+            render::BlockData view =
+                detail::block_at(e.extent, type_, detail::region_of(e.extent, type_), at, false);
             {
                 std::lock_guard accel_lock(e.accel_mutex);
                 e.accel.reset();  // another copy's hull (no use is pending: see begin_use)
@@ -409,24 +357,12 @@ std::map<std::int32_t, BlockSummary> BlockCache::summaries(const std::vector<std
                 std::lock_guard lock(out_mutex);
                 out[e->extent.id] = summarize(data, group);
             }
-            std::unique_lock lock(mutex_);
+            std::lock_guard lock(mutex_);
             stats_.bytes_read += static_cast<std::int64_t>(data.storage ? data.storage->size() : 0);
             if (!room_for(*e)) return;
-            if (node_) {
-                // Copied into its place outside the lock (the other reads go on meanwhile).
+            if (node_) {  // (a cache shared before its range pass; FrameRenderer shares after)
                 take_place(*e);
-                reserved_bytes_ += e->bytes;
-                lock.unlock();
-                try {
-                    data = into_place(*e, std::move(data));
-                } catch (...) {
-                    lock.lock();
-                    reserved_bytes_ -= e->bytes;
-                    give_place(*e);
-                    throw;
-                }
-                lock.lock();
-                reserved_bytes_ -= e->bytes;
+                data = into_place(*e, data);
             }
             make_resident(*e, std::move(data));
         });
@@ -588,7 +524,7 @@ void BlockCache::read_into(Entry& e, std::unique_lock<std::mutex>& lock,
         if (node_) {
             // Straight into its place where the source allocates with allocate_block.
             render::ScopedBlockPlacement place(
-                e.extent.id, slot_region(e.extent, type_).voxel_bytes, node_->at(e.place));
+                e.extent.id, detail::region_of(e.extent, type_).voxel_bytes, node_->at(e.place));
             data = into_place(e, source_->load_block(e.extent));
         } else {
             data = source_->load_block(e.extent);

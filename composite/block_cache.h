@@ -187,9 +187,9 @@ class BlockCache {
     // share_node: pins another part's resident copy of e's block and points e.data at it.
     bool borrow(Entry& e);  // caller holds mutex_
     void end_borrow(Entry& e);  // caller holds mutex_; e.borrowed
-    // share_node: moves `data` into the place e reserved (a copy unless it is there already)
-    // and returns the block as a view of it.
-    render::BlockData into_place(const Entry& e, render::BlockData&& data) const;
+    // share_node: writes `data` into the place e reserved (the voxels copied unless they are
+    // there already) and returns the block there (detail/block_region.h).
+    render::BlockData into_place(const Entry& e, const render::BlockData& data) const;
 
     // Declared first, destroyed last: the node's memory outlives every view of it.
     std::unique_ptr<Node> node_;

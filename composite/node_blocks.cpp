@@ -1,38 +1,23 @@
 #include "composite/node_blocks.h"
 
+#include "composite/detail/block_region.h"
+
 #include "runtime/check.h"
 
 #include <algorithm>
-#include <cstring>
 #include <limits>
 
 namespace tessera::composite {
 namespace {
 
-constexpr std::size_t kAlign = 64;  // a block's start in its part: the SIMD kernels' alignment
-
-std::size_t round_up(std::size_t v, std::size_t to) { return (v + to - 1) / to * to; }
-
-// Where a shared block lives in its reader's part: the voxels (with their SIMD padding), then
-// the block's value range and its macro-cell ranges; the next block starts 64-byte aligned.
-struct Region {
+// Where a shared block lives in its reader's part (detail/block_region.h).
+struct Region : detail::BlockRegion {
     std::size_t offset = 0;  // in the reader's part
-    std::size_t voxel_bytes = 0;
-    std::size_t macro_cells = 0;
-    std::size_t ranges_offset() const {
-        return round_up(voxel_bytes + render::kSimdPaddingBytes, alignof(render::ValueRange));
-    }
-    std::size_t bytes() const {
-        return round_up(ranges_offset() + (1 + macro_cells) * sizeof(render::ValueRange), kAlign);
-    }
 };
 
 Region region_of(const render::BlockExtent& e, render::ScalarType type) {
-    const render::Index3 d = e.voxel_dims();
-    const render::Index3 m = render::macro_grid_of(e);
     Region r;
-    r.voxel_bytes = static_cast<std::size_t>(d[0] * d[1] * d[2]) * render::scalar_size(type);
-    r.macro_cells = static_cast<std::size_t>(m[0] * m[1] * m[2]);
+    static_cast<detail::BlockRegion&>(r) = detail::region_of(e, type);
     return r;
 }
 
@@ -40,43 +25,8 @@ Region region_of(const render::BlockExtent& e, render::ScalarType type) {
 // them with allocate_block (otherwise copied), then its ranges after them.
 void read_into(const render::VolumeSource& source, const render::BlockExtent& e,
                const Region& region, std::byte* at) {
-    render::BlockData block;
-    {
-        render::ScopedBlockPlacement place(e.id, region.voxel_bytes, at);
-        block = source.load_block(e);
-        if (!place.taken() || block.data != at) {
-            // A source's own memory (or a view of memory it keeps): as many voxels, copied.
-            TESSERA_CHECK(!block.storage || block.storage->size() == region.voxel_bytes,
-                          "block {}: {} voxel bytes loaded, {} expected", e.id,
-                          block.storage ? block.storage->size() : 0, region.voxel_bytes);
-            TESSERA_CHECK(block.data != nullptr, "block {}: no voxels loaded", e.id);
-            std::memcpy(at, block.data, region.voxel_bytes);
-            std::memset(at + region.voxel_bytes, 0, render::kSimdPaddingBytes);
-        }
-    }
-    TESSERA_CHECK_EQ(block.macro_ranges.size(), region.macro_cells, "block {}", e.id);
-    auto* ranges = reinterpret_cast<render::ValueRange*>(at + region.ranges_offset());
-    ranges[0] = block.range;
-    std::memcpy(ranges + 1, block.macro_ranges.data(),
-                region.macro_cells * sizeof(render::ValueRange));
-}
-
-// The block in the node's memory at `at`.
-render::BlockData view_of(const render::BlockExtent& e, render::ScalarType type,
-                          const Region& region, std::byte* at, bool mine) {
-    render::BlockData b;
-    b.extent = e;
-    b.type = type;
-    b.data = at;
-    b.padded = true;
-    // The reader's block counts its bytes (BlockCache counts blocks with storage); the view
-    // never frees them.
-    if (mine) b.storage = std::make_shared<render::VoxelStorage>(at, region.voxel_bytes);
-    const auto* ranges = reinterpret_cast<const render::ValueRange*>(at + region.ranges_offset());
-    b.range = ranges[0];
-    b.macro_grid = render::macro_grid_of(e);
-    b.macro_ranges.assign(ranges + 1, ranges + 1 + region.macro_cells);
-    return b;
+    render::ScopedBlockPlacement place(e.id, region.voxel_bytes, at);
+    detail::store_block(source.load_block(e), region, at);
 }
 
 }  // namespace
@@ -153,9 +103,10 @@ NodeBlocks load_node_blocks(Transport& transport, const render::VolumeSource& so
             out.blocks.push_back(std::move(own[i]));
             continue;
         }
-        out.blocks.push_back(view_of(layout.extent(id), type, regions[size_t(id)],
-                                     out.memory->part(r) + regions[size_t(id)].offset,
-                                     r == static_cast<int>(me)));
+        // The reader's block counts its bytes; the others' are views.
+        out.blocks.push_back(detail::block_at(layout.extent(id), type, regions[size_t(id)],
+                                              out.memory->part(r) + regions[size_t(id)].offset,
+                                              r == static_cast<int>(me)));
         ++out.shared_blocks;
     }
     return out;
