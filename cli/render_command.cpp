@@ -210,7 +210,7 @@ class RenderRun {
     RankStats totals_;
     std::vector<composite::FrameStats> stats_;
     std::vector<runtime::TraceEvent> trace_;
-    double busy_seconds_ = 0;
+    double busy_seconds_ = 0, busy_cpu_seconds_ = 0;
     double run_seconds_ = 0;
     // Rank 0 with -o: writes the frames while the next ones render.
     std::unique_ptr<FrameWriter> writer_;
@@ -456,7 +456,12 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
             if (spare_.back().empty()) spare_.pop_back();  // taken (else the compositor has one)
         }
     }
+    const double cpu_start = scheduler_.compute_cpu_seconds();
     composite::FrameResult result = compositor_->render_frame(f, settings, next);
+    // The workers run only this frame's tasks during the call (a frame's tasks start once the
+    // call plans it, and its group drains before it returns).
+    result.stats.busy_cpu_seconds = scheduler_.compute_cpu_seconds() - cpu_start;
+    busy_cpu_seconds_ += result.stats.busy_cpu_seconds;
     const double busy_before = busy_seconds_;
     take_traces();  // every frame: without --trace a long orbit then holds none of it
     result.stats.busy_seconds = busy_seconds_ - busy_before;
@@ -523,6 +528,7 @@ void RenderRun::finish() {
     for (const composite::FrameStats& s : stats_) frame_seconds += s.seconds;
     totals_.wait_seconds = std::max(0.0, threads_ * frame_seconds - busy_seconds_);
     totals_.busy_seconds = busy_seconds_;
+    totals_.busy_cpu_seconds = busy_cpu_seconds_;
     totals_.peak_rss_bytes = peak_rss_bytes();
     // A time series has a cache per step: its peak is the largest step's.
     for (const composite::FrameStats& s : stats_) {

@@ -21,6 +21,7 @@ struct RankStats {
     std::int64_t progress_wakeups = 0;  // the progress agent's wake-ups over the run
     double wait_seconds = 0;  // compute workers' time in the frames not spent in tasks
     double busy_seconds = 0;  // compute workers' time in the frames' tasks
+    double busy_cpu_seconds = 0;  // the workers' CPU time in the frames (descheduled time out)
     std::int64_t peak_rss_bytes = 0;
     std::int64_t peak_block_bytes = 0;  // offline: resident blocks at their peak
 
@@ -62,6 +63,7 @@ void RankStats::fields(Visit&& visit) {
     visit("progress_wakeups", TESSERA_STAT(progress_wakeups));
     visit("wait_seconds", TESSERA_STAT(wait_seconds));
     visit("busy_seconds", TESSERA_STAT(busy_seconds));
+    visit("busy_cpu_seconds", TESSERA_STAT(busy_cpu_seconds));
     visit("peak_rss_bytes", TESSERA_STAT(peak_rss_bytes));
     visit("peak_block_bytes", TESSERA_STAT(peak_block_bytes));
 }

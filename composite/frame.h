@@ -80,6 +80,10 @@ struct FrameStats {
     // Compute workers' time in this frame's tasks on this rank (set by the caller, which reads
     // the scheduler's trace; 0 if it does not).
     double busy_seconds = 0;
+    // The compute workers' CPU time during the frame (Scheduler::compute_cpu_seconds; set by
+    // the caller): busy_seconds less the time they were descheduled (by the rank's other
+    // threads, other ranks' or the host), plus the scheduler's own work between tasks.
+    double busy_cpu_seconds = 0;
     // The estimated cost (work_assignment.h, in samples) of what this rank rendered: its share
     // of the frame's, plus the tiles it took from other ranks, less those taken from it; 0 with
     // one rank.
@@ -128,6 +132,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
     visit("tiles_stolen", TESSERA_STAT(tiles_stolen), Reduction::Sum);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
+    visit("busy_cpu_seconds", TESSERA_STAT(busy_cpu_seconds), Reduction::PerRank);
     visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);
     visit("rank_samples", TESSERA_STAT(samples), Reduction::PerRank);  // samples, per rank
     visit("resident_bytes", TESSERA_STAT(cache.resident_bytes), Reduction::Rank);

@@ -5,7 +5,9 @@
 
 #include "runtime/scheduler.h"
 
+#include <pthread.h>
 #include <sched.h>
+#include <time.h>
 
 #include <algorithm>
 #include <chrono>
@@ -379,6 +381,20 @@ Scheduler::~Scheduler() = default;
 int Scheduler::num_workers() const { return static_cast<int>(impl_->workers.size()); }
 
 int Scheduler::num_io_workers() const { return static_cast<int>(impl_->io_workers.size()); }
+
+double Scheduler::compute_cpu_seconds() const {
+    double seconds = 0;
+    for (const auto& w : impl_->workers) {
+        // The threads run from the constructor to the destructor, so their clocks stay valid.
+        clockid_t clock{};
+        timespec t{};
+        if (::pthread_getcpuclockid(w->thread.native_handle(), &clock) == 0 &&
+            ::clock_gettime(clock, &t) == 0) {
+            seconds += double(t.tv_sec) + double(t.tv_nsec) * 1e-9;
+        }
+    }
+    return seconds;
+}
 
 int Scheduler::sleeping_workers() const { return impl_->sleeping.load(std::memory_order_relaxed); }
 

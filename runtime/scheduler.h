@@ -153,6 +153,11 @@ class Scheduler {
     // [num_workers(), num_workers() + num_io_workers()) for I/O workers, or -1.
     int current_worker() const;
 
+    // The compute workers' CPU time so far, summed (their threads' CPU clocks): the time they
+    // ran tasks, less what they spent descheduled, plus the scheduler's own work between tasks
+    // (a worker asleep for lack of work uses none). Any thread; one clock read per worker.
+    double compute_cpu_seconds() const;
+
     // Compute workers asleep for lack of work right now (a snapshot).
     int sleeping_workers() const;
 

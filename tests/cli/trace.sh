@@ -3,8 +3,9 @@
 # Chrome trace: per rank a process with lanes "worker k" and "progress"; every task on a worker
 # lane; the progress lane holds only sends and receives, one at a time, each naming a peer rank
 # other than its own and the bytes it moved; both ranks sent and received; and the bytes of the
-# progress lane's sends add up to at most what the rank's statistics say it sent, and the ranks'
-# sent and received bytes and packets add up.
+# progress lane's sends add up to at most what the rank's statistics say it sent; the workers' CPU
+# time (busy_cpu_seconds) is there and at most the frames' time; and the ranks' sent and received
+# bytes and packets add up.
 set -euo pipefail
 bin=$1 config=$2 out=$3
 source "$(dirname "$0")/../../scripts/env.sh"
@@ -35,6 +36,13 @@ for rank in (0, 1):
     sent = sum(e["args"]["bytes"] for e in sends)
     assert 0 < sent <= stats["ranks"][rank]["bytes_sent"], (sent, stats["ranks"][rank]["bytes_sent"])
     print(f"rank {rank}: {len(sends)} sends ({sent} bytes), {len(receives)} receives on the progress lane")
+# The workers' CPU time in the frames is there, per frame and per rank, and at most the frames'
+# wall time (one worker per rank).
+for rank, r in enumerate(stats["ranks"]):
+    assert 0 < r["busy_cpu_seconds"] <= sum(f["seconds"] for f in stats["frames"]), (rank, r)
+for f in stats["frames"]:
+    assert len(f["busy_cpu_seconds"]) == 2, f
+    assert all(0 < cpu <= f["seconds"] for cpu in f["busy_cpu_seconds"]), f
 # Every byte sent in the frames was received, and each side counted it.
 ranks = stats["ranks"]
 for key, other in (("bytes_sent", "bytes_received"), ("packets_sent", "packets_received")):

@@ -5,6 +5,7 @@
 #include "runtime/scheduler.h"
 
 #include <sys/resource.h>
+#include <time.h>
 
 #include <algorithm>
 #include <atomic>
@@ -269,6 +270,41 @@ TEST_CASE("the trace records one event per task with its kind, tile and block",
     }
     CHECK(std::count(seen.begin(), seen.end(), 1) == kCount);
     CHECK(sched.take_trace().empty());  // moved out
+}
+
+TEST_CASE("the workers' CPU time counts their computing and not their sleeping",
+          "[runtime][scheduler]") {
+    // Bounds, not timings: a worker cannot use CPU while its task sleeps or while it waits for
+    // work, and one whose task computes until its thread's CPU clock has advanced 20 ms has
+    // used at least that.
+    using namespace std::chrono_literals;
+    auto thread_cpu = [] {
+        timespec t{};
+        ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+        return double(t.tv_sec) + double(t.tv_nsec) * 1e-9;
+    };
+    Scheduler sched({2});
+    const double at_start = sched.compute_cpu_seconds();
+    CHECK(at_start >= 0);
+    {
+        TaskGroup group;
+        sched.spawn(group, {}, [] { std::this_thread::sleep_for(100ms); });
+        group.wait();
+    }
+    std::this_thread::sleep_for(50ms);  // idle workers sleep
+    const double slept = sched.compute_cpu_seconds() - at_start;
+    CHECK(slept >= 0);
+    CHECK(slept < 0.075);
+    {
+        TaskGroup group;
+        sched.spawn(group, {}, [&] {
+            const double start = thread_cpu();
+            volatile double x = 1;
+            while (thread_cpu() - start < 0.02) x = x * 1.0000001 + 1e-9;
+        });
+        group.wait();
+    }
+    CHECK(sched.compute_cpu_seconds() - at_start - slept >= 0.02);
 }
 
 TEST_CASE("with the trace off a scheduler records nothing, however many tasks run",
