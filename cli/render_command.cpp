@@ -8,6 +8,7 @@
 #include "cli/trace_output.h"
 #include "composite/compositor.h"
 #include "composite/node_blocks.h"
+#include "composite/output_frame.h"
 #include "composite/visibility.h"
 #include "runtime/input_error.h"
 #include "runtime/log.h"
@@ -19,6 +20,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <regex>
 
 namespace tessera::cli {
@@ -247,10 +249,21 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
     if (!options_.trace.empty()) transport_.enable_trace();
     // First, so that OpenImageIO loads while the blocks do; after device_, whose first scene
     // commit (in its constructor) must not wait behind this thread's dlopen for the loader's lock.
+    const std::size_t frame_floats = static_cast<std::size_t>(config_.width) * config_.height * 4;
     if (rank_ == 0 && !options_.output.empty())
-        writer_ = std::make_unique<FrameWriter>(
-            options_.output, static_cast<std::size_t>(config_.width) * config_.height * 4);
+        writer_ = std::make_unique<FrameWriter>(options_.output, frame_floats);
+    // Without an image writer, whose thread makes the output rank's first frame buffers while
+    // the blocks load, the first one is made here on a thread, while they load, and handed to
+    // the compositor before frame 0. Made in frame 0 it took the output rank's frame thread
+    // 90-100 ms at 1920x1080 on this VM (first touch of 33 MB), in which the other ranks began
+    // without it and then ran up to 120 ms ahead into frame 1 (its busy times 1.4-1.9x apart).
+    std::future<std::vector<float>> first_buffer;
+    if (rank_ == 0 && !writer_) {
+        first_buffer = std::async(std::launch::async,
+                                  [frame_floats] { return composite::frame_buffer(frame_floats); });
+    }
     open_compositor(0);
+    if (first_buffer.valid()) compositor_->recycle(first_buffer.get());
 }
 
 RenderRun::~RenderRun() {

@@ -168,6 +168,11 @@ FrameResult InSituRenderer::render_blocks(std::vector<render::BlockData> blocks,
     // number, so late packets of the previous frames are dropped.
     FrameRenderer renderer(layout_, std::move(owners), std::move(blocks), *transport_, *scheduler_,
                            *device_, options_.output_rank, next_frame_);
+    {
+        std::lock_guard lock(spare_mutex_);
+        if (!spare_.empty()) renderer.recycle(std::move(spare_));
+        spare_ = {};
+    }
     FrameResult result = renderer.render_frame(next_frame_, settings);
     ++next_frame_;
     return result;
@@ -193,6 +198,12 @@ std::future<FrameResult> InSituRenderer::render_async(const FrameSettings& setti
         return FrameResult{};
     });
     return result;
+}
+
+void InSituRenderer::recycle(std::vector<float>&& rgba) {
+    if (!is_output_rank() || rgba.empty()) return;
+    std::lock_guard lock(spare_mutex_);
+    spare_ = std::move(rgba);
 }
 
 std::vector<std::uint8_t> to_rgb8(const std::vector<float>& rgba, std::array<float, 3> background) {

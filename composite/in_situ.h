@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <future>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 namespace tessera::composite {
@@ -92,6 +93,13 @@ class InSituRenderer {
     // first. get() rethrows the frame's error.
     std::future<FrameResult> render_async(const FrameSettings& settings);
 
+    // Optional: hands back a frame that render() or render_async() returned, once the
+    // application is done with it (on the output rank; elsewhere a no-op). The next frame of
+    // that size is then written into its pages instead of a new buffer, whose first touch took
+    // the output rank 30-100 ms at 1920x1080 on a VM at the start of the frame, while the other
+    // ranks began without it. Any thread.
+    void recycle(std::vector<float>&& rgba);
+
   private:
     struct Frame;
     std::vector<render::BlockData> snapshot(bool copy) const;
@@ -105,6 +113,8 @@ class InSituRenderer {
     std::unique_ptr<render::EmbreeDevice> device_;
     int next_frame_ = 0;
     std::future<FrameResult> in_flight_;
+    std::mutex spare_mutex_;
+    std::vector<float> spare_;  // guarded by spare_mutex_: a frame handed back by recycle()
 };
 
 // 8-bit RGB of a premultiplied RGBA frame over `background` (what a PNG shows), rounded to

@@ -1,6 +1,7 @@
 // The in-situ API (composite/in_situ.h) under real MPI: run by ctest as mpirun -np 1 and -np 2.
 // Bad hand-overs are input errors naming the block; a frame of handed-over memory equals the
-// frame of the same volume rendered from Tessera's own blocks.
+// frame of the same volume rendered from Tessera's own blocks, and a frame handed back is written
+// into.
 
 #include "composite/in_situ.h"
 #include "render/procedural_volume.h"
@@ -9,6 +10,7 @@
 #include <mpi.h>
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cstring>
 
 using namespace tessera;
@@ -124,10 +126,19 @@ TEST_CASE(
     r.set_blocks(exact);
     FrameResult b = r.render(s);
     FrameResult c = r.render_async(s).get();
+    // A frame handed back is written into: the same pages, the same pixels (its old ones
+    // scribbled over first, so that a tile not written would show).
+    std::vector<float> back = c.rgba;
+    std::fill(back.begin(), back.end(), 0.5f);
+    const float* pages = back.data();
+    r.recycle(std::move(back));
+    FrameResult d = r.render(s);
     if (r.is_output_rank()) {
         REQUIRE(a.rgba.size() == 96u * 72u * 4u);
         CHECK(a.rgba == b.rgba);
         CHECK(a.rgba == c.rgba);
+        CHECK(d.rgba.data() == pages);
+        CHECK(a.rgba == d.rgba);
         std::int64_t lit = 0;
         for (std::uint8_t v : to_rgb8(a.rgba)) lit += v > 8;
         CHECK(lit > 500);  // the picture is not empty
