@@ -216,7 +216,9 @@ class RenderRun {
     double run_seconds_ = 0;
     // Rank 0 with -o: writes the frames while the next ones render.
     std::unique_ptr<FrameWriter> writer_;
-    std::vector<std::vector<float>> spare_;  // frame buffers back from writer_
+    // Rank 0: frame buffers for the compositor (back from writer_, frames not written, the
+    // first one); kept here, so that a time series' next compositor gets them too.
+    std::vector<std::vector<float>> spare_;
 };
 
 // A time series offline: the source wrapped so that the next step's blocks can be read ahead.
@@ -254,7 +256,7 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
         writer_ = std::make_unique<FrameWriter>(options_.output, frame_floats);
     // Without an image writer, whose thread makes the output rank's first frame buffers while
     // the blocks load, the first one is made here on a thread, while they load, and handed to
-    // the compositor before frame 0. Made in frame 0 it took the output rank's frame thread
+    // the compositor with frame 0. Made in frame 0 it took the output rank's frame thread
     // 90-100 ms at 1920x1080 on this VM (first touch of 33 MB), in which the other ranks began
     // without it and then ran up to 120 ms ahead into frame 1 (its busy times 1.4-1.9x apart).
     std::future<std::vector<float>> first_buffer;
@@ -263,7 +265,7 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
                                   [frame_floats] { return composite::frame_buffer(frame_floats); });
     }
     open_compositor(0);
-    if (first_buffer.valid()) compositor_->recycle(first_buffer.get());
+    if (first_buffer.valid()) spare_.push_back(first_buffer.get());
 }
 
 RenderRun::~RenderRun() {
@@ -464,10 +466,10 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
     // wait in spare_ (at most the writer's two ready-made buffers and its two frames).
     if (writer_) {
         for (std::vector<float>& rgba : writer_->take_written()) spare_.push_back(std::move(rgba));
-        if (!spare_.empty()) {
-            compositor_->recycle(std::move(spare_.back()));
-            if (spare_.back().empty()) spare_.pop_back();  // taken (else the compositor has one)
-        }
+    }
+    if (!spare_.empty()) {
+        compositor_->recycle(std::move(spare_.back()));
+        if (spare_.back().empty()) spare_.pop_back();  // taken (else the compositor has one)
     }
     const double cpu_start = scheduler_.compute_cpu_seconds();
     composite::FrameResult result = compositor_->render_frame(f, settings, next);
@@ -491,7 +493,7 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
                         config_.height, config_.background});
         return;
     }
-    compositor_->recycle(std::move(result.rgba));
+    if (!result.rgba.empty()) spare_.push_back(std::move(result.rgba));
 }
 
 void RenderRun::log_frame(int f, const composite::FrameStats& s) {
