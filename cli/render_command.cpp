@@ -258,7 +258,7 @@ RenderRun::RenderRun(Config config, const RenderOptions& options, std::vector<in
     // the blocks load, the first one is made here on a thread, while they load, and handed to
     // the compositor with frame 0. Made in frame 0 it took the output rank's frame thread
     // 90-100 ms at 1920x1080 on this VM (first touch of 33 MB), in which the other ranks began
-    // without it and then ran up to 120 ms ahead into frame 1 (its busy times 1.4-1.9x apart).
+    // without it and then ran up to 120 ms ahead into frame 1 (its busy times 1.25-1.95x apart).
     std::future<std::vector<float>> first_buffer;
     if (rank_ == 0 && !writer_) {
         first_buffer = std::async(std::launch::async,
@@ -473,8 +473,9 @@ void RenderRun::render_frame(int f, const composite::FrameSettings& settings,
     }
     const double cpu_start = scheduler_.compute_cpu_seconds();
     composite::FrameResult result = compositor_->render_frame(f, settings, next);
-    // The workers run only this frame's tasks during the call (a frame's tasks start once the
-    // call plans it, and its group drains before it returns).
+    // The workers run this frame's tasks during the call (a frame's tasks start once the call
+    // plans it, and its group drains before it returns), and the scheduler's own work between
+    // them; with runtime.io_threads = 0, also the reads ahead that run on them.
     result.stats.busy_cpu_seconds = scheduler_.compute_cpu_seconds() - cpu_start;
     busy_cpu_seconds_ += result.stats.busy_cpu_seconds;
     const double busy_before = busy_seconds_;

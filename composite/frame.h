@@ -82,7 +82,8 @@ struct FrameStats {
     double busy_seconds = 0;
     // The compute workers' CPU time during the frame (Scheduler::compute_cpu_seconds; set by
     // the caller): busy_seconds less the time they were descheduled (by the rank's other
-    // threads, other ranks' or the host), plus the scheduler's own work between tasks.
+    // threads, other ranks' or the host), plus the scheduler's own work between tasks (and,
+    // offline with no I/O threads, the reads ahead that run on the workers).
     double busy_cpu_seconds = 0;
     // The estimated cost (work_assignment.h, in samples) of what this rank rendered: its share
     // of the frame's, plus the tiles it took from other ranks, less those taken from it; 0 with

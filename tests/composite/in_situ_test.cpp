@@ -126,11 +126,14 @@ TEST_CASE(
     r.set_blocks(exact);
     FrameResult b = r.render(s);
     FrameResult c = r.render_async(s).get();
-    // A frame handed back is written into: the same pages, the same pixels (its old ones
-    // scribbled over first, so that a tile not written would show).
+    // A frame handed back is written into: the same buffer (marked by a capacity no new frame
+    // buffer has, which a freed and reallocated one would not keep), the same pixels (its old
+    // ones scribbled over first, so that a tile not written would show).
     std::vector<float> back = c.rgba;
+    back.reserve(back.size() + 16);
     std::fill(back.begin(), back.end(), 0.5f);
     const float* pages = back.data();
+    const size_t capacity = back.capacity();
     r.recycle(std::move(back));
     FrameResult d = r.render(s);
     if (r.is_output_rank()) {
@@ -138,6 +141,8 @@ TEST_CASE(
         CHECK(a.rgba == b.rgba);
         CHECK(a.rgba == c.rgba);
         CHECK(d.rgba.data() == pages);
+        CHECK(d.rgba.capacity() == capacity);
+        CHECK(capacity > d.rgba.size());
         CHECK(a.rgba == d.rgba);
         std::int64_t lit = 0;
         for (std::uint8_t v : to_rgb8(a.rgba)) lit += v > 8;
