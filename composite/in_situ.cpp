@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 #include <thread>
+#include <utility>
 
 namespace tessera::composite {
 namespace {
@@ -170,8 +171,7 @@ FrameResult InSituRenderer::render_blocks(std::vector<render::BlockData> blocks,
                            *device_, options_.output_rank, next_frame_);
     {
         std::lock_guard lock(spare_mutex_);
-        if (!spare_.empty()) renderer.recycle(std::move(spare_));
-        spare_ = {};
+        if (!spare_.empty()) renderer.recycle(std::exchange(spare_, {}));
     }
     FrameResult result = renderer.render_frame(next_frame_, settings);
     ++next_frame_;

@@ -96,9 +96,9 @@ class InSituRenderer {
     // Optional: hands back a frame that render() or render_async() returned, once the
     // application is done with it (on the output rank; elsewhere a no-op). The next frame
     // started after the call, if of that size, is then written into its pages (one buffer is
-    // kept) instead of a new buffer, whose first touch took
-    // the output rank 30-100 ms at 1920x1080 on a VM at the start of the frame, while the other
-    // ranks began without it. Any thread.
+    // kept) instead of a new buffer, whose first touch took the output rank 30-100 ms at
+    // 1920x1080 on a VM at the start of the frame, while the other ranks began without it.
+    // Any thread.
     void recycle(std::vector<float>&& rgba);
 
   private:
