@@ -2,6 +2,7 @@
 
 #include "cli/image_output.h"
 #include "composite/output_frame.h"
+#include "runtime/thread_name.h"
 
 #include <utility>
 
@@ -11,7 +12,10 @@ constexpr std::size_t kQueued = 1;  // frames waiting besides the one being writ
 }  // namespace
 
 FrameWriter::FrameWriter(const std::string& path, std::size_t frame_floats)
-    : thread_([this, path, frame_floats] { run(path, frame_floats); }) {}
+    : thread_([this, path, frame_floats] {
+          runtime::name_this_thread("tsr-writer");
+          run(path, frame_floats);
+      }) {}
 
 FrameWriter::~FrameWriter() {
     {

@@ -67,7 +67,13 @@ void write_chrome_trace(const std::string& path,
                               {"args", args}});
         }
     }
-    json doc = {{"traceEvents", events}, {"displayTimeUnit", "ms"}};
+    // The origin on the steady clock (CLOCK_MONOTONIC), to line the tasks up with a system trace
+    // of the same host (perf sched record -k CLOCK_MONOTONIC).
+    json doc = {{"traceEvents", events},
+                {"displayTimeUnit", "ms"},
+                {"otherData",
+                 {{"clock", "CLOCK_MONOTONIC"},
+                  {"origin_ns", t0 == std::numeric_limits<std::int64_t>::max() ? 0 : t0}}}};
     runtime::TempFile temp(path);  // removed unless renamed, or if the process is interrupted
     const std::string text = doc.dump() + "\n";
     temp.write_all(text.data(), text.size());

@@ -4,6 +4,7 @@
 
 #include "runtime/check.h"
 #include "runtime/log.h"
+#include "runtime/thread_name.h"
 
 #include <mpi.h>
 
@@ -719,6 +720,7 @@ MpiTransport::MpiTransport(long long comm_handle, std::size_t window_floats, int
         check_mpi(MPI_Barrier(impl_->comm), "MPI_Barrier", impl_->rank, -1);
     }
     impl_->progress = std::thread([impl = impl_.get()] {
+        runtime::name_this_thread("tsr-mpi");
         try {
             impl->run();
         } catch (const std::exception& e) {

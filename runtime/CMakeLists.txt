@@ -8,6 +8,7 @@ add_library(tessera_runtime STATIC
   scheduler.cpp
   task.cpp
   temp_file.cpp
+  thread_name.cpp
 )
 target_include_directories(tessera_runtime PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
                                                   $<INSTALL_INTERFACE:include/tessera>)

@@ -22,6 +22,7 @@
 #include "runtime/detail/epoch_notifier.h"
 #include "runtime/detail/task_state.h"
 #include "runtime/log.h"
+#include "runtime/thread_name.h"
 #include "runtime/work_stealing_deque.h"
 
 namespace tessera::runtime {
@@ -181,6 +182,7 @@ void Scheduler::Impl::drop_queued() {
 }
 
 void Scheduler::Impl::run_worker(Worker& self) {
+    name_this_thread("tsr-worker " + std::to_string(self.index));
     t_current = CurrentWorker{this, &self};
     while (!notifier.is_stopped()) {
         if (TaskState* task = find_work(self)) {
@@ -193,6 +195,7 @@ void Scheduler::Impl::run_worker(Worker& self) {
 }
 
 void Scheduler::Impl::run_io_worker(Worker& self) {
+    name_this_thread("tsr-io " + std::to_string(self.index - static_cast<int>(workers.size())));
     t_current = CurrentWorker{this, &self, true};
     while (!io_notifier.is_stopped()) {
         if (TaskState* task = pop_io()) {

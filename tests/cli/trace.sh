@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # trace.sh TESSERA CONFIG OUTDIR: renders CONFIG at mpirun -np 2 with --trace and checks the
-# Chrome trace: per rank a process with lanes "worker k" and "progress"; every task on a worker
+# Chrome trace: its times' origin on the steady clock, within the run; per rank a process with lanes "worker k" and "progress"; every task on a worker
 # lane; the progress lane holds only sends and receives, one at a time, each naming a peer rank
 # other than its own and the bytes it moved; both ranks sent and received; and the bytes of the
 # progress lane's sends add up to at most what the rank's statistics say it sent; the workers' CPU
@@ -11,11 +11,17 @@ bin=$1 config=$2 out=$3
 source "$(dirname "$0")/../../scripts/env.sh"
 mkdir -p "$out"
 rm -f "$out/trace.json" "$out/stats.json"
+before_ns=$(python3 -c 'import time; print(time.clock_gettime_ns(time.CLOCK_MONOTONIC))')
 mpirun -np 2 "$bin" render "$config" --set runtime.threads=1 --set image.width=480 --set image.height=270 \
   --orbit 2 --trace "$out/trace.json" --stats "$out/stats.json" -o "$out/frame_%d.png"
-python3 - "$out/trace.json" "$out/stats.json" <<'PY'
-import json, sys
-events = json.load(open(sys.argv[1]))["traceEvents"]
+python3 - "$out/trace.json" "$out/stats.json" "$before_ns" <<'PY'
+import json, sys, time
+doc = json.load(open(sys.argv[1]))
+events = doc["traceEvents"]
+# The times' origin is on this host's CLOCK_MONOTONIC, within the run.
+origin = doc["otherData"]["origin_ns"]
+assert doc["otherData"]["clock"] == "CLOCK_MONOTONIC", doc["otherData"]
+assert int(sys.argv[3]) < origin < time.clock_gettime_ns(time.CLOCK_MONOTONIC), (sys.argv[3], origin)
 stats = json.load(open(sys.argv[2]))
 names = {(e["pid"], e["tid"]): e["args"]["name"] for e in events if e["ph"] == "M" and e["name"] == "thread_name"}
 for rank in (0, 1):

@@ -4,9 +4,14 @@
 
 #include "runtime/scheduler.h"
 
+#include <pthread.h>
+
+#include <algorithm>
 #include <atomic>
 #include <catch2/catch.hpp>
 #include <mutex>
+#include <set>
+#include <string>
 #include <vector>
 
 #include "tests/runtime/scheduler_test_util.h"
@@ -56,6 +61,35 @@ TEST_CASE("load tasks run only on I/O workers and other tasks only on compute wo
             CHECK(e.worker < num_workers);
         }
     }
+}
+
+TEST_CASE("the workers are named for the system's tools: tsr-worker N and tsr-io N",
+          "[runtime][scheduler_io]") {
+    Scheduler sched({2, false, 2});
+    auto name = [] {
+        char buffer[16] = {};
+        REQUIRE(pthread_getname_np(pthread_self(), buffer, sizeof buffer) == 0);
+        return std::string(buffer);
+    };
+    std::mutex mutex;
+    std::set<std::string> compute, io;
+    TaskGroup group;
+    for (int i = 0; i < 200; ++i) {
+        const bool load = i % 2 == 0;
+        sched.spawn(group, {load ? TaskKind::Load : TaskKind::Render}, [&, load] {
+            const std::string n = name();
+            std::lock_guard lock(mutex);
+            (load ? io : compute).insert(n);
+        });
+    }
+    group.wait();
+    const std::set<std::string> workers{"tsr-worker 0", "tsr-worker 1"},
+        loaders{"tsr-io 0", "tsr-io 1"};
+    CHECK(std::includes(workers.begin(), workers.end(), compute.begin(), compute.end()));
+    CHECK(std::includes(loaders.begin(), loaders.end(), io.begin(), io.end()));
+    CHECK(!compute.empty());
+    CHECK(!io.empty());
+    CHECK(name() != "tsr-worker 0");  // the caller's own name is left alone
 }
 
 TEST_CASE("one I/O worker runs queued loads lowest priority key first, FIFO among equal keys",
