@@ -36,8 +36,11 @@ struct FrameRenderer::Chain {
     std::int64_t priority = 0;  // the tile's place in the frame's schedule (same on every rank)
     render::Rect rect;  // the footprints of all positions within the tile: where the rays are
     // Tile stealing (read-only after planning, except `stolen`): every position is this rank's
-    // and another rank may take the tile, so its first render claims it first.
+    // and another rank may take the tile, so this rank claims it before it renders the chain's
+    // last block or delivers it (claim_due). `claimed`: this rank's claim won (set by the chain's
+    // own tasks, which run one after another).
     bool claims = false;
+    bool claimed = false;
     // This rank took the tile from the rank it was assigned to: every position is now this
     // rank's. Set, under the state's mutex, before the chain starts here.
     bool stolen = false;
@@ -558,11 +561,35 @@ void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, Part
     release();
 }
 
+bool FrameRenderer::claim_due(FrameState& s, int tile, PositionSpan run) {
+    Chain& c = s.chains[static_cast<size_t>(tile)];
+    if (!c.claims || c.stolen || c.claimed) return false;
+    // A chain that would wait for reads further on is left open: under a memory bound each task
+    // pins one block, and in a cold frame every chain's front block arrives before the blocks
+    // behind it, so claiming at the first render would claim all of them at once and leave a
+    // thief nothing to take at the frame's end (its part of the frame undone on the holder).
+    // The render done meanwhile is lost if a thief takes the tile, which it does only from
+    // the end of the frame's schedule.
+    const auto& order = s.order(tile);
+    for (int p = run.last; p < static_cast<int>(order.size()); ++p) {
+        if (!cache_->on_node(order[static_cast<size_t>(p)])) return false;
+    }
+    return true;
+}
+
+bool FrameRenderer::claim_or_drop(FrameState& s, int tile) {
+    Chain& c = s.chains[static_cast<size_t>(tile)];
+    if (transport_.claim(transport_.rank(), tile, s.frame) == Transport::Claim::Won) {
+        c.claimed = true;
+        return true;
+    }
+    drop_chain(s, tile);
+    return false;
+}
+
 void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
-    if (run.first == 0 && s.chains[static_cast<size_t>(tile)].claims &&
-        !s.chains[static_cast<size_t>(tile)].stolen &&
-        transport_.claim(transport_.rank(), tile, s.frame) != Transport::Claim::Won) {
-        give_up(s, tile, run);
+    if (claim_due(s, tile, run) && !claim_or_drop(s, tile)) {
+        end_uses(s, tile, run);
         return;
     }
     struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
@@ -624,9 +651,12 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
     advance(s, tile, run.last, std::move(rays));
 }
 
-void FrameRenderer::give_up(FrameState& s, int tile, PositionSpan run) {
+void FrameRenderer::end_uses(FrameState& s, int tile, PositionSpan run) {
     const auto& order = s.order(tile);
     for (int p = run.first; p < run.last; ++p) cache_->end_use(order[static_cast<size_t>(p)]);
+}
+
+void FrameRenderer::drop_chain(FrameState& s, int tile) {
     std::lock_guard lock(s.mutex);
     Chain& c = s.chains[static_cast<size_t>(tile)];
     for (Chain::Status& status : c.status) {
@@ -639,6 +669,10 @@ void FrameRenderer::give_up(FrameState& s, int tile, PositionSpan run) {
 }
 
 void FrameRenderer::deliver_tile(FrameState& s, int tile, PartialImage&& rays) {
+    // A chain left open (claim_due) that ends here, its last block rendered or the rest of its
+    // positions skipped: claimed now, or another rank delivers the tile.
+    const Chain& chain = s.chains[static_cast<size_t>(tile)];
+    if (chain.claims && !chain.stolen && !chain.claimed && !claim_or_drop(s, tile)) return;
     Message m = Message::tile_image(s.frame, tile, std::move(rays));
     if (output_rank_ == transport_.rank()) {
         m.source_rank = transport_.rank();

@@ -13,10 +13,12 @@
 // the order its peers will continue them, and chains of many tiles pipeline across ranks.
 //
 // Tile stealing (settings.tile_stealing): a rank whose workers run out of work claims whole
-// tiles that another rank was assigned and has not started (Transport::claim on that rank's
+// tiles that another rank was assigned and has not claimed (Transport::claim on that rank's
 // slot, the last tiles of the schedule first) and renders their chains itself; the assigned
-// rank claims each such tile before its first render and drops it if it was taken. A tile is
-// rendered whole by one rank either way, so the frame does not depend on who took it.
+// rank claims each such tile before its first render, or, while blocks further along the chain
+// are still to be read, before the render of its last block or its delivery, and drops it if
+// it was taken (what it rendered of it is lost). A tile is delivered whole by the one rank that
+// claimed it, so the frame does not depend on who took it.
 //
 // Messages may arrive before this rank has started the frame: they are kept and replayed once
 // the frame is planned. Every position of a tile is rendered or skipped exactly once, by the one
@@ -171,13 +173,19 @@ class FrameRenderer : public Compositor {
     void deliver_tile(FrameState& state, int tile, render::PartialImage&& rays);
     // Tile stealing. try_steal: claims the next candidate tile of another rank (until one is won
     // or none is left) and starts its chain here; false if it started none. Any thread, no lock
-    // held. give_up: this rank's render of `run` (the first of a tile another rank has claimed)
-    // ends the blocks' uses and drops the tile's positions. on_idle: the scheduler's idle hook
-    // (a worker is about to sleep): wakes render_frame's thread if there is a tile to take.
+    // held. claim_due: whether the render of `run` of one of this rank's own tiles that another
+    // rank may take must claim the tile first (it is not claimed yet and every block after
+    // `run` is on the node). claim_or_drop: claims it; if another rank has, drops the tile's
+    // positions (drop_chain) and returns false. end_uses: ends the uses of `run`'s blocks.
+    // on_idle: the scheduler's idle hook (a worker is about to sleep): wakes render_frame's
+    // thread if there is a tile to take.
     bool try_steal(FrameState& state);
     // The first frame offline: shares the node's caches if `settings` needs it (share_pending_).
     void share_cache(const FrameSettings& settings);
-    void give_up(FrameState& state, int tile, PositionSpan run);
+    bool claim_due(FrameState& state, int tile, PositionSpan run);
+    bool claim_or_drop(FrameState& state, int tile);
+    void drop_chain(FrameState& state, int tile);
+    void end_uses(FrameState& state, int tile, PositionSpan run);
     void on_idle();
     // A Continue message: its (cropped) rays widened to the chain's rectangle, then advance.
     void continue_chain(FrameState& state, Message&& message);

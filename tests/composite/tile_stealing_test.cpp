@@ -9,6 +9,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
@@ -81,6 +82,24 @@ class HoldingTransport : public ForwardingTransport {
 
   private:
     HeldBack& held_;
+};
+
+// Reads of rank 0's blocks take 0-3 ms (a fixed pseudo-random time per block and frame), so
+// that its chains wait for blocks further along while a thief is idle.
+class SlowSource : public render::VolumeSource {
+  public:
+    explicit SlowSource(const render::VolumeSource& inner) : inner_(inner) {}
+    const render::VolumeDesc& desc() const override { return inner_.desc(); }
+    render::BlockData load_block(const render::BlockExtent& e) const override {
+        const unsigned n = reads_++;
+        std::this_thread::sleep_for(std::chrono::microseconds((e.id * 7919u + n * 104729u) % 3000));
+        return inner_.load_block(e);
+    }
+    std::string name() const override { return "slow " + inner_.name(); }
+
+  private:
+    const render::VolumeSource& inner_;
+    mutable std::atomic<unsigned> reads_{0};
 };
 
 }  // namespace
@@ -186,6 +205,60 @@ TEST_CASE("a rank takes tiles another has not started, and the frame stays the s
             // The estimate moves with the stolen tiles: the ranks' parts still sum to the whole.
             CHECK(st[0].estimated_cost + st[1].estimated_cost ==
                   Approx(ref[0].estimated_cost + ref[1].estimated_cost).epsilon(1e-9));
+        }
+    }
+}
+
+TEST_CASE("stealing under a memory bound with one rank reading slowly keeps every frame",
+          "[composite][tile_stealing][offline]") {
+    // 1 MiB holds every block, 96 KiB about a fifth of the visible ones. Under a bound each
+    // render task pins one block, so a rank renders the front of its chains
+    // while the blocks behind are read, and claims a tile only once the rest is on the node: a
+    // thief may take a tile its holder has begun, whose work the holder then drops. Whatever
+    // the timing, every tile is delivered once, by the rank that claimed it, and the frames do
+    // not change.
+    render::ProceduralVolume volume({{96, 80, 72}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    std::vector<FrameSettings> frames;
+    for (double angle : {0.4, 1.1, 2.9, 4.6})
+        frames.push_back(test::orbit_frame(volume.desc(), angle, 160, 120, 16, test::jet_tf()));
+    const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
+    const SlowSource slow(volume);
+    for (int ranks : {2, 3}) {
+        for (std::int64_t bound : {std::int64_t(1) << 20, std::int64_t(96) << 10}) {
+            test::ClusterConfig c{ranks, 1, bs};
+            c.offline = true;
+            c.io_threads = 2;
+            c.replication = ranks;  // any rank may read any block, as offline in the CLI
+            c.max_block_memory = bound;
+            c.rank_sources.assign(size_t(ranks), &volume);
+            c.rank_sources[0] = &slow;
+            const test::ClusterRun run = test::run_cluster(volume, c, frames);
+            std::vector<FrameSettings> fixed = frames;
+            for (FrameSettings& st : fixed) st.tile_stealing = false;
+            test::ClusterConfig plain = c;
+            plain.rank_sources.clear();
+            const test::ClusterRun without = test::run_cluster(volume, plain, fixed);
+            CAPTURE(ranks, bound);
+            for (size_t f = 0; f < frames.size(); ++f) {
+                CAPTURE(f);
+                CHECK(run.frames[f] == reference.frames[f]);
+                CHECK(without.frames[f] == reference.frames[f]);
+                std::int64_t samples = 0, samples_without = 0;
+                double cost = 0, cost_without = 0;
+                for (const FrameStats& st : run.frame_stats[f]) {
+                    samples += st.samples;
+                    cost += st.estimated_cost;
+                    if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
+                }
+                for (const FrameStats& st : without.frame_stats[f]) {
+                    samples_without += st.samples;
+                    cost_without += st.estimated_cost;
+                }
+                // A dropped begun tile's samples count where they were taken: never fewer.
+                CHECK(samples >= samples_without);
+                CHECK(cost == Approx(cost_without).epsilon(1e-9));
+            }
         }
     }
 }
