@@ -45,7 +45,7 @@ struct FrameSettings {
     // sets their shares of the next frames' estimated cost. Off: equal shares.
     bool balance_feedback = true;
     // Task scheme: a rank whose workers run out of work takes whole tiles that another rank was
-    // assigned and has not started (frame_renderer.h). Off: every rank renders its assignment.
+    // assigned and has not claimed (frame_renderer.h). Off: every rank renders its assignment.
     bool tile_stealing = true;
 };
 

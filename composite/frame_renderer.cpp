@@ -41,6 +41,9 @@ struct FrameRenderer::Chain {
     // own tasks, which run one after another).
     bool claims = false;
     bool claimed = false;
+    // Its renders' time here (set by its own tasks): taken out of the frame's report if the
+    // chain is dropped, whose cost goes with the tile (balance_feedback.h).
+    std::int64_t render_ns = 0;
     // This rank took the tile from the rank it was assigned to: every position is now this
     // rank's. Set, under the state's mutex, before the chain starts here.
     bool stolen = false;
@@ -562,8 +565,6 @@ void FrameRenderer::spawn_render(FrameState& s, int tile, PositionSpan run, Part
 }
 
 bool FrameRenderer::claim_due(FrameState& s, int tile, PositionSpan run) {
-    Chain& c = s.chains[static_cast<size_t>(tile)];
-    if (!c.claims || c.stolen || c.claimed) return false;
     // A chain that would wait for reads further on is left open: under a memory bound each task
     // pins one block, and in a cold frame every chain's front block arrives before the blocks
     // behind it, so claiming at the first render would claim all of them at once and leave a
@@ -588,19 +589,33 @@ bool FrameRenderer::claim_or_drop(FrameState& s, int tile) {
 }
 
 void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
-    if (claim_due(s, tile, run) && !claim_or_drop(s, tile)) {
-        end_uses(s, tile, run);
-        return;
+    Chain& chain = s.chains[static_cast<size_t>(tile)];
+    if (chain.claims && !chain.stolen && !chain.claimed) {
+        // Not claimed yet: claimed now if due, else dropped if a thief has taken it meanwhile.
+        bool keep = true;
+        if (claim_due(s, tile, run)) {
+            keep = claim_or_drop(s, tile);
+        } else if (transport_.taken(tile, s.frame)) {
+            drop_chain(s, tile);
+            keep = false;
+        }
+        if (!keep) {
+            end_uses(s, tile, run);
+            return;
+        }
     }
     struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
         std::atomic<std::int64_t>& total;
+        std::int64_t& chain;
         std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
         ~Timer() {
-            total += std::chrono::duration_cast<std::chrono::nanoseconds>(
-                         std::chrono::steady_clock::now() - start)
-                         .count();
+            const std::int64_t ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                        std::chrono::steady_clock::now() - start)
+                                        .count();
+            total += ns;
+            chain += ns;
         }
-    } timer{s.render_ns};
+    } timer{s.render_ns, chain.render_ns};
     const auto& order = s.order(tile);
     if (rays.rgba.empty()) rays = PartialImage(rays.rect);  // a chain's first render
     const int count = run.last - run.first;
@@ -657,6 +672,7 @@ void FrameRenderer::end_uses(FrameState& s, int tile, PositionSpan run) {
 }
 
 void FrameRenderer::drop_chain(FrameState& s, int tile) {
+    s.render_ns -= s.chains[static_cast<size_t>(tile)].render_ns;  // the work is the thief's
     std::lock_guard lock(s.mutex);
     Chain& c = s.chains[static_cast<size_t>(tile)];
     for (Chain::Status& status : c.status) {

@@ -15,14 +15,16 @@
 // Tile stealing (settings.tile_stealing): a rank whose workers run out of work claims whole
 // tiles that another rank was assigned and has not claimed (Transport::claim on that rank's
 // slot, the last tiles of the schedule first) and renders their chains itself; the assigned
-// rank claims each such tile before its first render, or, while blocks further along the chain
-// are still to be read, before the render of its last block or its delivery, and drops it if
-// it was taken (what it rendered of it is lost). A tile is delivered whole by the one rank that
-// claimed it, so the frame does not depend on who took it.
+// rank claims each such tile before its first render at which every block left after it is on
+// the node (so at the first render, unless offline under a memory bound the blocks behind are
+// still to be read; at the latest before its last block's render or its delivery), and drops
+// it if it finds it taken, with what it rendered of it. A tile is delivered whole by the one
+// rank that claimed it, so the frame does not depend on who took it.
 //
 // Messages may arrive before this rank has started the frame: they are kept and replayed once
 // the frame is planned. Every position of a tile is rendered or skipped exactly once, by the one
-// rank its chain reaches, so frames are bit-identical run to run whatever the arrival order.
+// rank its chain reaches (a begun tile that a thief took is rendered again whole there, and the
+// holder's part dropped), so frames are bit-identical run to run whatever the arrival order.
 //
 // Offline, a rank's blocks are loaded on demand (composite/block_cache.h): when a position
 // becomes ready and its block is not resident, a load task (I/O lane) precedes its render. At the
@@ -174,9 +176,10 @@ class FrameRenderer : public Compositor {
     // Tile stealing. try_steal: claims the next candidate tile of another rank (until one is won
     // or none is left) and starts its chain here; false if it started none. Any thread, no lock
     // held. claim_due: whether the render of `run` of one of this rank's own tiles that another
-    // rank may take must claim the tile first (it is not claimed yet and every block after
-    // `run` is on the node). claim_or_drop: claims it; if another rank has, drops the tile's
-    // positions (drop_chain) and returns false. end_uses: ends the uses of `run`'s blocks.
+    // rank may take, not claimed yet, must claim the tile first (every block after `run` is on
+    // the node); if not, the render only checks that no thief has taken it (Transport::taken).
+    // claim_or_drop: claims it; if another rank has, drops the tile's positions (drop_chain)
+    // and returns false. end_uses: ends the uses of `run`'s blocks.
     // on_idle: the scheduler's idle hook (a worker is about to sleep): wakes render_frame's
     // thread if there is a tile to take.
     bool try_steal(FrameState& state);

@@ -113,6 +113,11 @@ class InProcessHub::Endpoint : public Transport {
         }
         return claim_outcome(before, frame);
     }
+    bool taken(int slot, int frame) override {
+        TESSERA_CHECK(slot >= 0 && slot < kClaimSlots, "read of claim slot {}", slot);
+        return hub_.shared_->claims[size_t(rank_) * kClaimSlots + size_t(slot)].load() ==
+               claim_value(frame, false);
+    }
 
     void deliver(Message&& message, std::int64_t bytes) {
         bytes_received_ += bytes;

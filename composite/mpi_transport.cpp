@@ -1062,6 +1062,18 @@ Transport::Claim MpiTransport::claim(int holder, int slot, int frame) {
     return claim_outcome(before, frame);
 }
 
+bool MpiTransport::taken(int slot, int frame) {
+    TESSERA_CHECK(slot >= 0 && slot < claim_slots(), "read of claim slot {}", slot);
+    std::int64_t value = 0;
+    const std::int64_t unused = 0;
+    check_mpi(MPI_Fetch_and_op(&unused, &value, MPI_INT64_T, impl_->rank, slot, MPI_NO_OP,
+                               impl_->claim_window),
+              "MPI_Fetch_and_op", impl_->rank, impl_->rank);
+    check_mpi(MPI_Win_flush(impl_->rank, impl_->claim_window), "MPI_Win_flush", impl_->rank,
+              impl_->rank);
+    return value == claim_value(frame, false);
+}
+
 double MpiTransport::idle_seconds() const { return impl_->idle_ns.load() * 1e-9; }
 
 std::int64_t MpiTransport::agent_wakeups() const { return impl_->wakeups.load(); }

@@ -93,6 +93,7 @@ class MpiTransport : public Transport {
     int claim_slots() const override;
     void begin_claims(int frame) override;
     Claim claim(int holder, int slot, int frame) override;
+    bool taken(int slot, int frame) override;
     // The window's own epochs (a lock of the output rank's own window) are serialised: the
     // frame's thread opens and closes it while workers sync it for the tiles they copy out.
     float* open_frame_buffer(int frame, int width, int height) override;

@@ -139,11 +139,14 @@ class Transport {
     // (MPI: MPI_Fetch_and_op on the holder's window, MPI_MAX for the slot), never a message to
     // wait for. Any thread. A transport without slots (claim_slots() == 0) is never asked.
     // begin_claims(frame): this rank has begun `frame` (frames increase); call before its own
-    // first claim of the frame.
+    // first claim of the frame. taken(slot, frame): whether another rank has claimed this rank's
+    // slot `slot` for `frame` (a read of its own slot, which changes nothing; false where the
+    // transport cannot tell cheaply).
     enum class Claim : std::uint8_t { Won, ByHolder, ByOther, NotYet };
     virtual int claim_slots() const { return 0; }
     virtual void begin_claims(int frame) {}
     virtual Claim claim(int holder, int slot, int frame) { return Claim::Won; }
+    virtual bool taken(int slot, int frame) { return false; }
 
     // What a slot holds: the last claim's frame and whether its holder made it, ordered so that
     // MPI_MAX keeps the frame's first claim's outcome readable by the claims after it.

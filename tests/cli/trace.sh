@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # trace.sh TESSERA CONFIG OUTDIR: renders CONFIG at mpirun -np 2 with --trace and checks the
-# Chrome trace: its times' origin on the steady clock, within the run; per rank a process with lanes "worker k" and "progress"; every task on a worker
-# lane; the progress lane holds only sends and receives, one at a time, each naming a peer rank
-# other than its own and the bytes it moved; both ranks sent and received; and the bytes of the
-# progress lane's sends add up to at most what the rank's statistics say it sent; the workers' CPU
-# time (busy_cpu_seconds) is there and at most the frames' time; and the ranks' sent and received
-# bytes and packets add up.
+# Chrome trace: its times' origin on the steady clock, within the run; per rank a process with
+# lanes "worker k" and "progress"; every task on a worker lane; the progress lane holds only
+# sends and receives, one at a time, each naming a peer rank other than its own and the bytes it
+# moved; both ranks sent and received; and the bytes of the progress lane's sends add up to at
+# most what the rank's statistics say it sent; the workers' CPU time (busy_cpu_seconds) is there
+# and at most the frames' time; and the ranks' sent and received bytes and packets add up.
 set -euo pipefail
 bin=$1 config=$2 out=$3
 source "$(dirname "$0")/../../scripts/env.sh"

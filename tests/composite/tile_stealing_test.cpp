@@ -50,6 +50,7 @@ class ForwardingTransport : public Transport {
     Claim claim(int holder, int slot, int frame) override {
         return inner_.claim(holder, slot, frame);
     }
+    bool taken(int slot, int frame) override { return inner_.taken(slot, frame); }
 
   protected:
     Transport& inner_;
@@ -84,8 +85,9 @@ class HoldingTransport : public ForwardingTransport {
     HeldBack& held_;
 };
 
-// Reads of rank 0's blocks take 0-3 ms (a fixed pseudo-random time per block and frame), so
-// that its chains wait for blocks further along while a thief is idle.
+// Reads of rank 0's blocks take 0-3 ms (pseudo-random from the block and the count of reads
+// so far, so the delays differ run to run), so that its chains wait for blocks further along
+// while a thief is idle.
 class SlowSource : public render::VolumeSource {
   public:
     explicit SlowSource(const render::VolumeSource& inner) : inner_(inner) {}
@@ -249,7 +251,7 @@ TEST_CASE("stealing under a memory bound with one rank reading slowly keeps ever
                 for (const FrameStats& st : run.frame_stats[f]) {
                     samples += st.samples;
                     cost += st.estimated_cost;
-                    if (bound > 0) CHECK(st.cache.peak_resident_bytes <= bound);
+                    CHECK(st.cache.peak_resident_bytes <= bound);
                 }
                 for (const FrameStats& st : without.frame_stats[f]) {
                     samples_without += st.samples;

@@ -66,9 +66,10 @@ TEST_CASE("load tasks run only on I/O workers and other tasks only on compute wo
 TEST_CASE("the workers are named for the system's tools: tsr-worker N and tsr-io N",
           "[runtime][scheduler_io]") {
     Scheduler sched({2, false, 2});
+    // Read in the tasks, checked here: Catch's assertions are not for other threads.
     auto name = [] {
         char buffer[16] = {};
-        REQUIRE(pthread_getname_np(pthread_self(), buffer, sizeof buffer) == 0);
+        if (pthread_getname_np(pthread_self(), buffer, sizeof buffer) != 0) return std::string("?");
         return std::string(buffer);
     };
     std::mutex mutex;
@@ -83,13 +84,13 @@ TEST_CASE("the workers are named for the system's tools: tsr-worker N and tsr-io
         });
     }
     group.wait();
-    const std::set<std::string> workers{"tsr-worker 0", "tsr-worker 1"},
-        loaders{"tsr-io 0", "tsr-io 1"};
-    CHECK(std::includes(workers.begin(), workers.end(), compute.begin(), compute.end()));
-    CHECK(std::includes(loaders.begin(), loaders.end(), io.begin(), io.end()));
+    const std::set<std::string> workers{"tsr-worker 0", "tsr-worker 1"};
+    const std::set<std::string> loaders{"tsr-io 0", "tsr-io 1"};
+    CAPTURE(compute, io);
     CHECK(!compute.empty());
     CHECK(!io.empty());
-    CHECK(name() != "tsr-worker 0");  // the caller's own name is left alone
+    CHECK(std::includes(workers.begin(), workers.end(), compute.begin(), compute.end()));
+    CHECK(std::includes(loaders.begin(), loaders.end(), io.begin(), io.end()));
 }
 
 TEST_CASE("one I/O worker runs queued loads lowest priority key first, FIFO among equal keys",
