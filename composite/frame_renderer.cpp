@@ -606,16 +606,14 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
     }
     struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
         std::atomic<std::int64_t>& total;
-        std::int64_t& chain;
         std::chrono::steady_clock::time_point start = std::chrono::steady_clock::now();
-        ~Timer() {
-            const std::int64_t ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                                        std::chrono::steady_clock::now() - start)
-                                        .count();
-            total += ns;
-            chain += ns;
+        std::int64_t elapsed() const {
+            return std::chrono::duration_cast<std::chrono::nanoseconds>(
+                       std::chrono::steady_clock::now() - start)
+                .count();
         }
-    } timer{s.render_ns, chain.render_ns};
+        ~Timer() { total += elapsed(); }
+    } timer{s.render_ns};
     const auto& order = s.order(tile);
     if (rays.rgba.empty()) rays = PartialImage(rays.rect);  // a chain's first render
     const int count = run.last - run.first;
@@ -663,6 +661,8 @@ void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialIma
         s.positions_left -= count;
         s.notify_if_done();
     }
+    // Before advance: the chain's next task may start at once, on another worker.
+    chain.render_ns += timer.elapsed();
     advance(s, tile, run.last, std::move(rays));
 }
 

@@ -261,6 +261,37 @@ TEST_CASE("frame reports reach every rank, by rank, without a barrier",
     // Frames kFrames - 2 and kFrames - 1 stay posted: the destructor completes them.
 }
 
+// Transport::taken: a rank reads from its own window which of its slots another rank claimed in
+// a frame, and that its own claims and other frames' do not count.
+TEST_CASE("taken: a rank sees which of its slots another rank claimed in the frame",
+          "[composite][mpi_transport]") {
+    MpiTransport transport(0, 0, 0);
+    const int rank = transport.rank(), size = transport.num_ranks();
+    REQUIRE(size >= 2);
+    constexpr int kSlots = 64;
+    const int next = (rank + 1) % size;
+    for (int f = 0; f < 3; ++f) {
+        transport.begin_claims(f);
+        MPI_Barrier(MPI_COMM_WORLD);  // every rank has begun frame f
+        // The next rank's slots 3k + f are taken here; this rank claims its own slots 3k + 1 + f
+        // first, so the next rank's claims of those lose.
+        for (int s = f + 1; s < kSlots; s += 3)
+            CHECK(transport.claim(rank, s, f) == Transport::Claim::Won);
+        MPI_Barrier(MPI_COMM_WORLD);
+        for (int s = f; s < kSlots; s += 3) {
+            CHECK(transport.claim(next, s, f) == Transport::Claim::Won);
+            CHECK(transport.claim(next, s + 1 < kSlots ? s + 1 : s, f) != Transport::Claim::Won);
+        }
+        MPI_Barrier(MPI_COMM_WORLD);  // every claim of frame f is made
+        for (int s = 0; s < kSlots; ++s) {
+            CAPTURE(f, s);
+            CHECK(transport.taken(s, f) == (s % 3 == f % 3));
+            CHECK(!transport.taken(s, f + 1));
+        }
+        MPI_Barrier(MPI_COMM_WORLD);  // checked before frame f + 1 begins
+    }
+}
+
 // Tile stealing's claims (Transport::claim): every rank claims every slot of every rank, two
 // threads each, in orders of their own; per frame each slot has exactly one winner, and a
 // claim that lost to the holder says so.
