@@ -36,9 +36,10 @@ struct FrameRenderer::Chain {
     std::int64_t priority = 0;  // the tile's place in the frame's schedule (same on every rank)
     render::Rect rect;  // the footprints of all positions within the tile: where the rays are
     // Tile stealing (read-only after planning, except `stolen`): every position is this rank's
-    // and another rank may take the tile, so this rank claims it before it renders the chain's
-    // last block or delivers it (claim_due). `claimed`: this rank's claim won (set by the chain's
-    // own tasks, which run one after another).
+    // and another rank may take the tile, so this rank claims it before its first render at
+    // which the rest of the chain's blocks are on the node, at the latest before its last block's
+    // or its delivery (claim_due). `claimed`: this rank's claim won (set by the chain's own
+    // tasks, which run one after another).
     bool claims = false;
     bool claimed = false;
     // Its renders' time here (set by its own tasks): taken out of the frame's report if the
