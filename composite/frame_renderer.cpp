@@ -42,6 +42,8 @@ struct FrameRenderer::Chain {
     // tasks, which run one after another).
     bool claims = false;
     bool claimed = false;
+    // This rank's own tile that another may take, not claimed yet (keep_chain decides).
+    bool open() const { return claims && !stolen && !claimed; }
     // Its renders' time here (set by its own tasks): taken out of the frame's report if the
     // chain is dropped, whose cost goes with the tile (balance_feedback.h).
     std::int64_t render_ns = 0;
@@ -579,31 +581,23 @@ bool FrameRenderer::claim_due(FrameState& s, int tile, PositionSpan run) {
     return true;
 }
 
-bool FrameRenderer::claim_or_drop(FrameState& s, int tile) {
-    Chain& c = s.chains[static_cast<size_t>(tile)];
-    if (transport_.claim(transport_.rank(), tile, s.frame) == Transport::Claim::Won) {
-        c.claimed = true;
-        return true;
+bool FrameRenderer::keep_chain(FrameState& s, int tile, bool claim) {
+    const bool kept =
+        claim ? transport_.claim(transport_.rank(), tile, s.frame) == Transport::Claim::Won
+              : !transport_.taken(tile, s.frame);
+    if (!kept) {
+        drop_chain(s, tile);
+    } else if (claim) {
+        s.chains[static_cast<size_t>(tile)].claimed = true;
     }
-    drop_chain(s, tile);
-    return false;
+    return kept;
 }
 
 void FrameRenderer::render(FrameState& s, int tile, PositionSpan run, PartialImage& rays) {
     Chain& chain = s.chains[static_cast<size_t>(tile)];
-    if (chain.claims && !chain.stolen && !chain.claimed) {
-        // Not claimed yet: claimed now if due, else dropped if a thief has taken it meanwhile.
-        bool keep = true;
-        if (claim_due(s, tile, run)) {
-            keep = claim_or_drop(s, tile);
-        } else if (transport_.taken(tile, s.frame)) {
-            drop_chain(s, tile);
-            keep = false;
-        }
-        if (!keep) {
-            end_uses(s, tile, run);
-            return;
-        }
+    if (chain.open() && !keep_chain(s, tile, claim_due(s, tile, run))) {
+        end_uses(s, tile, run);
+        return;
     }
     struct Timer {  // the task's time, for the frame's report (balance_feedback.h)
         std::atomic<std::int64_t>& total;
@@ -688,8 +682,7 @@ void FrameRenderer::drop_chain(FrameState& s, int tile) {
 void FrameRenderer::deliver_tile(FrameState& s, int tile, PartialImage&& rays) {
     // A chain left open (claim_due) that ends here, its last block rendered or the rest of its
     // positions skipped: claimed now, or another rank delivers the tile.
-    const Chain& chain = s.chains[static_cast<size_t>(tile)];
-    if (chain.claims && !chain.stolen && !chain.claimed && !claim_or_drop(s, tile)) return;
+    if (s.chains[static_cast<size_t>(tile)].open() && !keep_chain(s, tile, true)) return;
     Message m = Message::tile_image(s.frame, tile, std::move(rays));
     if (output_rank_ == transport_.rank()) {
         m.source_rank = transport_.rank();

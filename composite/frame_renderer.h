@@ -177,16 +177,16 @@ class FrameRenderer : public Compositor {
     // or none is left) and starts its chain here; false if it started none. Any thread, no lock
     // held. claim_due: whether the render of `run` of one of this rank's own tiles that another
     // rank may take, not claimed yet, must claim the tile first (every block after `run` is on
-    // the node); if not, the render only checks that no thief has taken it (Transport::taken).
-    // claim_or_drop: claims it; if another rank has, drops the tile's positions (drop_chain)
-    // and returns false. end_uses: ends the uses of `run`'s blocks.
+    // the node). keep_chain: such a tile, claimed (`claim`) or else only checked not taken by
+    // a thief (Transport::taken); if lost, drops its positions (drop_chain) and returns false.
+    // end_uses: ends the uses of `run`'s blocks.
     // on_idle: the scheduler's idle hook (a worker is about to sleep): wakes render_frame's
     // thread if there is a tile to take.
     bool try_steal(FrameState& state);
     // The first frame offline: shares the node's caches if `settings` needs it (share_pending_).
     void share_cache(const FrameSettings& settings);
     bool claim_due(FrameState& state, int tile, PositionSpan run);
-    bool claim_or_drop(FrameState& state, int tile);
+    bool keep_chain(FrameState& state, int tile, bool claim);
     void drop_chain(FrameState& state, int tile);
     void end_uses(FrameState& state, int tile, PositionSpan run);
     void on_idle();
