@@ -583,6 +583,7 @@ void read_decomposition(Config& c, Reader& r, const toml::table& root) {
     if (auto v = s.boolean("balance")) c.balance = *v;
     if (auto v = s.boolean("balance_feedback")) c.balance_feedback = *v;
     if (auto v = s.boolean("tile_stealing")) c.tile_stealing = *v;
+    if (auto v = s.boolean("split_heavy_tiles")) c.split_heavy_tiles = *v;
     if (auto v = s.boolean("node_shared_blocks")) c.node_shared_blocks = *v;
 }
 
@@ -903,6 +904,7 @@ std::string to_json(const Config& c) {
           {"balance", c.balance},
           {"balance_feedback", c.balance_feedback},
           {"tile_stealing", c.tile_stealing},
+          {"split_heavy_tiles", c.split_heavy_tiles},
           {"node_shared_blocks", c.node_shared_blocks}}},
         {"render",
          {{"step", c.step_voxels},
@@ -955,6 +957,7 @@ composite::FrameSettings frame_settings(const Config& config) {
     s.balance = config.balance;
     s.balance_feedback = config.balance_feedback;
     s.tile_stealing = config.tile_stealing;
+    s.split_heavy_tiles = config.split_heavy_tiles;
     s.shading = config.shading;
     return s;
 }

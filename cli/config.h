@@ -77,6 +77,7 @@ struct Config {
     bool balance = true;
     bool balance_feedback = true;  // decomposition.balance_feedback
     bool tile_stealing = true;  // decomposition.tile_stealing
+    bool split_heavy_tiles = true;  // decomposition.split_heavy_tiles
     // decomposition.node_shared_blocks: in memory, a node's ranks keep one copy of the blocks
     // they hold (composite/node_blocks.h).
     bool node_shared_blocks = true;

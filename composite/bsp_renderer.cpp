@@ -429,9 +429,9 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
         accels_.clear();
         costs_->set_table(table_.lut());
     }
-    const FramePlan plan(layout_, ranges_, table_.lut(), fs);
-    // The task scheme's assignment for the same frame: the baselines balance alike, measured
-    // shares included.
+    FramePlan plan(layout_, ranges_, table_.lut(), fs);
+    // The task scheme's assignment (and tiles) for the same frame: the baselines balance alike,
+    // measured shares included.
     const std::vector<double>* shares = feedback_.shares_for(transport_, frame, fs, holdings_);
     assignment_ = assign_frame(plan, holdings_, transport_.num_ranks(), *costs_, fs, shares);
     const bool output = transport_.rank() == output_rank_;
@@ -458,6 +458,7 @@ FrameResult BspRenderer::render_frame(int frame, const FrameSettings& settings,
     result.stats.render_tasks = counts.renders.load();
     result.stats.composite_steps = counts.steps.load();
     plan.count(result.stats);
+    result.stats.tiles_split = assignment_.tiles_split;
     result.stats.estimated_cost = assignment_.cost[static_cast<size_t>(transport_.rank())];
     if (shares) feedback_.report(transport_, frame, render_seconds, result.stats.estimated_cost);
     result.stats.seconds =

@@ -112,6 +112,18 @@ void CostModel::set_table(const render::TransferLut& lut) {
 
 FrameCosts CostModel::estimate(const FramePlan& plan, const FrameSettings& settings,
                                float stop_alpha) const {
+    FrameCosts out;
+    out.cost.resize(plan.tiles.size());
+    for (size_t t = 0; t < plan.tiles.size(); ++t) {
+        out.cost[t] = estimate_tile(plan, static_cast<int>(t), settings, stop_alpha);
+        for (double c : out.cost[t]) out.total += c;
+    }
+    return out;
+}
+
+std::vector<double> CostModel::estimate_tile(const FramePlan& plan, int tile_index,
+                                             const FrameSettings& settings,
+                                             float stop_alpha) const {
     TESSERA_CHECK(has_table_, "CostModel::estimate before set_table");
     const render::Vec3 spacing = layout_.volume().spacing;
     render::Vec3 cell_world;
@@ -122,71 +134,67 @@ FrameCosts CostModel::estimate(const FramePlan& plan, const FrameSettings& setti
     const double stop_log = stop_alpha >= 1 ? -1e300 : det_log(1.0 - double(stop_alpha));
     const render::Vec3 eye = plan.view.eye();
 
-    FrameCosts out;
-    out.cost.resize(plan.tiles.size());
-    for (size_t t = 0; t < plan.tiles.size(); ++t) {
-        const std::vector<std::int32_t>& order = plan.orders[t];
-        std::vector<double>& cost = out.cost[t];
-        cost.assign(order.size(), 0.0);
-        if (order.empty()) continue;
-        const render::Rect tile = plan.tiles[t];
-        std::vector<render::Rect> rects(order.size());
-        for (size_t p = 0; p < order.size(); ++p) {
-            rects[p] = plan.rect(static_cast<int>(t), order[p]);
-            cost[p] = kPixelCost * double(rects[p].width()) * double(rects[p].height());
-        }
-        render::Rect chain;
-        for (const render::Rect& r : rects) chain = chain.width() > 0 ? render::unite(chain, r) : r;
-        cost.back() += kDeliverCost * double(chain.width()) * double(chain.height());
-        const int kx = std::max(1, (tile.width() + kRaySpacing / 2) / kRaySpacing);
-        const int ky = std::max(1, (tile.height() + kRaySpacing / 2) / kRaySpacing);
-        const double weight = double(tile.width()) * double(tile.height()) / double(kx * ky);
-        for (int j = 0; j < ky; ++j) {
-            const int py = tile.y0 + (2 * j + 1) * tile.height() / (2 * ky);
-            for (int i = 0; i < kx; ++i) {
-                const int px = tile.x0 + (2 * i + 1) * tile.width() / (2 * kx);
-                const render::Vec3 dir = plan.view.ray_direction(px, py);
-                double log_t = 0;
-                for (size_t p = 0; p < order.size() && log_t > stop_log; ++p) {
-                    const render::Rect& r = rects[p];
-                    if (px < r.x0 || px >= r.x1 || py < r.y0 || py >= r.y1) continue;
-                    const std::int32_t id = order[p];
-                    const render::Box3& box = layout_.extent(id).world;
-                    double t0, t1;
-                    slab(box, eye, dir, t0, t1);
-                    if (t1 <= t0) continue;
-                    const render::Index3& g = grids_[size_t(id)];
-                    const std::vector<Cell>& cells = cells_[size_t(id)];
-                    double samples = 0;
-                    // An integer step count: s += dt could stop advancing for a dt below
-                    // the ulp of s (a distant camera, tiny spacing).
-                    const double span = std::min(t1 - t0, 1e9 * dt);
-                    const auto steps = static_cast<std::int64_t>(std::ceil(span / dt));
-                    for (std::int64_t n_step = 0; n_step < steps && log_t > stop_log; ++n_step) {
-                        const double s = t0 + double(n_step) * dt;
-                        const double len = std::min(dt, t1 - s);
-                        const render::Vec3 at = eye + dir * (s + 0.5 * len);
-                        render::Index3 c;
-                        for (int a = 0; a < 3; ++a) {
-                            const double v = (at[a] - box.lo[a]) / cell_world[a];
-                            c[a] = v >= 0 ? static_cast<std::int64_t>(
-                                                std::min(v, double(g[size_t(a)] - 1)))
-                                          : 0;
-                        }
-                        const Cell& cell =
-                            cells[static_cast<size_t>(c[0] + g[0] * (c[1] + g[1] * c[2]))];
-                        if (cell.transparent) continue;
-                        const double n = len / settings.step_world;
-                        samples += n;
-                        log_t += n * cell.log_transmittance;
+    const auto t = static_cast<size_t>(tile_index);
+    const std::vector<std::int32_t>& order = plan.orders[t];
+    std::vector<double> cost(order.size(), 0.0);
+    if (order.empty()) return cost;
+    const render::Rect tile = plan.tiles[t];
+    std::vector<render::Rect> rects(order.size());
+    for (size_t p = 0; p < order.size(); ++p) {
+        rects[p] = plan.rect(tile_index, order[p]);
+        cost[p] = kPixelCost * double(rects[p].width()) * double(rects[p].height());
+    }
+    render::Rect chain;
+    for (const render::Rect& r : rects) chain = chain.width() > 0 ? render::unite(chain, r) : r;
+    cost.back() += kDeliverCost * double(chain.width()) * double(chain.height());
+    const int kx = std::max(1, (tile.width() + kRaySpacing / 2) / kRaySpacing);
+    const int ky = std::max(1, (tile.height() + kRaySpacing / 2) / kRaySpacing);
+    const double weight = double(tile.width()) * double(tile.height()) / double(kx * ky);
+    for (int j = 0; j < ky; ++j) {
+        const int py = tile.y0 + (2 * j + 1) * tile.height() / (2 * ky);
+        for (int i = 0; i < kx; ++i) {
+            const int px = tile.x0 + (2 * i + 1) * tile.width() / (2 * kx);
+            const render::Vec3 dir = plan.view.ray_direction(px, py);
+            double log_t = 0;
+            for (size_t p = 0; p < order.size() && log_t > stop_log; ++p) {
+                const render::Rect& r = rects[p];
+                if (px < r.x0 || px >= r.x1 || py < r.y0 || py >= r.y1) continue;
+                const std::int32_t id = order[p];
+                const render::Box3& box = layout_.extent(id).world;
+                double t0, t1;
+                slab(box, eye, dir, t0, t1);
+                if (t1 <= t0) continue;
+                const render::Index3& g = grids_[size_t(id)];
+                const std::vector<Cell>& cells = cells_[size_t(id)];
+                double samples = 0;
+                // An integer step count: s += dt could stop advancing for a dt below
+                // the ulp of s (a distant camera, tiny spacing).
+                const double span = std::min(t1 - t0, 1e9 * dt);
+                const auto steps = static_cast<std::int64_t>(std::ceil(span / dt));
+                for (std::int64_t n_step = 0; n_step < steps && log_t > stop_log; ++n_step) {
+                    const double s = t0 + double(n_step) * dt;
+                    const double len = std::min(dt, t1 - s);
+                    const render::Vec3 at = eye + dir * (s + 0.5 * len);
+                    render::Index3 c;
+                    for (int a = 0; a < 3; ++a) {
+                        const double v = (at[a] - box.lo[a]) / cell_world[a];
+                        c[a] =
+                            v >= 0
+                                ? static_cast<std::int64_t>(std::min(v, double(g[size_t(a)] - 1)))
+                                : 0;
                     }
-                    cost[p] += weight * (kEntryCost + samples);
+                    const Cell& cell =
+                        cells[static_cast<size_t>(c[0] + g[0] * (c[1] + g[1] * c[2]))];
+                    if (cell.transparent) continue;
+                    const double n = len / settings.step_world;
+                    samples += n;
+                    log_t += n * cell.log_transmittance;
                 }
+                cost[p] += weight * (kEntryCost + samples);
             }
         }
-        for (double c : cost) out.total += c;
     }
-    return out;
+    return cost;
 }
 
 }  // namespace tessera::composite

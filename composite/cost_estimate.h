@@ -50,6 +50,9 @@ class CostModel {
     // `stop_alpha`.
     FrameCosts estimate(const FramePlan& plan, const FrameSettings& settings,
                         float stop_alpha) const;
+    // The costs of tile `tile` of `plan` alone (FrameCosts::cost[tile] of estimate()).
+    std::vector<double> estimate_tile(const FramePlan& plan, int tile,
+                                      const FrameSettings& settings, float stop_alpha) const;
 
     int group() const { return group_; }
     const std::vector<BlockSummary>& summaries() const { return summaries_; }

@@ -47,6 +47,10 @@ struct FrameSettings {
     // Task scheme: a rank whose workers run out of work takes whole tiles that another rank was
     // assigned and has not claimed (frame_renderer.h). Off: every rank renders its assignment.
     bool tile_stealing = true;
+    // With balance: the heavy tiles at the end of each rank's schedule (above 3 % of a rank's
+    // estimated cost) are split (work_assignment.h, split_heavy_tiles), so that a thief and the
+    // rank it takes from end closer. Off: the tiles as set (and as tiles_for_balance splits them).
+    bool split_heavy_tiles = true;
 };
 
 // The alpha at which a ray stops: early termination, and with opacity culling the saturation
@@ -91,6 +95,9 @@ struct FrameStats {
     double estimated_cost = 0;
     // Tiles this rank rendered in place of the rank they were assigned to (tile stealing).
     std::int64_t tiles_stolen = 0;
+    // Tiles the balancing split because their estimated cost was too large a part of a rank's
+    // (work_assignment.h, split_heavy_tiles); 0 with one rank.
+    std::int64_t tiles_split = 0;
     // A time series offline (set by the caller): blocks of this frame's step that were read
     // ahead while the previous step rendered, and taken from memory by this frame's loads.
     std::int64_t blocks_read_ahead = 0;
@@ -132,6 +139,7 @@ void FrameStats::fields(Visit&& visit) {
     visit("blocks_borrowed", TESSERA_STAT(cache.borrows), Reduction::Sum);
     visit("blocks_read_ahead", TESSERA_STAT(blocks_read_ahead), Reduction::Sum);
     visit("tiles_stolen", TESSERA_STAT(tiles_stolen), Reduction::Sum);
+    visit("tiles_split", TESSERA_STAT(tiles_split), Reduction::Whole);
     visit("busy_seconds", TESSERA_STAT(busy_seconds), Reduction::PerRank);
     visit("busy_cpu_seconds", TESSERA_STAT(busy_cpu_seconds), Reduction::PerRank);
     visit("estimated_cost", TESSERA_STAT(estimated_cost), Reduction::PerRank);

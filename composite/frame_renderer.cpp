@@ -428,6 +428,7 @@ FrameResult FrameRenderer::finish_frame(FrameState& s,
     st.estimated_cost = std::max(0.0, s.assignment.cost[static_cast<size_t>(transport_.rank())] +
                                           s.cost_taken - s.cost_lost);
     st.tiles_stolen = s.tiles_stolen;
+    st.tiles_split = s.assignment.tiles_split;
     if (uses_feedback(s.settings, holdings_, transport_.num_ranks())) {
         // What the frame two frames on learns from (take_shares): per worker, as a rank with
         // more workers does more in the same time.

@@ -215,7 +215,7 @@ void FrameRenderer::prefetch_frame(const FramePlan& plan, const Assignment& assi
         std::vector<std::int32_t> steal_blocks;
         if (table_.matches(next.transfer_function, next.step_world)) {
             next_hulls = next.skip_empty_space;
-            const FramePlan next_plan(layout_, ranges_, table_.lut(), next);
+            FramePlan next_plan(layout_, ranges_, table_.lut(), next);
             const Assignment next_assignment = assign_frame(
                 next_plan, holdings_, transport_.num_ranks(), *costs_, next, feedback_.current());
             mark_assigned(next_plan, next_assignment, next_blocks);

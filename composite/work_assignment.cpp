@@ -56,12 +56,110 @@ void Holdings::bound_residency(std::int64_t max_bytes, std::vector<std::int64_t>
     block_bytes_ = max_bytes > 0 ? std::move(block_bytes) : std::vector<std::int64_t>{};
 }
 
-Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
+Assignment assign_frame(FramePlan& plan, const Holdings& holdings, int num_ranks,
                         const CostModel& costs, const FrameSettings& settings,
                         const std::vector<double>* shares) {
     if (num_ranks == 1) return assign_work(plan, holdings, num_ranks, nullptr, false);
-    const FrameCosts c = costs.estimate(plan, settings, stop_alpha(settings));
-    return assign_work(plan, holdings, num_ranks, &c, settings.balance, shares);
+    FrameCosts c = costs.estimate(plan, settings, stop_alpha(settings));
+    Assignment a = assign_work(plan, holdings, num_ranks, &c, settings.balance, shares);
+    if (!settings.balance || !settings.split_heavy_tiles || !holdings.can_balance()) return a;
+    // Only the tiles a thief and their holder may meet at: the last of each rank's schedule.
+    const std::vector<bool> tail = schedule_tails(plan, a, kSplitTail);
+    const int split = split_heavy_tiles(plan, c, costs, settings, num_ranks, &tail);
+    if (split > 0) a = assign_work(plan, holdings, num_ranks, &c, settings.balance, shares);
+    a.tiles_split = split;
+    return a;
+}
+
+std::vector<bool> schedule_tails(const FramePlan& plan, const Assignment& assignment,
+                                 double share) {
+    std::vector<bool> tail(plan.tiles.size(), false);
+    if (assignment.tile_cost.empty()) return tail;
+    const std::vector<std::int64_t> schedule = tile_schedule(plan, assignment);
+    std::vector<int> tiles(plan.tiles.size());
+    for (size_t t = 0; t < tiles.size(); ++t) tiles[size_t(schedule[t])] = static_cast<int>(t);
+    std::vector<double> taken(assignment.cost.size(), 0.0);  // per rank, its tiles marked so far
+    for (auto it = tiles.rbegin(); it != tiles.rend(); ++it) {
+        const auto t = size_t(*it);
+        const std::vector<std::int32_t>& who = assignment.rank[t];
+        if (who.empty() ||
+            std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end())
+            continue;
+        const auto r = size_t(who[0]);
+        if (!(taken[r] < share * assignment.cost[r])) continue;
+        tail[t] = true;
+        taken[r] += assignment.tile_cost[t];
+    }
+    return tail;
+}
+
+int split_heavy_tiles(FramePlan& plan, FrameCosts& costs, const CostModel& model,
+                      const FrameSettings& settings, int num_ranks, const std::vector<bool>* only) {
+    TESSERA_CHECK_EQ(costs.cost.size(), plan.tiles.size(), "tiles of the estimate");
+    TESSERA_CHECK(!only || only->size() == plan.tiles.size(), "{} tiles marked of {}",
+                  only ? only->size() : 0, plan.tiles.size());
+    if (num_ranks <= 1 || !(costs.total > 0)) return 0;
+    const double limit = kMaxTileShare * costs.total / double(num_ranks);
+    std::vector<bool> may = only ? *only : std::vector<bool>(plan.tiles.size(), true);
+    const float stop = stop_alpha(settings);
+    auto sum = [](const std::vector<double>& v) {
+        double total = 0;
+        for (double c : v) total += c;
+        return total;
+    };
+    int split = 0;
+    for (bool again = true; again;) {
+        again = false;
+        std::vector<render::Rect> tiles;
+        std::vector<std::vector<std::int32_t>> orders;
+        std::vector<std::vector<double>> cost;
+        std::vector<size_t> fresh;  // the new tiles, to estimate
+        std::vector<bool> next_may;
+        tiles.reserve(plan.tiles.size());
+        for (size_t t = 0; t < plan.tiles.size(); ++t) {
+            const render::Rect r = plan.tiles[t];
+            const int nx = r.width() >= 2 * kMinSplitTile ? 2 : 1;
+            const int ny = r.height() >= 2 * kMinSplitTile ? 2 : 1;
+            const size_t after = tiles.size() + (plan.tiles.size() - t) + size_t(nx * ny - 1);
+            if (!may[t] || nx * ny == 1 || after > size_t(kMaxSplitTiles) ||
+                !(sum(costs.cost[t]) > limit)) {
+                next_may.push_back(false);
+                tiles.push_back(r);
+                orders.push_back(std::move(plan.orders[t]));
+                cost.push_back(std::move(costs.cost[t]));
+                continue;
+            }
+            const int xm = r.x0 + r.width() / 2, ym = r.y0 + r.height() / 2;
+            for (int j = 0; j < ny; ++j) {
+                for (int i = 0; i < nx; ++i) {
+                    const render::Rect child{i == 0 ? r.x0 : xm, j == 0 ? r.y0 : ym,
+                                             nx == 1 || i == 1 ? r.x1 : xm,
+                                             ny == 1 || j == 1 ? r.y1 : ym};
+                    // The parent's order, front to back, less the blocks that miss the child.
+                    std::vector<std::int32_t> order;
+                    for (std::int32_t id : plan.orders[t]) {
+                        if (!render::intersect(plan.footprints[size_t(id)], child).empty())
+                            order.push_back(id);
+                    }
+                    fresh.push_back(tiles.size());
+                    next_may.push_back(true);
+                    tiles.push_back(child);
+                    orders.push_back(std::move(order));
+                    cost.emplace_back();
+                }
+            }
+            ++split;
+            again = true;
+        }
+        plan.tiles = std::move(tiles);
+        plan.orders = std::move(orders);
+        may = std::move(next_may);
+        for (size_t t : fresh) cost[t] = model.estimate_tile(plan, int(t), settings, stop);
+        costs.cost = std::move(cost);
+    }
+    costs.total = 0;
+    for (const std::vector<double>& c : costs.cost) costs.total += sum(c);
+    return split;
 }
 
 FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {

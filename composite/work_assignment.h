@@ -84,14 +84,50 @@ struct Assignment {
     std::vector<double> cost;
     // Per tile: the estimated cost of all its positions (empty without an estimate).
     std::vector<double> tile_cost;
+    // Tiles split_heavy_tiles split (each into up to 4; counted at every level).
+    int tiles_split = 0;
 };
 
 // The frame's assignment as both compositing schemes make it: with one rank nothing is estimated
 // (every position is rank 0's); otherwise `costs` (its table set for `settings`) estimates the
-// frame and assign_work cuts it, with settings.balance and `shares`.
-Assignment assign_frame(const FramePlan& plan, const Holdings& holdings, int num_ranks,
+// frame and assign_work cuts it, with settings.balance and `shares`. Where the holdings can
+// balance, with settings.balance and settings.split_heavy_tiles, the heavy tiles at the end of
+// each rank's schedule are then split in `plan` (schedule_tails, split_heavy_tiles) and, if any
+// was, the frame is cut again. Every rank that plans the same frame gets the same tiles.
+Assignment assign_frame(FramePlan& plan, const Holdings& holdings, int num_ranks,
                         const CostModel& costs, const FrameSettings& settings,
                         const std::vector<double>* shares = nullptr);
+
+// Tile stealing moves whole tiles, so two ranks end about one tile apart: the tile at which the
+// thief, taking the holder's tiles from the end of its schedule, meets the holder, rendering
+// from the front. The heaviest tile was 7-10 % of a rank's share on default.toml and
+// jet1024.toml at np 2 (a 14 ms tile left last on a rank put a frame of default.toml at 1.12),
+// while uniformly finer tiles cost every tile (jet1024 at 16 pixels: median frame 0.173 -> 0.192
+// s), as did splitting every tile above 2 % (38-60 a frame, frames 3-6 % slower). So only the
+// tiles in the last kSplitTail of each rank's estimated cost (in the schedule's order) whose own
+// cost is above kMaxTileShare of the mean rank's are split: 4-10 a frame on those configs.
+constexpr double kSplitTail = 0.3;
+constexpr double kMaxTileShare = 0.03;
+// Tiles are split no smaller than this (pixels, each side) ...
+constexpr int kMinSplitTile = 16;
+// ... nor beyond this many tiles in a frame.
+constexpr int kMaxSplitTiles = 16384;
+
+// Per tile: true for the whole tiles (every position one rank's) that come last in their rank's
+// part of tile_schedule, from the end until they add up to `share` of the rank's estimated cost
+// (the tile that reaches it included). All false without an estimate.
+std::vector<bool> schedule_tails(const FramePlan& plan, const Assignment& assignment, double share);
+
+// Splits each tile of `plan` (of those `only` marks, if given) whose estimated cost in `costs` is
+// above kMaxTileShare of the mean rank's into 2 x 2 (halves along a side under 2 x
+// kMinSplitTile; not below it), again for the parts that are still above it, in place: a split
+// tile's parts take its place in the tile list, row by row, each with the blocks of the tile's
+// order that meet it, in the same order (the order its own plan would give), and `costs`
+// estimates them anew (CostModel::estimate_tile). The frame's pixels do not depend on the tiles.
+// Returns the number of tiles split.
+int split_heavy_tiles(FramePlan& plan, FrameCosts& costs, const CostModel& model,
+                      const FrameSettings& settings, int num_ranks,
+                      const std::vector<bool>* only = nullptr);
 
 // The order in which the ranks work on a frame's tiles, as each tile's place in it (the render
 // tasks' priority key, lower first): the tiles whose chains pass from rank to rank under

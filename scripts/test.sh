@@ -24,14 +24,14 @@ cmake --build "$root/build-tsan" -j "$(nproc)"
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" \
   ctest --test-dir "$root/build-tsan" -j "$(nproc)" --output-on-failure
 # The task scheme's chains, the block cache and the prefetches under ThreadSanitizer: every
-# offline test, the tile stealing, output frame and block cache tests, the run-to-run, culling
-# and orbit tests (Embree is not instrumented: tests/tsan_embree.supp).
+# offline test, the tile stealing, output frame and block cache tests, the run-to-run, culling,
+# orbit and split-tile frame tests (Embree is not instrumented: tests/tsan_embree.supp).
 cmake -S "$root" -B "$root/build-tsan-composite" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DTESSERA_SANITIZE=thread >/dev/null
 cmake --build "$root/build-tsan-composite" -j "$(nproc)" --target test_composite
 TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$root/tests/tsan_embree.supp" \
   "$root/build-tsan-composite/tests/composite/test_composite" \
-  "[offline],[tile_stealing],[output_frame],[block_cache],frames are bit-identical run to run,an orbit of frames renders each frame with its own camera,opacity culling skips hidden blocks and keeps frames within one level"
+  "[offline],[tile_stealing],[output_frame],[block_cache],frames are bit-identical run to run,an orbit of frames renders each frame with its own camera,opacity culling skips hidden blocks and keeps frames within one level,frames with heavy tiles split equal the single-rank frames"
 # Memory errors and undefined behaviour: the whole suite again, built with
 # -fsanitize=address,undefined (-O1; undefined behaviour aborts the test that hits it; about 17
 # minutes on 2 cores), except the packaging test (its outside project is not built with the

@@ -535,10 +535,146 @@ TEST_CASE("with every block on every rank the largest estimated share is at most
                     tiles_for_balance(orbit_frame(scene.source->desc(), 2 * 3.14159265 * f / 6, 480,
                                                   270, 64, scene.tf),
                                       ranks);
-                const auto [plan, c] = estimate_frame(model, costs, s);
-                const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+                auto [plan, c] = estimate_frame(model, costs, s);
+                const Assignment a = assign_frame(plan, holdings, ranks, costs, s);
                 CAPTURE(scene.name, ranks, f);
                 CHECK(max_over_mean(a.cost) <= 1.15);
+            }
+        }
+    }
+}
+
+TEST_CASE("heavy tiles are split: the parts cover the tile and keep its blocks in order",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{128, 128, 128}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {32, 32, 32});
+    CostModel costs(model.layout, model.summaries, model.group);
+    auto sum = [](const std::vector<double>& v) {
+        return std::accumulate(v.begin(), v.end(), 0.0);
+    };
+    for (int ranks : {2, 4, 16}) {
+        for (int f = 0; f < 3; ++f) {
+            // 64-pixel tiles, some of them (near the jet's core) far above 2 % of a rank's share.
+            const FrameSettings s =
+                orbit_frame(volume.desc(), 0.3 + 2.1 * f, 320, 240, 64, jet_tf());
+            auto [plan, c] = estimate_frame(model, costs, s);
+            const FramePlan before = plan;
+            const double limit = kMaxTileShare * c.total / ranks;
+            const int split = split_heavy_tiles(plan, c, costs, s, ranks);
+            CAPTURE(ranks, f, split, plan.tiles.size());
+            CHECK(split > 0);
+            REQUIRE(c.cost.size() == plan.tiles.size());
+            REQUIRE(plan.orders.size() == plan.tiles.size());
+            // Every pixel in exactly one tile.
+            std::vector<int> cover(size_t(s.width) * size_t(s.height), 0);
+            for (const render::Rect& t : plan.tiles) {
+                for (int y = t.y0; y < t.y1; ++y)
+                    for (int x = t.x0; x < t.x1; ++x)
+                        ++cover[size_t(y) * size_t(s.width) + size_t(x)];
+            }
+            CHECK(std::all_of(cover.begin(), cover.end(), [](int n) { return n == 1; }));
+            double total = 0;
+            for (size_t t = 0; t < plan.tiles.size(); ++t) {
+                const render::Rect tile = plan.tiles[t];
+                CAPTURE(t);
+                // Inside one tile of before, with the blocks of its order that meet it, in order.
+                const auto parent =
+                    std::find_if(before.tiles.begin(), before.tiles.end(),
+                                 [&](const render::Rect& p) { return render::contains(p, tile); });
+                REQUIRE(parent != before.tiles.end());
+                std::vector<std::int32_t> expected;
+                for (std::int32_t id : before.orders[size_t(parent - before.tiles.begin())]) {
+                    if (!render::intersect(plan.footprints[size_t(id)], tile).empty())
+                        expected.push_back(id);
+                }
+                CHECK(plan.orders[t] == expected);
+                CHECK(tile.width() >= std::min(kMinSplitTile, parent->width()));
+                CHECK(tile.height() >= std::min(kMinSplitTile, parent->height()));
+                // Its costs are its own estimate; one above the limit cannot be split further.
+                CHECK(c.cost[t] == costs.estimate_tile(plan, int(t), s, stop_alpha(s)));
+                if (sum(c.cost[t]) > limit) {
+                    CHECK(tile.width() < 2 * kMinSplitTile);
+                    CHECK(tile.height() < 2 * kMinSplitTile);
+                }
+                total += sum(c.cost[t]);
+            }
+            CHECK(c.total == total);
+            // The same tiles on every call (every rank's), and none with one rank.
+            auto [again, c2] = estimate_frame(model, costs, s);
+            CHECK(split_heavy_tiles(again, c2, costs, s, ranks) == split);
+            CHECK(again.tiles == plan.tiles);
+            CHECK(again.orders == plan.orders);
+            auto [one, c1] = estimate_frame(model, costs, s);
+            CHECK(split_heavy_tiles(one, c1, costs, s, 1) == 0);
+            CHECK(one.tiles == before.tiles);
+        }
+    }
+}
+
+TEST_CASE("a rank's tail is its last whole tiles in the schedule up to a share of its cost",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{128, 128, 128}, {1, 1, 1}, render::ScalarType::UInt8});
+    const Model model(volume, {32, 32, 32});
+    CostModel costs(model.layout, model.summaries, model.group);
+    for (int ranks : {2, 3, 8}) {
+        const Holdings holdings = Holdings::any_rank(model.layout, ranks);
+        for (double share : {0.0, 0.3, 1.0}) {
+            const FrameSettings s = orbit_frame(volume.desc(), 1.2, 320, 240, 16, jet_tf());
+            const auto [plan, c] = estimate_frame(model, costs, s);
+            const Assignment a = assign_work(plan, holdings, ranks, &c, true);
+            const std::vector<bool> tail = schedule_tails(plan, a, share);
+            const std::vector<std::int64_t> schedule = tile_schedule(plan, a);
+            REQUIRE(tail.size() == plan.tiles.size());
+            for (int r = 0; r < ranks; ++r) {
+                // r's whole tiles, the last in the schedule first.
+                std::vector<int> whole;
+                for (size_t t = 0; t < plan.tiles.size(); ++t) {
+                    const auto& who = a.rank[t];
+                    if (!who.empty() &&
+                        std::all_of(who.begin(), who.end(), [&](std::int32_t w) { return w == r; }))
+                        whole.push_back(int(t));
+                }
+                std::sort(whole.begin(), whole.end(),
+                          [&](int x, int y) { return schedule[size_t(x)] > schedule[size_t(y)]; });
+                double before = 0;  // the cost of the tiles after this one
+                CAPTURE(ranks, share, r);
+                for (int t : whole) {
+                    CHECK(tail[size_t(t)] == (before < share * a.cost[size_t(r)]));
+                    before += a.tile_cost[size_t(t)];
+                }
+            }
+            // Tiles a cut falls in, and tiles with no block, are nobody's tail.
+            for (size_t t = 0; t < plan.tiles.size(); ++t) {
+                const auto& who = a.rank[t];
+                if (who.empty() ||
+                    std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end())
+                    CHECK_FALSE(tail[t]);
+            }
+        }
+    }
+}
+
+TEST_CASE("frames with heavy tiles split equal the single-rank frames",
+          "[composite][work_assignment]") {
+    render::ProceduralVolume volume({{64, 56, 72}, {1, 1, 1}, render::ScalarType::UInt8});
+    const render::Index3 bs{16, 16, 16};
+    // 512 x 384 in tiles of 32: the 192 tiles that 2 ranks need, so only the heavy ones split.
+    std::vector<FrameSettings> frames;
+    for (double angle : {0.4, 3.9})
+        frames.push_back(orbit_frame(volume.desc(), angle, 512, 384, 32, jet_tf()));
+    const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
+    for (bool split : {true, false}) {
+        std::vector<FrameSettings> f = frames;
+        for (FrameSettings& s : f) s.split_heavy_tiles = split;
+        test::ClusterConfig c{2, 1, bs};
+        c.replication = 2;
+        const test::ClusterRun run = test::run_cluster(volume, c, f);
+        for (size_t i = 0; i < frames.size(); ++i) {
+            CAPTURE(split, i);
+            CHECK(run.frames[i] == reference.frames[i]);
+            for (const FrameStats& st : run.frame_stats[i]) {
+                CHECK((st.tiles_split > 0) == split);
+                CHECK(st.tiles_split == run.frame_stats[i][0].tiles_split);
             }
         }
     }

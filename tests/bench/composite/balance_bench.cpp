@@ -103,10 +103,9 @@ int main(int argc, char** argv) {
             // Balanced frames split their tiles when the ranks outnumber them (as the
             // renderers do); the static owners keep the config's.
             const composite::FrameSettings fine = composite::tiles_for_balance(settings, ranks);
-            const composite::FramePlan plan(layout, ranges, lut, fine);
-            const composite::FrameCosts c = costs.estimate(plan, fine, composite::stop_alpha(fine));
+            composite::FramePlan plan(layout, ranges, lut, fine);
             balanced.push_back(
-                max_over_mean(composite::assign_work(plan, all, ranks, &c, true).cost));
+                max_over_mean(composite::assign_frame(plan, all, ranks, costs, fine).cost));
             const composite::FramePlan coarse(layout, ranges, lut, settings);
             const composite::FrameCosts cc =
                 costs.estimate(coarse, settings, composite::stop_alpha(settings));
