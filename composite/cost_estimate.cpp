@@ -134,6 +134,8 @@ std::vector<double> CostModel::estimate_tile(const FramePlan& plan, int tile_ind
     const double stop_log = stop_alpha >= 1 ? -1e300 : det_log(1.0 - double(stop_alpha));
     const render::Vec3 eye = plan.view.eye();
 
+    TESSERA_CHECK(tile_index >= 0 && size_t(tile_index) < plan.tiles.size(), "tile {} of {}",
+                  tile_index, plan.tiles.size());
     const auto t = static_cast<size_t>(tile_index);
     const std::vector<std::int32_t>& order = plan.orders[t];
     std::vector<double> cost(order.size(), 0.0);

@@ -47,9 +47,10 @@ struct FrameSettings {
     // Task scheme: a rank whose workers run out of work takes whole tiles that another rank was
     // assigned and has not claimed (frame_renderer.h). Off: every rank renders its assignment.
     bool tile_stealing = true;
-    // With balance: the heavy tiles at the end of each rank's schedule (above 3 % of a rank's
-    // estimated cost) are split (work_assignment.h, split_heavy_tiles), so that a thief and the
-    // rank it takes from end closer. Off: the tiles as set (and as tiles_for_balance splits them).
+    // With balance: the heavy tiles at the end of each rank's schedule (above 3 % of the mean
+    // rank's estimated cost) are split (work_assignment.h, split_heavy_tiles), so that a thief
+    // and the rank it takes from end closer. Off: the tiles as set (and as tiles_for_balance
+    // splits them).
     bool split_heavy_tiles = true;
 };
 

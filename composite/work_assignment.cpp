@@ -66,6 +66,8 @@ Assignment assign_frame(FramePlan& plan, const Holdings& holdings, int num_ranks
     // Only the tiles a thief and their holder may meet at: the last of each rank's schedule.
     const std::vector<bool> tail = schedule_tails(plan, a, kSplitTail);
     const int split = split_heavy_tiles(plan, c, costs, settings, num_ranks, &tail);
+    // The second cut may move a little (the parts' estimates are not the tile's to the last
+    // sample); its tails are not looked at again.
     if (split > 0) a = assign_work(plan, holdings, num_ranks, &c, settings.balance, shares);
     a.tiles_split = split;
     return a;

@@ -9,6 +9,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -171,42 +172,48 @@ TEST_CASE("a rank takes tiles another has not started, and the frame stays the s
           "[composite][tile_stealing]") {
     render::ProceduralVolume volume({{96, 80, 72}, {1, 1, 1}, render::ScalarType::UInt8});
     const render::Index3 bs{32, 32, 32};
-    const std::vector<FrameSettings> frames = {
-        test::orbit_frame(volume.desc(), 0.7, 192, 144, 16, test::jet_tf()),
-        test::orbit_frame(volume.desc(), 2.6, 192, 144, 16, test::jet_tf())};
-    const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
-    for (bool offline : {false, true}) {
-        HeldBack held;
-        test::ClusterConfig c{2, 1, bs};
-        c.replication = 2;
-        c.offline = offline;
-        c.transport = [&](int, Transport& endpoint) -> std::unique_ptr<Transport> {
-            return std::make_unique<HoldingTransport>(endpoint, held);
-        };
-        const test::ClusterRun run = test::run_cluster(volume, c, frames);
-        test::ClusterConfig plain{2, 1, bs};
-        plain.replication = 2;
-        plain.offline = offline;
-        std::vector<FrameSettings> fixed = frames;
-        for (FrameSettings& s : fixed) s.tile_stealing = false;
-        const test::ClusterRun without = test::run_cluster(volume, plain, fixed);
-        CAPTURE(offline);
-        CHECK(held.taken);
-        // Frame 0 was held back (offline: every block was read at set-up, with no bound to
-        // evict it, so a stolen tile finds its blocks resident); frame 1 may or may not steal.
-        CHECK(run.frame_stats[0][1].tiles_stolen >= 1);
-        for (size_t f = 0; f < frames.size(); ++f) {
-            CAPTURE(f);
-            CHECK(run.frames[f] == reference.frames[f]);
-            CHECK(without.frames[f] == reference.frames[f]);
-            const std::vector<FrameStats>& st = run.frame_stats[f];
-            const std::vector<FrameStats>& ref = without.frame_stats[f];
-            CHECK(ref[0].tiles_stolen + ref[1].tiles_stolen == 0);
-            // Every position rendered or skipped once, wherever: the same samples in all.
-            CHECK(st[0].samples + st[1].samples == ref[0].samples + ref[1].samples);
-            // The estimate moves with the stolen tiles: the ranks' parts still sum to the whole.
-            CHECK(st[0].estimated_cost + st[1].estimated_cost ==
-                  Approx(ref[0].estimated_cost + ref[1].estimated_cost).epsilon(1e-9));
+    // Even tiles of 16 pixels, and tiles of 32 of which the heavy ones at the end of each rank's
+    // part are split (split_heavy_tiles): the tiles a thief takes first.
+    for (const auto& [width, height, tile] : {std::array<int, 3>{192, 144, 16}, {512, 384, 32}}) {
+        const std::vector<FrameSettings> frames = {
+            test::orbit_frame(volume.desc(), 0.7, width, height, tile, test::jet_tf()),
+            test::orbit_frame(volume.desc(), 2.6, width, height, tile, test::jet_tf())};
+        const test::ClusterRun reference = test::run_cluster(volume, {1, 1, bs}, frames);
+        for (bool offline : {false, true}) {
+            HeldBack held;
+            test::ClusterConfig c{2, 1, bs};
+            c.replication = 2;
+            c.offline = offline;
+            c.transport = [&](int, Transport& endpoint) -> std::unique_ptr<Transport> {
+                return std::make_unique<HoldingTransport>(endpoint, held);
+            };
+            const test::ClusterRun run = test::run_cluster(volume, c, frames);
+            test::ClusterConfig plain{2, 1, bs};
+            plain.replication = 2;
+            plain.offline = offline;
+            std::vector<FrameSettings> fixed = frames;
+            for (FrameSettings& s : fixed) s.tile_stealing = false;
+            const test::ClusterRun without = test::run_cluster(volume, plain, fixed);
+            CAPTURE(width, offline);
+            CHECK(held.taken);
+            CHECK((run.frame_stats[0][0].tiles_split > 0) == (tile == 32));
+            // Frame 0 was held back (offline: every block was read at set-up, with no bound to
+            // evict it, so a stolen tile finds its blocks resident); frame 1 may or may not steal.
+            CHECK(run.frame_stats[0][1].tiles_stolen >= 1);
+            for (size_t f = 0; f < frames.size(); ++f) {
+                CAPTURE(f);
+                CHECK(run.frames[f] == reference.frames[f]);
+                CHECK(without.frames[f] == reference.frames[f]);
+                const std::vector<FrameStats>& st = run.frame_stats[f];
+                const std::vector<FrameStats>& ref = without.frame_stats[f];
+                CHECK(ref[0].tiles_stolen + ref[1].tiles_stolen == 0);
+                // Every position rendered or skipped once, wherever: the same samples in all.
+                CHECK(st[0].samples + st[1].samples == ref[0].samples + ref[1].samples);
+                // The estimate moves with the stolen tiles: the ranks' parts still sum to the
+                // whole.
+                CHECK(st[0].estimated_cost + st[1].estimated_cost ==
+                      Approx(ref[0].estimated_cost + ref[1].estimated_cost).epsilon(1e-9));
+            }
         }
     }
 }

@@ -554,11 +554,12 @@ TEST_CASE("heavy tiles are split: the parts cover the tile and keep its blocks i
     };
     for (int ranks : {2, 4, 16}) {
         for (int f = 0; f < 3; ++f) {
-            // 64-pixel tiles, some of them (near the jet's core) far above 2 % of a rank's share.
+            // 64-pixel tiles, some of them (near the jet's core) far above 3 % of a rank's share.
             const FrameSettings s =
                 orbit_frame(volume.desc(), 0.3 + 2.1 * f, 320, 240, 64, jet_tf());
             auto [plan, c] = estimate_frame(model, costs, s);
             const FramePlan before = plan;
+            const FrameCosts before_costs = c;
             const double limit = kMaxTileShare * c.total / ranks;
             const int split = split_heavy_tiles(plan, c, costs, s, ranks);
             CAPTURE(ranks, f, split, plan.tiles.size());
@@ -599,6 +600,45 @@ TEST_CASE("heavy tiles are split: the parts cover the tile and keep its blocks i
                 total += sum(c.cost[t]);
             }
             CHECK(c.total == total);
+            // A tile at or below the limit is kept as it was; one above it is not.
+            auto kept = [&](const FramePlan& p, size_t b) {
+                return std::find(p.tiles.begin(), p.tiles.end(), before.tiles[b]) != p.tiles.end();
+            };
+            auto splits = [&](size_t b) {
+                const render::Rect r = before.tiles[b];
+                return sum(before_costs.cost[b]) > limit &&
+                       (r.width() >= 2 * kMinSplitTile || r.height() >= 2 * kMinSplitTile);
+            };
+            for (size_t b = 0; b < before.tiles.size(); ++b) {
+                CAPTURE(b);
+                CHECK(kept(plan, b) == !splits(b));
+            }
+            // Only the marked tiles split: here every other one.
+            std::vector<bool> only(before.tiles.size(), false);
+            for (size_t b = 0; b < only.size(); b += 2) only[b] = true;
+            auto [marked, cm] = estimate_frame(model, costs, s);
+            const int split_marked = split_heavy_tiles(marked, cm, costs, s, ranks, &only);
+            CHECK(split_marked > 0);
+            CHECK(split_marked < split);
+            for (size_t b = 0; b < before.tiles.size(); ++b) {
+                CAPTURE(b);
+                CHECK(kept(marked, b) == (!only[b] || !splits(b)));
+            }
+            // The renderers' path: cut, split the tails, cut again.
+            const Holdings holdings = Holdings::any_rank(model.layout, ranks);
+            auto [framed, cf] = estimate_frame(model, costs, s);
+            const Assignment a = assign_frame(framed, holdings, ranks, costs, s);
+            auto [manual, cmn] = estimate_frame(model, costs, s);
+            const Assignment first = assign_work(manual, holdings, ranks, &cmn, true);
+            const std::vector<bool> tail = schedule_tails(manual, first, kSplitTail);
+            const int split_tail = split_heavy_tiles(manual, cmn, costs, s, ranks, &tail);
+            const Assignment second = assign_work(manual, holdings, ranks, &cmn, true);
+            CHECK(a.tiles_split == split_tail);
+            CHECK(split_tail <= split);
+            CHECK(framed.tiles == manual.tiles);
+            CHECK(framed.orders == manual.orders);
+            CHECK(a.rank == second.rank);
+            CHECK(a.cost == second.cost);
             // The same tiles on every call (every rank's), and none with one rank.
             auto [again, c2] = estimate_frame(model, costs, s);
             CHECK(split_heavy_tiles(again, c2, costs, s, ranks) == split);
