@@ -5,8 +5,22 @@
 
 #include <algorithm>
 #include <functional>
+#include <numeric>
 
 namespace tessera::composite {
+
+namespace {
+
+// True if a tile's positions (`who`: their ranks) are not all one rank's: a cut falls in it.
+bool crosses_ranks(const std::vector<std::int32_t>& who) {
+    return std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end();
+}
+
+double sum(const std::vector<double>& costs) {
+    return std::accumulate(costs.begin(), costs.end(), 0.0);
+}
+
+}  // namespace
 
 Holdings::Holdings(std::vector<std::int32_t> owners) : owners_(std::move(owners)) {}
 
@@ -84,9 +98,7 @@ std::vector<bool> schedule_tails(const FramePlan& plan, const Assignment& assign
     for (auto it = tiles.rbegin(); it != tiles.rend(); ++it) {
         const auto t = size_t(*it);
         const std::vector<std::int32_t>& who = assignment.rank[t];
-        if (who.empty() ||
-            std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end())
-            continue;
+        if (who.empty() || crosses_ranks(who)) continue;
         const auto r = size_t(who[0]);
         if (!(taken[r] < share * assignment.cost[r])) continue;
         tail[t] = true;
@@ -104,11 +116,6 @@ int split_heavy_tiles(FramePlan& plan, FrameCosts& costs, const CostModel& model
     const double limit = kMaxTileShare * costs.total / double(num_ranks);
     std::vector<bool> may = only ? *only : std::vector<bool>(plan.tiles.size(), true);
     const float stop = stop_alpha(settings);
-    auto sum = [](const std::vector<double>& v) {
-        double total = 0;
-        for (double c : v) total += c;
-        return total;
-    };
     int split = 0;
     for (bool again = true; again;) {
         again = false;
@@ -183,10 +190,7 @@ FrameSettings tiles_for_balance(const FrameSettings& settings, int num_ranks) {
 std::vector<std::int64_t> tile_schedule(const FramePlan& plan, const Assignment& assignment) {
     TESSERA_CHECK_EQ(assignment.rank.size(), plan.orders.size(), "tiles of the assignment");
     std::vector<bool> crosses(plan.orders.size(), false);
-    for (size_t t = 0; t < crosses.size(); ++t) {
-        const std::vector<std::int32_t>& who = assignment.rank[t];
-        crosses[t] = std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end();
-    }
+    for (size_t t = 0; t < crosses.size(); ++t) crosses[t] = crosses_ranks(assignment.rank[t]);
     std::vector<int> tiles(plan.tiles.size());
     for (size_t t = 0; t < tiles.size(); ++t) tiles[t] = static_cast<int>(t);
     std::stable_sort(tiles.begin(), tiles.end(), [&](int a, int b) {
@@ -208,8 +212,7 @@ std::vector<int> stealable_tiles(const FramePlan& plan, const Assignment& assign
         const std::vector<std::int32_t>& order = plan.orders[t];
         const std::vector<std::int32_t>& who = assignment.rank[t];
         if (order.empty() || who[0] == rank) continue;
-        if (std::adjacent_find(who.begin(), who.end(), std::not_equal_to<>()) != who.end())
-            continue;  // a tile a cut falls in stays where it is
+        if (crosses_ranks(who)) continue;  // a tile a cut falls in stays where it is
         if (std::all_of(order.begin(), order.end(),
                         [&](std::int32_t b) { return holdings.holds(rank, b); }))
             tiles.push_back(static_cast<int>(t));
